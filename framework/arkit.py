@@ -1,0 +1,164 @@
+"""ARKit blendshape names: the 52, their mirror pairs, the seed's subsets, alias normalisation.
+
+This module is the one place that knows how ARKit spells things. Everything that reads a name
+from a file (OBJ file names, glTF target names, Live Link Face CSV headers, ICT FaceKit names)
+goes through :func:`normalize_name`.
+"""
+from __future__ import annotations
+
+import re
+import warnings
+
+#: The 52 ARKit ``ARFaceAnchor.BlendShapeLocation`` names, in Apple's documentation order.
+ARKIT_NAMES: tuple[str, ...] = (
+    "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
+    "eyeSquintLeft", "eyeWideLeft",
+    "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight",
+    "eyeSquintRight", "eyeWideRight",
+    "jawForward", "jawLeft", "jawRight", "jawOpen",
+    "mouthClose", "mouthFunnel", "mouthPucker", "mouthLeft", "mouthRight",
+    "mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthFrownRight",
+    "mouthDimpleLeft", "mouthDimpleRight", "mouthStretchLeft", "mouthStretchRight",
+    "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper",
+    "mouthPressLeft", "mouthPressRight", "mouthLowerDownLeft", "mouthLowerDownRight",
+    "mouthUpperUpLeft", "mouthUpperUpRight",
+    "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight",
+    "cheekPuff", "cheekSquintLeft", "cheekSquintRight",
+    "noseSneerLeft", "noseSneerRight",
+    "tongueOut",
+)
+ARKIT_SET = frozenset(ARKIT_NAMES)
+
+
+def _mirror(name: str) -> str:
+    for a, b in (("Left", "Right"), ("Right", "Left")):
+        if name.endswith(a):
+            return name[: -len(a)] + b
+    return name
+
+
+#: name -> its left/right mirror (names without a side map to themselves).
+MIRROR: dict[str, str] = {n: _mirror(n) for n in ARKIT_NAMES}
+#: the (left, right) pairs, 20 of them (jawLeft/jawRight and mouthLeft/mouthRight included).
+MIRROR_PAIRS: tuple[tuple[str, str], ...] = tuple(
+    (n, MIRROR[n]) for n in ARKIT_NAMES if n.endswith("Left") and MIRROR[n] != n
+)
+
+#: The 20 shapes scored in our reading of the seed paper's quantitative evaluation (its text lists
+#: shapes over the eyes, brows, jaw and mouth; the exact list is not reproduced in our sources, so
+#: this is the set we hold ourselves to: every region, both sides where ARKit has sides).
+SEED_EVAL_20: tuple[str, ...] = (
+    "eyeBlinkLeft", "eyeBlinkRight", "eyeWideLeft", "eyeSquintLeft",
+    "browDownLeft", "browInnerUp", "browOuterUpLeft",
+    "jawOpen", "jawLeft", "jawForward",
+    "mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthPucker", "mouthFunnel",
+    "mouthLeft", "mouthStretchLeft", "mouthRollLower", "mouthUpperUpLeft",
+    "noseSneerLeft",
+)
+#: The 7 shapes of the seed's qualitative figure (our reading), the columns of ``grid.png``.
+SEED_FIGURE_7: tuple[str, ...] = (
+    "eyeBlinkLeft", "browInnerUp", "jawOpen", "mouthSmileLeft", "mouthPucker", "mouthFunnel",
+    "noseSneerLeft",
+)
+
+#: Names that some tools split into sides although ARKit has a single shape: the sides are summed.
+SPLIT_TO_SINGLE: dict[str, str] = {
+    "browInnerUpLeft": "browInnerUp", "browInnerUpRight": "browInnerUp",
+    "cheekPuffLeft": "cheekPuff", "cheekPuffRight": "cheekPuff",
+}
+
+_LOWER = {n.lower(): n for n in ARKIT_NAMES}
+_LOWER.update({k.lower(): k for k in SPLIT_TO_SINGLE})
+
+
+def _canonical_key(raw: str) -> str:
+    """Lower-case key of a raw name with prefixes, separators and side suffixes unified."""
+    s = re.sub(r"\.(obj|ply|glb|gltf)$", "", raw.strip(), flags=re.I)
+    s = re.split(r"[.|:]", s)[-1]     # blendShape2.eyeBlink_L, Maya/Blender prefixes
+    # side suffixes: _L, _R, .L, _l, Left, _left ...
+    m = re.match(r"^(.*?)[_\-\s]?(l|r|left|right)$", s, flags=re.I)
+    side = ""
+    if m and m.group(1):
+        base, tag = m.group(1), m.group(2).lower()
+        # only accept a bare 'l'/'r' when it came after a separator (eyeBlink_L), not 'jawForwar' + 'd'
+        sep_used = len(base) + len(tag) < len(s)
+        if tag in ("left", "right") or sep_used:
+            side = "left" if tag.startswith("l") else "right"
+            s = base
+    key = re.sub(r"[_\-\s]", "", s).lower() + side
+    return key
+
+
+def normalize_name(raw: str) -> str | None:
+    """Map an alias to its ARKit name, or None when it is not an ARKit shape.
+
+    Accepts ``eyeBlinkLeft``, ``eyeBlink_L``, ``EyeBlinkLeft`` (Live Link Face CSV),
+    ``eye_blink_left``, ``blendShape2.eyeBlink_L``. ICT FaceKit's split shapes map to their
+    sided spelling (``browInnerUp_L`` -> ``browInnerUpLeft``); :func:`merge_split` sums them.
+
+    Args:
+        raw: a name as found in a file.
+
+    Returns:
+        The ARKit name (one of :data:`ARKIT_NAMES` or a key of :data:`SPLIT_TO_SINGLE`), or None.
+    """
+    key = _canonical_key(raw)
+    return _LOWER.get(key)
+
+
+def merge_split(shapes: dict[str, "object"]) -> dict[str, "object"]:
+    """Sum split shapes (``browInnerUpLeft`` + ``browInnerUpRight``) into ARKit's single shape.
+
+    Args:
+        shapes: ARKit-normalised name -> array (offsets from the neutral, or anything summable).
+
+    Returns:
+        A new dict with only ARKit names.
+    """
+    out: dict[str, object] = {}
+    for name, value in shapes.items():
+        target = SPLIT_TO_SINGLE.get(name, name)
+        if target in out and name in SPLIT_TO_SINGLE:
+            out[target] = out[target] + value
+        else:
+            out[target] = value
+    return out
+
+
+def sort_arkit(names) -> list[str]:
+    """ARKit names in ARKit's order (unknown names last, alphabetically)."""
+    order = {n: i for i, n in enumerate(ARKIT_NAMES)}
+    return sorted(names, key=lambda n: (order.get(n, len(order)), n))
+
+
+def normalize_names(raw_names, where: str = "") -> dict[str, str]:
+    """Normalise a list of raw names; warn about the ones that are not ARKit.
+
+    Args:
+        raw_names: names as found in files.
+        where: where they came from, for the warning.
+
+    Returns:
+        raw name -> ARKit name, for the names that are ARKit shapes (or split halves).
+
+    Raises:
+        ValueError: two raw names mean the same shape.
+    """
+    out: dict[str, str] = {}
+    seen: dict[str, str] = {}
+    unknown = []
+    for raw in raw_names:
+        n = normalize_name(raw)
+        if n is None:
+            unknown.append(raw)
+            continue
+        if n in seen:
+            raise ValueError(
+                f"{where}: blendshapes '{seen[n]}' and '{raw}' both mean '{n}'; keep one of them")
+        seen[n] = raw
+        out[raw] = n
+    if unknown:
+        warnings.warn(f"{where}: {len(unknown)} names are not ARKit blendshapes and are kept as rig "
+                      f"controllers: {', '.join(unknown[:8])}{' ...' if len(unknown) > 8 else ''}",
+                      stacklevel=2)
+    return out

@@ -1,0 +1,326 @@
+"""Read and write whole characters: the character folder, glTF/GLB, ICT FaceKit, .npz files.
+
+A character folder (DESIGN.md)::
+
+    neutral.obj                 any polygons; its vertex order is the character's identity
+    blendshapes/<name>.obj      ARKit shapes (names normalised), same vertex count and order
+    rig/<controller>.obj        the character's own rig shapes, any names
+    animation.npz               array ``frames`` (N, V, 3) absolute positions
+    landmarks.json              {"scheme": "multipie68", "vertices": [68 ints, -1 where unknown]}
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .. import arkit
+from ..character import LANDMARK_SCHEME, N_LANDMARKS, Character
+from ..errors import InputError
+from .gltf import read_gltf, write_glb
+from .obj import read_obj, write_obj
+
+CHARACTER_FORMATS = ("character folder (neutral.obj ...)", "ICT FaceKit FaceXModel/ folder",
+                     ".glb/.gltf", ".npz")
+
+
+def _shapes_from_named(neutral: np.ndarray, named_deltas: dict[str, np.ndarray], where: str):
+    """Split raw-named offsets into ARKit blendshapes (absolute) and rig shapes (absolute)."""
+    mapping = arkit.normalize_names(list(named_deltas), where)
+    ark = {mapping[r]: d for r, d in named_deltas.items() if r in mapping}
+    ark = arkit.merge_split(ark)
+    blend = {n: neutral + d for n, d in ark.items()}
+    rig = {r: neutral + d for r, d in named_deltas.items() if r not in mapping}
+    return {n: blend[n] for n in arkit.sort_arkit(blend)}, rig
+
+
+def read_landmarks(path) -> np.ndarray:
+    """Read a ``landmarks.json`` (multipie68 scheme) -> (68,) int32, -1 where unknown."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise InputError(path, f"not a readable JSON file ({e})") from None
+    if isinstance(data, list):
+        data = {"scheme": LANDMARK_SCHEME, "vertices": data}
+    if data.get("scheme", LANDMARK_SCHEME) != LANDMARK_SCHEME:
+        raise InputError(path, f"scheme '{data.get('scheme')}' is not supported; use '{LANDMARK_SCHEME}'")
+    v = data.get("vertices")
+    if not isinstance(v, list) or len(v) != N_LANDMARKS:
+        raise InputError(path, f"'vertices' must list {N_LANDMARKS} vertex ids (-1 where unknown)")
+    try:
+        return np.array([int(x) for x in v], dtype=np.int32)
+    except (TypeError, ValueError):
+        raise InputError(path, "'vertices' must hold integers") from None
+
+
+def write_landmarks(path, landmarks) -> None:
+    Path(path).write_text(json.dumps({"scheme": LANDMARK_SCHEME,
+                                      "vertices": [int(x) for x in landmarks]}))
+
+
+def _read_shape_dir(folder: Path, n_vertices: int) -> dict[str, np.ndarray]:
+    out = {}
+    for f in sorted(folder.glob("*.obj")):
+        V = read_obj(f, vertices_only=True).vertices
+        if len(V) != n_vertices:
+            raise InputError(f, f"has {len(V)} vertices but the neutral has {n_vertices}; every shape "
+                                f"must keep the neutral's vertex count and order")
+        out[f.stem] = V
+    return out
+
+
+def read_character_folder(path) -> Character:
+    """Read a character folder (see the module docstring)."""
+    path = Path(path)
+    obj = read_obj(path / "neutral.obj")
+    N = obj.vertices
+    blend_raw = _read_shape_dir(path / "blendshapes", len(N)) if (path / "blendshapes").is_dir() else {}
+    bs, extra_rig = _shapes_from_named(N, {k: v - N for k, v in blend_raw.items()},
+                                       str(path / "blendshapes"))
+    rig = _read_shape_dir(path / "rig", len(N)) if (path / "rig").is_dir() else {}
+    for k, v in extra_rig.items():
+        rig.setdefault(k, v)
+    anim = None
+    if (path / "animation.npz").exists():
+        try:
+            with np.load(path / "animation.npz") as z:
+                if "frames" not in z.files:
+                    raise InputError(path / "animation.npz", f"has no array 'frames' (found {z.files})")
+                anim = z["frames"]
+        except (OSError, ValueError) as e:
+            raise InputError(path / "animation.npz", f"not a readable .npz ({e})") from None
+        if anim.ndim != 3 or anim.shape[1:] != (len(N), 3):
+            raise InputError(path / "animation.npz", f"frames must be (N, {len(N)}, 3), got {anim.shape}")
+    lm = read_landmarks(path / "landmarks.json") if (path / "landmarks.json").exists() else None
+    units = "unknown"
+    if (path / "character.json").exists():
+        units = json.loads((path / "character.json").read_text()).get("units", "unknown")
+    return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig,
+                     animation=anim, landmarks=lm, units=units, texcoords=obj.texcoords,
+                     face_texcoords=obj.face_texcoords, source=str(path)).validate()
+
+
+def read_facekit_folder(path) -> Character:
+    """Read an ICT FaceKit ``FaceXModel/`` folder: generic_neutral_mesh.obj + expression OBJs."""
+    path = Path(path)
+    obj = read_obj(path / "generic_neutral_mesh.obj")
+    N = obj.vertices
+    names = None
+    lm = None
+    if (path / "vertex_indices.json").exists():
+        meta = json.loads((path / "vertex_indices.json").read_text())
+        names = meta.get("expressions")
+        if meta.get("idx_to_landmark_verts") and len(meta["idx_to_landmark_verts"]) == N_LANDMARKS:
+            lm = np.array(meta["idx_to_landmark_verts"], dtype=np.int32)
+    files = ([path / f"{n}.obj" for n in names if (path / f"{n}.obj").exists()] if names
+             else [f for f in sorted(path.glob("*.obj")) if arkit.normalize_name(f.stem)])
+    deltas = {}
+    for f in files:
+        V = read_obj(f, vertices_only=True).vertices
+        if len(V) != len(N):
+            raise InputError(f, f"has {len(V)} vertices but generic_neutral_mesh.obj has {len(N)}")
+        deltas[f.stem] = V - N
+    bs, rig = _shapes_from_named(N, deltas, str(path))
+    return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig,
+                     landmarks=lm, units="cm", texcoords=obj.texcoords,
+                     face_texcoords=obj.face_texcoords, source=str(path)).validate()
+
+
+def read_gltf_character(path) -> Character:
+    """Read a .glb/.gltf: ARKit-named morph targets are blendshapes, the others rig controllers."""
+    path = Path(path)
+    g = read_gltf(path)
+    deltas = dict(zip(g.target_names, g.target_deltas))
+    bs, rig = _shapes_from_named(g.vertices, deltas, str(path))
+    anim = None
+    if g.weights is not None and len(g.target_names):
+        anim = g.vertices[None] + np.einsum("nk,kvc->nvc", g.weights, g.target_deltas)
+    lm_file = path.with_name("landmarks.json")
+    lm = read_landmarks(lm_file) if lm_file.exists() else None
+    return Character(name=path.stem, neutral=g.vertices, polygons=g.triangles, blendshapes=bs,
+                     rig=rig, animation=anim, landmarks=lm, source=str(path)).validate()
+
+
+def read_npz_character(path) -> Character:
+    """Read a character from an .npz file.
+
+    Understood layouts: ICT FaceKit's (``neutral``, ``polygons``, ``expression_names``,
+    ``expression_deltas``, ``landmarks_multipie68``), the MPFB one (``neutral``, ``faces``,
+    ``names``, ``deltas``), and blendforge's own (``neutral``, ``polygons``, ``blendshape_names``,
+    ``blendshape_deltas``, ``rig_names``, ``rig_deltas``, ``animation``, ``landmarks``, ``units``).
+    A ``landmarks.json`` beside the file is used when the file has no landmarks.
+    """
+    path = Path(path)
+    try:
+        z = dict(np.load(path, allow_pickle=False))
+    except Exception as e:
+        raise InputError(path, f"not a readable .npz ({e})") from None
+    if "neutral" not in z:
+        raise InputError(path, f"has no array 'neutral' (found {sorted(z)})")
+    N = z["neutral"].astype(np.float32)
+    P = next((z[k] for k in ("polygons", "faces", "triangles") if k in z), None)
+    if P is None:
+        raise InputError(path, "has no 'polygons', 'faces' or 'triangles' array")
+    named: dict[str, np.ndarray] = {}
+    for nk, dk in (("expression_names", "expression_deltas"), ("names", "deltas"),
+                   ("blendshape_names", "blendshape_deltas")):
+        if nk in z and dk in z:
+            if len(z[nk]) != len(z[dk]):
+                raise InputError(path, f"'{nk}' has {len(z[nk])} names for {len(z[dk])} shapes")
+            if len(set(z[nk].tolist())) != len(z[nk]):
+                raise InputError(path, f"'{nk}' holds duplicate names")
+            named.update({str(n): d.astype(np.float32) for n, d in zip(z[nk], z[dk])})
+    for d in named.values():
+        if d.shape != N.shape:
+            raise InputError(path, f"a shape has {d.shape[0]} vertices but the neutral has {len(N)}")
+    bs, rig = _shapes_from_named(N, named, str(path))
+    if "rig_names" in z:
+        rig.update({str(n): N + d.astype(np.float32) for n, d in zip(z["rig_names"], z["rig_deltas"])})
+    lm = next((z[k] for k in ("landmarks", "landmarks_multipie68") if k in z), None)
+    if lm is None and path.with_name("landmarks.json").exists():
+        lm = read_landmarks(path.with_name("landmarks.json"))
+    units = str(z["units"]) if "units" in z else ("cm" if "expression_deltas" in z else "unknown")
+    anim = z["animation"].astype(np.float32) if "animation" in z else None
+    name = str(z["name"]) if "name" in z else path.stem
+    return Character(name=name, neutral=N, polygons=P.astype(np.int32), blendshapes=bs, rig=rig,
+                     animation=anim, landmarks=lm, units=units, source=str(path)).validate()
+
+
+def load_character(path) -> Character:
+    """Read a character from any supported place (see :data:`CHARACTER_FORMATS`).
+
+    Args:
+        path: a character folder, a FaceXModel folder, a .glb/.gltf or an .npz file.
+
+    Raises:
+        InputError: the path is none of these, or a file in it is unusable.
+    """
+    path = Path(str(path)).expanduser()
+    if not path.exists():
+        raise InputError(path, "no such file or folder")
+    if path.is_dir():
+        if (path / "neutral.obj").exists():
+            return read_character_folder(path)
+        if (path / "generic_neutral_mesh.obj").exists():
+            return read_facekit_folder(path)
+        inner = sorted(path.glob("*.glb")) + sorted(path.glob("*.gltf")) + sorted(path.glob("*.npz"))
+        if len(inner) == 1:
+            return load_character(inner[0])
+        raise InputError(path, "is not a character folder: expected neutral.obj (with optional "
+                               "blendshapes/, rig/, animation.npz, landmarks.json), an ICT FaceKit "
+                               "generic_neutral_mesh.obj, or a single .glb/.gltf/.npz inside")
+    suffix = path.suffix.lower()
+    if suffix in (".glb", ".gltf"):
+        return read_gltf_character(path)
+    if suffix == ".npz":
+        return read_npz_character(path)
+    if suffix == ".obj":
+        obj = read_obj(path)
+        return Character(name=path.stem, neutral=obj.vertices, polygons=obj.polygons,
+                         texcoords=obj.texcoords, face_texcoords=obj.face_texcoords,
+                         source=str(path)).validate()
+    raise InputError(path, f"unknown character format '{suffix}'; use one of: "
+                           f"{', '.join(CHARACTER_FORMATS)}")
+
+
+def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
+    """Read ground-truth ARKit shapes for ``like``: a folder of ``<arkitName>.obj`` or a character.
+
+    Returns:
+        ARKit name -> (V, 3) absolute positions, in ``like``'s vertex order.
+    """
+    path = Path(str(path)).expanduser()
+    if path.is_dir() and not (path / "neutral.obj").exists() and any(path.glob("*.obj")):
+        raw = _read_shape_dir(path, like.n_vertices)
+        bs, _ = _shapes_from_named(like.neutral, {k: v - like.neutral for k, v in raw.items()}, str(path))
+        return bs
+    ch = load_character(path)
+    if ch.n_vertices != like.n_vertices:
+        raise InputError(path, f"ground truth has {ch.n_vertices} vertices but the target has "
+                               f"{like.n_vertices}")
+    # shapes are offsets on the ground truth's neutral, applied to the target's
+    return {n: like.neutral + (s - ch.neutral) for n, s in ch.blendshapes.items()}
+
+
+class atomic_folder:
+    """Context manager: write into a temporary sibling folder, rename on success, delete on error.
+
+    ``with atomic_folder(out) as tmp: ...`` -- a failed run leaves no half-written ``out``.
+    An existing ``out`` is replaced only when the block succeeds.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def __enter__(self) -> Path:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return False
+        if self.path.exists():
+            old = self.path.with_name(self.path.name + ".old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(self.path, old)
+            os.replace(self.tmp, self.path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(self.tmp, self.path)
+        return False
+
+
+def save_character_folder(ch: Character, path, blendshapes: bool = True) -> Path:
+    """Write ``ch`` as a character folder (atomically)."""
+    with atomic_folder(path) as tmp:
+        write_obj(tmp / "neutral.obj", ch.neutral, ch.polygons, ch.texcoords, ch.face_texcoords)
+        for sub, shapes in (("blendshapes", ch.blendshapes if blendshapes else {}), ("rig", ch.rig)):
+            if shapes:
+                (tmp / sub).mkdir()
+                for n, s in shapes.items():
+                    write_obj(tmp / sub / f"{n}.obj", s, ch.polygons, ch.texcoords, ch.face_texcoords)
+        if ch.animation is not None:
+            np.savez_compressed(tmp / "animation.npz", frames=ch.animation.astype(np.float32))
+        if ch.landmarks is not None:
+            write_landmarks(tmp / "landmarks.json", ch.landmarks)
+        if ch.units != "unknown":
+            (tmp / "character.json").write_text(json.dumps({"units": ch.units}))
+    return Path(path)
+
+
+def save_character_npz(ch: Character, path, dtype=np.float32) -> None:
+    """Write ``ch`` in blendforge's .npz layout (offsets stored as ``dtype``, e.g. float16 to ship)."""
+    arrays = dict(name=np.array(ch.name), neutral=ch.neutral.astype(np.float32),
+                  polygons=ch.polygons.astype(np.int32), units=np.array(ch.units))
+    if ch.blendshapes:
+        arrays["blendshape_names"] = np.array(list(ch.blendshapes))
+        arrays["blendshape_deltas"] = np.stack([s - ch.neutral for s in ch.blendshapes.values()]).astype(dtype)
+    if ch.rig:
+        arrays["rig_names"] = np.array(list(ch.rig))
+        arrays["rig_deltas"] = np.stack([s - ch.neutral for s in ch.rig.values()]).astype(dtype)
+    if ch.animation is not None:
+        arrays["animation"] = ch.animation.astype(dtype)
+    if ch.landmarks is not None:
+        arrays["landmarks"] = ch.landmarks.astype(np.int32)
+    np.savez_compressed(path, **arrays)
+
+
+def write_character_glb(path, ch: Character, shapes: dict[str, np.ndarray] | None = None,
+                        weights=None, fps: float = 30.0) -> None:
+    """Write ``ch``'s neutral and ``shapes`` (absolute, default its blendshapes) as a GLB."""
+    shapes = ch.blendshapes if shapes is None else shapes
+    write_glb(path, ch.neutral, ch.triangles, {n: s - ch.neutral for n, s in shapes.items()},
+              weights=weights, fps=fps, name=ch.name)
+
+
+__all__ = ["load_character", "load_shapes", "read_character_folder", "read_facekit_folder",
+           "read_gltf_character", "read_npz_character", "save_character_folder",
+           "save_character_npz", "write_character_glb", "read_landmarks", "write_landmarks",
+           "atomic_folder"]

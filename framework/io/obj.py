@@ -1,0 +1,158 @@
+"""Wavefront OBJ: read and write without welding or reordering; polygons kept as given."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+
+@dataclass
+class ObjMesh:
+    """What an OBJ file holds that blendforge keeps.
+
+    Attributes:
+        vertices: (V, 3) float32, in file order.
+        polygons: (F, K) int32, 0-based, -1 pads smaller polygons.
+        texcoords: (T, 2) float32 or None.
+        face_texcoords: (F, K) int32 or None.
+        mtllib: the ``mtllib`` line's argument, or None.
+    """
+
+    vertices: np.ndarray
+    polygons: np.ndarray
+    texcoords: np.ndarray | None = None
+    face_texcoords: np.ndarray | None = None
+    mtllib: str | None = None
+
+
+def _pad(rows: list[list[int]]) -> np.ndarray:
+    k = max(len(r) for r in rows)
+    out = np.full((len(rows), k), -1, dtype=np.int32)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out
+
+
+def read_obj(path, vertices_only: bool = False) -> ObjMesh:
+    """Read an OBJ file.
+
+    Args:
+        path: the file.
+        vertices_only: skip faces (for blendshape files whose topology is the neutral's).
+
+    Returns:
+        An :class:`ObjMesh`; vertices in file order, never welded.
+
+    Raises:
+        InputError: empty file, unparsable line, face index out of range.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(errors="replace")
+    except OSError as e:
+        raise InputError(path, f"cannot read: {e.strerror or e}") from None
+    vs: list[str] = []
+    vts: list[str] = []
+    faces: list[list[int]] = []
+    ftex: list[list[int]] = []
+    has_tex = True
+    mtllib = None
+    for lineno, line in enumerate(text.splitlines(), 1):
+        if not line or line[0] == "#":
+            continue
+        tag, _, rest = line.partition(" ")
+        if tag == "v":
+            vs.append(rest)
+        elif tag == "vt":
+            vts.append(rest)
+        elif tag == "f" and not vertices_only:
+            corners = rest.split()
+            if len(corners) < 3:
+                raise InputError(path, f"line {lineno}: a face needs 3 corners, got '{line.strip()}'")
+            try:
+                fv, ft = [], []
+                for c in corners:
+                    parts = c.split("/")
+                    i = int(parts[0])
+                    fv.append(i - 1 if i > 0 else len(vs) + i)
+                    if len(parts) > 1 and parts[1]:
+                        j = int(parts[1])
+                        ft.append(j - 1 if j > 0 else len(vts) + j)
+            except ValueError:
+                raise InputError(path, f"line {lineno}: cannot parse face '{line.strip()}'") from None
+            faces.append(fv)
+            if len(ft) == len(fv):
+                ftex.append(ft)
+            else:
+                has_tex = False
+        elif tag == "mtllib":
+            mtllib = rest.strip()
+    if not vs:
+        raise InputError(path, "the file has no vertices (empty or not an OBJ)")
+    try:
+        V = np.array([r.split()[:3] for r in vs], dtype=np.float32)
+    except ValueError:
+        raise InputError(path, "a 'v' line does not hold three numbers") from None
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise InputError(path, "a 'v' line does not hold three numbers")
+    if not np.isfinite(V).all():
+        bad = int(np.nonzero(~np.isfinite(V).all(1))[0][0])
+        raise InputError(path, f"vertex {bad} has a NaN or infinite coordinate")
+    if vertices_only:
+        return ObjMesh(V, np.zeros((0, 3), np.int32), mtllib=mtllib)
+    if not faces:
+        raise InputError(path, "the file has vertices but no faces")
+    P = _pad(faces)
+    over = np.nonzero((P >= len(V)).any(1) | ((P < 0) & (P != -1)).any(1))[0]
+    if len(over):
+        f = int(over[0])
+        raise InputError(path, f"face {f} references vertex {int(P[f].max()) + 1} but the file has "
+                               f"{len(V)} vertices")
+    T = FT = None
+    if vts and has_tex and len(ftex) == len(faces):
+        T = np.array([r.split()[:2] for r in vts], dtype=np.float32)
+        FT = _pad(ftex)
+        if (FT >= len(T)).any():
+            T = FT = None  # broken UVs: keep the geometry, drop the UVs
+    return ObjMesh(V, P, T, FT, mtllib)
+
+
+def _fmt_vertices(V: np.ndarray, tag: str) -> str:
+    fmt = " ".join(["%.7g"] * V.shape[1])
+    return "".join(f"{tag} {fmt % tuple(r)}\n" for r in V.tolist())
+
+
+def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: str = "") -> str:
+    """OBJ text for a mesh; polygons written as given (quads stay quads)."""
+    lines = [f"# {h}\n" for h in header.splitlines()] if header else []
+    lines.append(_fmt_vertices(np.asarray(vertices), "v"))
+    P = np.asarray(polygons)
+    if texcoords is not None and face_texcoords is not None:
+        lines.append(_fmt_vertices(np.asarray(texcoords), "vt"))
+        FT = np.asarray(face_texcoords)
+        for p, t in zip(P.tolist(), FT.tolist()):
+            lines.append("f " + " ".join(f"{a + 1}/{b + 1}" for a, b in zip(p, t) if a >= 0) + "\n")
+    else:
+        for p in P.tolist():
+            lines.append("f " + " ".join(str(a + 1) for a in p if a >= 0) + "\n")
+    return "".join(lines)
+
+
+def write_obj(path, vertices, polygons, texcoords=None, face_texcoords=None, header: str = "") -> None:
+    """Write an OBJ file atomically (a temporary file, then a rename).
+
+    Args:
+        path: the file.
+        vertices: (V, 3).
+        polygons: (F, K) int, 0-based, -1 pads.
+        texcoords, face_texcoords: optional UVs, written as ``v/vt`` corners.
+        header: comment lines at the top.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(format_obj(vertices, polygons, texcoords, face_texcoords, header))
+    os.replace(tmp, path)
