@@ -1,0 +1,202 @@
+"""The four plugin interfaces: Extractor, Converter, PairMiner, Backend.
+
+Numpy float32 at the boundaries. The public methods (``fit``, ``encode``, ``transfer`` ...)
+validate their inputs once, here, then call the subclass's ``_fit``, ``_encode`` ... . Following
+scikit-learn, ``__init__`` only stores its keyword arguments, ``fit`` returns ``self`` and learned
+attributes end in ``_``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from . import arkit
+from .character import Character
+from .errors import InputError, NotFittedError, ShapeError, check_is_fitted
+
+
+def _frames(obj, what: str, frames, n_vertices: int | None = None) -> np.ndarray:
+    a = np.asarray(frames, dtype=np.float32)
+    v = "V" if n_vertices is None else str(n_vertices)
+    if a.ndim != 3 or a.shape[2] != 3 or (n_vertices is not None and a.shape[1] != n_vertices):
+        raise ShapeError(f"{type(obj).__name__}.{what} expects frames (N, {v}, 3)"
+                         f"{' (V fixed by fit)' if n_vertices is not None else ''}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{type(obj).__name__}.{what}: frames hold NaN or infinite values")
+    return a
+
+
+def _codes(obj, what: str, z, dim: int | None) -> np.ndarray:
+    a = np.asarray(z, dtype=np.float32)
+    d = "d" if dim is None else str(dim)
+    if a.ndim != 2 or (dim is not None and a.shape[1] != dim):
+        raise ShapeError(f"{type(obj).__name__}.{what} expects codes (N, {d}), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{type(obj).__name__}.{what}: codes hold NaN or infinite values")
+    return a
+
+
+class Extractor:
+    """A latent space of one character's expressions.
+
+    Contract (checked by :mod:`framework.testing` for every registered extractor):
+    - ``fit(frames (N, V, 3), character)`` learns from the character's frames and returns self;
+    - ``encode(frames (N, V, 3)) -> (N, d)`` float32, with ``d == latent_dim_`` after fit;
+    - ``decode(codes (N, d)) -> (N, V, 3)`` float32 absolute positions;
+    - before fit both raise :class:`NotFittedError`; a frame with another V raises ShapeError;
+    - the same ``seed`` gives the same result.
+    """
+
+    def fit(self, frames, character: Character) -> "Extractor":
+        frames = _frames(self, "fit", frames, character.n_vertices)
+        self._fit(frames, character)
+        self.n_vertices_ = character.n_vertices
+        return self
+
+    def encode(self, frames) -> np.ndarray:
+        check_is_fitted(self, "n_vertices_")
+        out = self._encode(_frames(self, "encode", frames, self.n_vertices_))
+        return np.asarray(out, dtype=np.float32)
+
+    def decode(self, codes) -> np.ndarray:
+        check_is_fitted(self, "n_vertices_")
+        out = self._decode(_codes(self, "decode", codes, self.latent_dim_))
+        return np.asarray(out, dtype=np.float32)
+
+    def _fit(self, frames: np.ndarray, character: Character) -> None:
+        raise NotImplementedError
+
+    def _encode(self, frames: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _decode(self, codes: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class Converter:
+    """A map between two latent spaces, learned from paired codes.
+
+    Contract: ``fit(z_source (M, d), z_target (M, d2))`` returns self; ``predict((K, d)) ->
+    (K, d2)`` float32; NotFittedError before fit; ShapeError on a wrong d.
+    """
+
+    def fit(self, z_source, z_target) -> "Converter":
+        zs = _codes(self, "fit", z_source, None)
+        zt = _codes(self, "fit", z_target, None)
+        if len(zs) != len(zt) or len(zs) == 0:
+            raise ShapeError(f"{type(self).__name__}.fit needs as many target codes as source codes "
+                             f"(at least one), got {len(zs)} and {len(zt)}")
+        self._fit(zs, zt)
+        self.dims_ = (zs.shape[1], zt.shape[1])
+        return self
+
+    def predict(self, z_source) -> np.ndarray:
+        check_is_fitted(self, "dims_")
+        out = self._predict(_codes(self, "predict", z_source, self.dims_[0]))
+        return np.asarray(out, dtype=np.float32)
+
+    def _fit(self, zs: np.ndarray, zt: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _predict(self, zs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+@dataclass
+class FrameSet:
+    """One character's side of pair mining.
+
+    Attributes:
+        character: the character (mesh, landmarks).
+        frames: (N, V, 3) float32 absolute positions.
+    """
+
+    character: Character
+    frames: np.ndarray
+
+
+@dataclass
+class Pairs:
+    """Matched frames: ``source[i]`` shows the same expression as ``target[j]``.
+
+    Attributes:
+        source: (M,) int source frame ids.
+        target: (M,) int target frame ids.
+        distance: (M,) float32, the miner's distance of each kept pair.
+        report: what the miner did (counts, thresholds, histograms), for logs.
+    """
+
+    source: np.ndarray
+    target: np.ndarray
+    distance: np.ndarray
+    report: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(len(self.source))
+
+
+class PairMiner:
+    """Finds pairs of matching expressions between two characters' frames.
+
+    Contract: ``mine(source FrameSet, target FrameSet) -> Pairs`` with ids in range, and
+    ``len(pairs) > 0`` or a clear error saying why nothing matched.
+    """
+
+    def mine(self, source: FrameSet, target: FrameSet) -> Pairs:
+        for side, fs in (("source", source), ("target", target)):
+            _frames(self, f"mine ({side})", fs.frames, fs.character.n_vertices)
+        pairs = self._mine(source, target)
+        for ids, fs, side in ((pairs.source, source, "source"), (pairs.target, target, "target")):
+            if len(ids) and (np.min(ids) < 0 or np.max(ids) >= len(fs.frames)):
+                raise AssertionError(f"{type(self).__name__} returned a {side} frame id out of range")
+        return pairs
+
+    def _mine(self, source: FrameSet, target: FrameSet) -> Pairs:
+        raise NotImplementedError
+
+
+class Backend:
+    """Maps (source, target) to the target's ARKit blendshapes.
+
+    Contract (checked by :mod:`framework.testing` for every registered backend, third parties'
+    included):
+    - ``transfer(source, target) -> {arkitName: (V_t, 3) float32}`` absolute positions in the
+      target's vertex order, one per ARKit blendshape of the source;
+    - the source must have ARKit blendshapes (InputError otherwise);
+    - results are finite; the same seed gives the same result;
+    - ``report_`` (a dict) says what the backend did, for the logs.
+
+    ``log`` is set by the pipeline to a ``callable(key, value, step=None)`` that records metrics
+    (loss curves ...); it is a no-op by default.
+    """
+
+    log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
+
+    def transfer(self, source: Character, target: Character) -> dict[str, np.ndarray]:
+        if not source.blendshapes:
+            raise InputError(source.source or source.name,
+                             "the source has no ARKit blendshapes to transfer; give it "
+                             "blendshapes/<arkitName>.obj files (or ARKit-named morph targets)")
+        if source.landmarks is None and getattr(self, "needs_landmarks", False):
+            raise InputError(source.source or source.name, "needs landmarks.json (68-point multipie scheme)")
+        self.report_ = {}
+        out = self._transfer(source, target)
+        result = {}
+        for name in arkit.sort_arkit(out):
+            shape = np.asarray(out[name], dtype=np.float32)
+            if shape.shape != (target.n_vertices, 3):
+                raise ShapeError(f"{type(self).__name__} returned '{name}' with shape {shape.shape}, "
+                                 f"the target has ({target.n_vertices}, 3)")
+            if not np.isfinite(shape).all():
+                raise FloatingPointError(f"{type(self).__name__} returned NaN/inf in '{name}'")
+            result[name] = shape
+        return result
+
+    def _transfer(self, source: Character, target: Character) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+
+__all__ = ["Extractor", "Converter", "PairMiner", "Backend", "FrameSet", "Pairs",
+           "NotFittedError", "ShapeError"]

@@ -1,0 +1,146 @@
+"""CPU rendering of characters to grey shaded images, and picture grids for reports.
+
+Orthographic frontal camera fitted to the neutral (the head faces +Z, Y up), ray cast with
+open3d's ``RaycastingScene`` (no GPU, no Vulkan), Lambert shading with a headlight.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Camera:
+    """Orthographic frontal camera: image pixel (r, c) looks along -Z through (x, y).
+
+    Attributes:
+        center: (2,) x, y of the image centre.
+        half_extent: half the width (and height) of the view, in mesh units.
+        size: image size in pixels (square).
+    """
+
+    center: np.ndarray
+    half_extent: float
+    size: int = 256
+
+    @classmethod
+    def fit_face(cls, vertices: np.ndarray, landmarks: np.ndarray | None, size: int = 256) -> "Camera":
+        """A camera on the face: the landmarks' box with a margin, else the whole mesh."""
+        V = np.asarray(vertices)
+        if landmarks is None or (np.asarray(landmarks) >= 0).sum() < 4:
+            return cls.fit(V, size)
+        L = V[np.asarray(landmarks)[np.asarray(landmarks) >= 0]]
+        lo, hi = L[:, :2].min(0), L[:, :2].max(0)
+        c = (lo + hi) / 2
+        c[1] += 0.08 * (hi - lo)[1]  # the brows sit above the landmark box
+        return cls(c, float((hi - lo).max() / 2 * 1.35), size)
+
+    @classmethod
+    def fit(cls, vertices: np.ndarray, size: int = 256, margin: float = 1.08,
+            region: np.ndarray | None = None) -> "Camera":
+        """A camera that frames ``vertices`` (or the ``region`` subset of them)."""
+        V = np.asarray(vertices)[region] if region is not None else np.asarray(vertices)
+        lo, hi = V[:, :2].min(0), V[:, :2].max(0)
+        return cls((lo + hi) / 2, float((hi - lo).max() / 2 * margin), size)
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """(n, 3) -> (n, 2) pixel coordinates (column, row)."""
+        p = np.asarray(points)[:, :2]
+        s = self.size / (2 * self.half_extent)
+        col = (p[:, 0] - self.center[0]) * s + self.size / 2
+        row = (self.center[1] - p[:, 1]) * s + self.size / 2
+        return np.stack([col, row], 1)
+
+
+def _o3d():
+    try:
+        import open3d as o3d
+    except ImportError as e:
+        raise ImportError(f"rendering needs open3d (and the Debian package libusb-1.0-0): "
+                          f"pip install open3d; apt-get install libusb-1.0-0 ({e})") from None
+    return o3d
+
+
+def render(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
+           colors: np.ndarray | None = None, background: float = 1.0) -> np.ndarray:
+    """Render one mesh.
+
+    Args:
+        vertices: (V, 3).
+        triangles: (T, 3).
+        camera: the camera.
+        colors: optional (V, 3) per-vertex RGB in [0, 1] multiplied into the shading.
+        background: grey level of empty pixels.
+
+    Returns:
+        (size, size, 3) uint8 image.
+    """
+    o3d = _o3d()
+    V = np.ascontiguousarray(vertices, np.float32)
+    T = np.ascontiguousarray(triangles, np.uint32)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(T))
+    n = camera.size
+    cols, rows = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5)
+    s = 2 * camera.half_extent / n
+    x = camera.center[0] + (cols - n / 2) * s
+    y = camera.center[1] - (rows - n / 2) * s
+    z0 = float(V[:, 2].max()) + 1.0 + camera.half_extent
+    rays = np.zeros((n, n, 6), np.float32)
+    rays[..., 0], rays[..., 1], rays[..., 2] = x, y, z0
+    rays[..., 5] = -1.0
+    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    t = hit["t_hit"].numpy()
+    ok = np.isfinite(t)
+    prim = hit["primitive_ids"].numpy()
+    uv = hit["primitive_uvs"].numpy()
+    tri = T[np.where(ok, prim, 0)].astype(np.int64)
+    w = np.stack([1 - uv[..., 0] - uv[..., 1], uv[..., 0], uv[..., 1]], -1)
+    from .geometry.registration import vertex_normals
+
+    vn = vertex_normals(V, T.astype(np.int64))
+    nrm = (vn[tri] * w[..., None]).sum(-2)                 # smooth (Phong-interpolated) normals
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
+    light = np.array([0.25, 0.35, 1.0]) / np.linalg.norm([0.25, 0.35, 1.0])
+    shade = np.abs(nrm @ light)  # abs so that back faces seen through holes still shade
+    shade = 0.12 + 0.88 * shade
+    img = np.full((n, n, 3), background, np.float32)
+    if colors is not None:
+        C = np.asarray(colors, np.float32)
+        col = (C[tri] * w[..., None]).sum(-2)
+        img[ok] = shade[ok, None] * col[ok]
+    else:
+        img[ok] = shade[ok, None] * np.array([0.82, 0.82, 0.84])
+    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def error_colors(error: np.ndarray, vmax: float) -> np.ndarray:
+    """Per-vertex colours from white (0) through orange to red (``vmax`` and above)."""
+    e = np.clip(np.asarray(error) / max(vmax, 1e-12), 0, 1)[:, None]
+    white, orange, red = np.array([0.9, 0.9, 0.92]), np.array([1.0, 0.6, 0.2]), np.array([0.85, 0.1, 0.1])
+    return np.where(e < 0.5, white + (orange - white) * (e * 2), orange + (red - orange) * (e * 2 - 1))
+
+
+def grid_image(cells: list[list[np.ndarray | None]], row_labels: list[str], col_labels: list[str],
+               title: str = "") -> "PIL.Image.Image":  # noqa: F821
+    """Assemble rendered cells into a labelled grid (rows x columns); None cells stay blank."""
+    from PIL import Image, ImageDraw
+
+    size = next(c.shape[0] for row in cells for c in row if c is not None)
+    left, top = 110, 36 + (22 if title else 0)
+    W = left + size * len(col_labels)
+    H = top + size * len(row_labels)
+    im = Image.new("RGB", (W, H), (255, 255, 255))
+    d = ImageDraw.Draw(im)
+    if title:
+        d.text((8, 6), title, fill=(0, 0, 0))
+    for j, lab in enumerate(col_labels):
+        d.text((left + j * size + 6, top - 18), lab, fill=(0, 0, 0))
+    for i, lab in enumerate(row_labels):
+        d.text((6, top + i * size + size // 2 - 6), lab, fill=(0, 0, 0))
+        for j in range(len(col_labels)):
+            c = cells[i][j]
+            if c is not None:
+                im.paste(Image.fromarray(c), (left + j * size, top + i * size))
+    return im
