@@ -1,0 +1,241 @@
+"""The main job: load the pair, run a backend, score, write the run folder, track the run.
+
+Run folder (written atomically, a failed run leaves nothing)::
+
+    blendshapes/<arkitName>.obj   target vertex order and polygons, one per generated shape
+    <target>.glb                  the neutral with the shapes as named morph targets
+    metrics.json                  per-shape and summary metrics (when ground truth is known),
+                                  timings, the backend's report
+    config.yaml                   the resolved config
+    grid.png, report.html         source / result / ground truth at a glance
+"""
+from __future__ import annotations
+
+import html
+import json
+import time
+from contextlib import contextmanager
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import arkit
+from .character import Character
+from .evaluation import evaluate, grid_picture
+from .io import atomic_folder, load_character, load_shapes, write_character_glb, write_obj
+from .registry import create_from_config, load_plugins
+from .tracking import make_tracker
+
+DATA = files("framework") / "data"
+DEMO_SOURCE = DATA / "demo_source_ict.npz"
+DEMO_TARGET = DATA / "demo_target_stylized.npz"
+DEMO_GROUNDTRUTH = DATA / "demo_target_groundtruth.npz"
+
+
+def _to_dict(cfg) -> dict[str, Any]:
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:
+        pass
+    return dict(cfg)
+
+
+class Timer:
+    """Seconds per stage."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, stage: str):
+        t = time.perf_counter()
+        yield
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - t
+
+
+def resolve_inputs(cfg: dict[str, Any]) -> tuple[Character, Character, dict[str, np.ndarray] | None]:
+    """Source, target and ground truth from the config (the embedded demo pair by default)."""
+    src_path = (cfg.get("source") or {}).get("path")
+    tgt = cfg.get("target") or {}
+    tgt_path, gt_path = tgt.get("path"), tgt.get("groundtruth")
+    source = load_character(src_path or DEMO_SOURCE)
+    target = load_character(tgt_path or DEMO_TARGET)
+    if gt_path is None and tgt_path is None:
+        gt_path = DEMO_GROUNDTRUTH
+    truth = load_shapes(gt_path, target) if gt_path else None
+    return source, target, truth
+
+
+def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]) -> None:
+    """``blendshapes/<arkitName>.obj`` and ``<target>.glb`` in the target's vertex order."""
+    (folder / "blendshapes").mkdir()
+    for n, s in shapes.items():
+        write_obj(folder / "blendshapes" / f"{n}.obj", s, target.polygons, target.texcoords,
+                  target.face_texcoords, header=f"blendforge: ARKit blendshape {n} of {target.name}")
+    write_character_glb(folder / f"{target.name}.glb", target, shapes)
+    (folder / "arkit_names.json").write_text(json.dumps(list(shapes)))
+
+
+def write_report(folder: Path, metrics: dict[str, Any]) -> None:
+    """A small HTML page: the grid picture, the summary and the per-shape table."""
+    rows = []
+    per = metrics.get("per_shape", {})
+    for n, m in sorted(per.items(), key=lambda kv: -kv[1]["rel"]):
+        rows.append(f"<tr><td>{html.escape(n)}</td><td>{m['rel']:.3f}</td><td>{m['cos']:.3f}</td>"
+                    f"<td>{m['mean_dist']:.4g}</td></tr>")
+    summ = "".join(f"<tr><td>{k}</td>" + "".join(f"<td>{v:.4g}</td>" if isinstance(v, float) else f"<td>{v}</td>"
+                                                 for v in s.values()) + "</tr>"
+                   for k, s in metrics.get("summary", {}).items())
+    head = "".join(f"<th>{k}</th>" for k in next(iter(metrics.get("summary", {}).values()), {}))
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>blendforge: {html.escape(metrics['target'])}</title>
+<style>body{{font-family:sans-serif;margin:2em}}td,th{{padding:2px 8px;text-align:right}}td:first-child{{text-align:left}}</style></head>
+<body><h1>{html.escape(metrics['backend'])}: {html.escape(metrics['source'])} &rarr; {html.escape(metrics['target'])}</h1>
+<p>{len(metrics['shapes'])} ARKit shapes generated. Relative error |R-G|/|G-N| (1 = no better than the neutral).</p>
+<img src="grid.png" style="max-width:100%">
+<h2>Summary</h2><table><tr><th>subset</th>{head}</tr>{summ or '<tr><td>no ground truth given</td></tr>'}</table>
+<h2>Per shape (worst first)</h2><table><tr><th>shape</th><th>rel</th><th>cos</th><th>mean dist</th></tr>{''.join(rows)}</table>
+<h2>Timings (s)</h2><pre>{html.escape(json.dumps(metrics['timings'], indent=1))}</pre></body></html>"""
+    (folder / "report.html").write_text(page)
+
+
+def run(cfg) -> dict[str, Any]:
+    """Run the main job from a (Hydra) config; returns the metrics dict written to metrics.json."""
+    load_plugins()
+    cfg = _to_dict(cfg)
+    timer = Timer()
+    with timer("load"):
+        source, target, truth = resolve_inputs(cfg)
+    backend = create_from_config("backend", cfg["backend"])
+    if hasattr(backend, "use_components"):
+        backend.use_components({k: create_from_config(k, cfg[k]) for k in backend.components if k in cfg})
+    out_dir = Path(cfg.get("output_dir") or "outputs/run")
+    tracker = make_tracker(cfg.get("tracking"))
+    bname = cfg["backend"]["_name_"]
+    print(f"blendforge: {bname}: {source.name} ({source.n_vertices} vertices, "
+          f"{len(source.blendshapes)} ARKit shapes) -> {target.name} ({target.n_vertices} vertices)")
+    with tracker.start(f"{bname}:{source.name}->{target.name}", cfg) as trk:
+        backend.log = trk.log_metric
+        np.random.seed(int(cfg.get("seed", 0)))
+        with timer("transfer"):
+            shapes = backend.transfer(source, target)
+        metrics: dict[str, Any] = {"backend": bname, "source": source.name, "target": target.name,
+                                   "shapes": list(shapes), "report": _jsonable(backend.report_)}
+        if truth:
+            with timer("evaluate"):
+                ev = evaluate(shapes, truth, target)
+            metrics.update(ev)
+        with atomic_folder(out_dir) as tmp:
+            with timer("write"):
+                write_outputs(tmp, target, shapes)
+                try:
+                    from omegaconf import OmegaConf
+
+                    (tmp / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(cfg)))
+                except ImportError:
+                    (tmp / "config.yaml").write_text(json.dumps(cfg, indent=1))
+            with timer("picture"):
+                grid_picture(source, target, shapes, truth,
+                             title=f"{bname}: {source.name} -> {target.name}").save(tmp / "grid.png")
+            metrics["timings"] = timer.seconds
+            (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1))
+            write_report(tmp, metrics)
+            trk.log_metrics({f"time/{k}": v for k, v in timer.seconds.items()})
+            trk.log_metrics({k: v for k, v in metrics["report"].items() if isinstance(v, (int, float))})
+            if truth:
+                trk.log_metrics({f"bs_err/{n}": m["rel"] for n, m in metrics["per_shape"].items()})
+                trk.log_metrics({f"bs_cos/{n}": m["cos"] for n, m in metrics["per_shape"].items()})
+                trk.log_metrics({f"{sub}/{k}": v for sub, s in metrics["summary"].items()
+                                 for k, v in s.items()})
+            trk.log_artifacts(tmp)
+        metrics["output_dir"] = str(out_dir)
+        metrics["run_id"] = trk.run_id
+    _print_summary(metrics)
+    return metrics
+
+
+def _jsonable(d: dict) -> dict:
+    out = {}
+    for k, v in (d or {}).items():
+        if isinstance(v, (np.floating, np.integer)):
+            v = v.item()
+        if isinstance(v, np.ndarray):
+            v = v.tolist()
+        out[k] = v
+    return out
+
+
+def _print_summary(m: dict[str, Any]) -> None:
+    print(f"wrote {len(m['shapes'])} ARKit blendshapes to {m['output_dir']}")
+    for sub, s in m.get("summary", {}).items():
+        print(f"  {sub:7s} rel_mean {s['rel_mean']:.3f}  rel_median {s['rel_median']:.3f}  "
+              f"rel_global {s['rel_global']:.3f}  cos_mean {s['cos_mean']:.3f}  ({s['n_shapes']} shapes)")
+    if m.get("missing"):
+        print(f"  not generated (no source shape): {', '.join(m['missing'])}")
+    missing = [n for n in arkit.ARKIT_NAMES if n not in m["shapes"]]
+    if missing:
+        print(f"  the source has no {', '.join(missing)}: not generated")
+
+
+def sweep_table(results: list[dict[str, Any]], overrides: list[str]) -> str:
+    """A markdown table of a sweep's runs."""
+    lines = ["| run | backend | rel_mean | rel_median | rel_global | cos_mean | seed20 rel | seed7 rel |",
+             "|---|---|---|---|---|---|---|---|"]
+    for ov, m in zip(overrides, results):
+        s = m.get("summary", {})
+        a = s.get("all", {})
+        f = lambda x: f"{x:.3f}" if isinstance(x, float) else "-"  # noqa: E731
+        lines.append(f"| {ov or '(defaults)'} | {m.get('backend')} | {f(a.get('rel_mean'))} | "
+                     f"{f(a.get('rel_median'))} | {f(a.get('rel_global'))} | {f(a.get('cos_mean'))} | "
+                     f"{f(s.get('seed20', {}).get('rel_mean'))} | {f(s.get('seed7', {}).get('rel_mean'))} |")
+    return "\n".join(lines)
+
+
+def output_dir_for_job(cfg) -> str:
+    """In a Hydra multirun, each job writes to ``output_dir/<its overrides>``."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hc = HydraConfig.get()
+        if hc.mode == RunMode.MULTIRUN:
+            sub = hc.job.override_dirname or f"job{hc.job.num}"
+            return str(Path(cfg.output_dir) / sub.replace("/", "_"))
+    except (ImportError, ValueError):
+        pass
+    return str(cfg.output_dir)
+
+
+try:
+    from hydra.experimental.callback import Callback as _HydraCallback
+except ImportError:  # pragma: no cover - hydra is a dependency
+    _HydraCallback = object
+
+
+class SweepSummary(_HydraCallback):
+    """Hydra callback: prints a table of every job of a multirun when the sweep ends."""
+
+    def __init__(self) -> None:
+        self.results: list[dict[str, Any]] = []
+        self.overrides: list[str] = []
+
+    def on_job_end(self, config, job_return, **kwargs) -> None:
+        try:
+            value = job_return.return_value
+        except Exception as e:  # a failed job: keep the table going
+            value = {"backend": f"failed: {type(e).__name__}: {e}"}
+        if isinstance(value, dict):
+            self.results.append(value)
+            self.overrides.append(" ".join(job_return.overrides or []))
+
+    def on_multirun_end(self, config, **kwargs) -> None:
+        if self.results:
+            table = sweep_table(self.results, self.overrides)
+            print("\nsweep summary (relative error |R-G|/|G-N|, lower is better)\n" + table)
+            out = Path(str(config.output_dir))
+            if out.is_dir():
+                (out / "sweep_summary.md").write_text(table + "\n")

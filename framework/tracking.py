@@ -1,0 +1,124 @@
+"""Experiment tracking. The only module that imports mlflow.
+
+``make_tracker({"_name_": "mlflow", "uri": ..., "experiment": ...})`` or ``{"_name_": "none"}``.
+The default store is ``sqlite:///mlruns.db`` (MLflow 3 refuses the plain ``./mlruns`` file
+store); any MLflow tracking URI works (``postgresql://...``, ``http://server:5000``).
+"""
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+
+def flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dicts/lists -> {"a.b.0": value}."""
+    out: dict[str, Any] = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out.update(flatten(v, f"{prefix}{k}."))
+    elif isinstance(d, (list, tuple)):
+        if all(not isinstance(v, (dict, list, tuple)) for v in d):
+            out[prefix[:-1]] = list(d)
+        else:
+            for i, v in enumerate(d):
+                out.update(flatten(v, f"{prefix}{i}."))
+    else:
+        out[prefix[:-1]] = d
+    return out
+
+
+class NullTracker:
+    """Tracks nothing (``tracking=none``)."""
+
+    run_id: str | None = None
+
+    @contextmanager
+    def start(self, run_name: str, params: dict[str, Any]) -> Iterator["NullTracker"]:
+        yield self
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+        pass
+
+    def log_metric(self, key: str, value: float, step: int | None = None) -> None:
+        pass
+
+    def log_artifacts(self, folder: Path) -> None:
+        pass
+
+
+class MLflowTracker(NullTracker):
+    """Logs a run to MLflow.
+
+    Args:
+        uri: tracking URI (``sqlite:///mlruns.db`` by default, relative to the working folder).
+        experiment: experiment name.
+        artifact_location: where a new experiment stores artifacts (a folder or URI).
+    """
+
+    def __init__(self, uri: str = "sqlite:///mlruns.db", experiment: str = "blendforge",
+                 artifact_location: str = "mlartifacts"):
+        self.uri = uri
+        self.experiment = experiment
+        self.artifact_location = artifact_location
+
+    def _mlflow(self):
+        try:
+            import mlflow
+        except ImportError:
+            raise ImportError("tracking=mlflow needs mlflow: pip install mlflow "
+                              "(or run with tracking=none)") from None
+        return mlflow
+
+    @contextmanager
+    def start(self, run_name: str, params: dict[str, Any]):
+        mlflow = self._mlflow()
+        import logging
+
+        logging.getLogger("alembic").setLevel(logging.WARNING)
+        mlflow.set_tracking_uri(self.uri)
+        if mlflow.get_experiment_by_name(self.experiment) is None:
+            loc = self.artifact_location
+            if "://" not in loc:
+                loc = Path(loc).resolve().as_uri()
+            mlflow.create_experiment(self.experiment, artifact_location=loc)
+        mlflow.set_experiment(self.experiment)
+        with mlflow.start_run(run_name=run_name) as run:
+            self.run_id = run.info.run_id
+            flat = {k: (str(v)[:500] if v is not None else "null") for k, v in flatten(params).items()}
+            items = list(flat.items())
+            for i in range(0, len(items), 100):
+                mlflow.log_params(dict(items[i:i + 100]))
+            yield self
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+        clean = {k: float(v) for k, v in metrics.items()
+                 if isinstance(v, (int, float)) and math.isfinite(float(v))}
+        if clean:
+            self._mlflow().log_metrics(clean, step=step)
+
+    def log_metric(self, key: str, value: float, step: int | None = None) -> None:
+        self.log_metrics({key: value}, step)
+
+    def log_artifacts(self, folder: Path) -> None:
+        self._mlflow().log_artifacts(str(folder))
+
+
+def make_tracker(cfg: dict[str, Any] | None) -> NullTracker:
+    """A tracker from a config node with ``_name_`` in {"mlflow", "none"}."""
+    cfg = dict(cfg or {"_name_": "none"})
+    name = cfg.pop("_name_", "none")
+    if name in ("none", None, False):
+        return NullTracker()
+    if name == "mlflow":
+        return MLflowTracker(**cfg)
+    raise ValueError(f"unknown tracking '{name}'; known: mlflow, none")
+
+
+def read_run_metrics(uri: str, run_id: str) -> dict[str, float]:
+    """The latest value of every metric of a run, read back from the store."""
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(tracking_uri=uri)
+    return dict(client.get_run(run_id).data.metrics)

@@ -1,0 +1,91 @@
+"""Correspondence between a source and a target head from their landmarks.
+
+landmarks (68-point multipie scheme, any subset) -> similarity -> thin-plate warp -> non-rigid ICP
+of the source neutral onto the target surface. The classical backends (``wrap``,
+``deformation_transfer``) build on it; the registration of a pair is cached for the process.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from framework.character import Character
+from framework.errors import InputError
+from framework.geometry.registration import (Registration, face_normals, register_landmarks_nicp,
+                                             vertex_normals)
+
+#: the 49 inner landmarks: the 68 without the jaw contour (0..16) and the two inner mouth corners
+INNER_49 = [i for i in range(68) if i >= 17 and i not in (60, 64)]
+LANDMARK_SETS = {"all": list(range(68)), "inner49": INNER_49}
+
+_CACHE: dict[tuple, Registration] = {}
+
+
+def _key(ch: Character) -> tuple:
+    return (ch.name, ch.n_vertices, float(ch.neutral.sum()), float(np.abs(ch.neutral).sum()))
+
+
+def landmark_ids(ch: Character, subset, role: str) -> np.ndarray:
+    """The character's 68 landmark ids with those outside ``subset`` set to -1."""
+    if ch.landmarks is None:
+        raise InputError(ch.source or ch.name,
+                         f"the {role} has no landmarks: add a landmarks.json "
+                         f'({{"scheme": "multipie68", "vertices": [68 vertex ids, -1 where unknown]}})'
+                         f" to the character folder")
+    keep = LANDMARK_SETS[subset] if isinstance(subset, str) else [int(i) for i in subset]
+    out = np.full(68, -1, np.int64)
+    out[keep] = np.asarray(ch.landmarks)[keep]
+    return out
+
+
+def register_pair(source: Character, target: Character, landmarks="all",
+                  stiffness=(3.0, 1.0, 0.3, 0.1), icp_iterations: int = 3,
+                  max_distance: float = 0.05) -> Registration:
+    """Register ``source``'s neutral onto ``target``'s (cached per pair and options)."""
+    if isinstance(landmarks, str) and landmarks not in LANDMARK_SETS:
+        raise ValueError(f"unknown landmark set '{landmarks}'; known: {', '.join(LANDMARK_SETS)} "
+                         f"or a list of 0-based ids")
+    key = (_key(source), _key(target), str(landmarks), tuple(stiffness), icp_iterations, max_distance)
+    if key not in _CACHE:
+        reg = register_landmarks_nicp(
+            source.neutral, source.triangles, landmark_ids(source, landmarks, "source"),
+            target.neutral, target.triangles, landmark_ids(target, landmarks, "target"),
+            stiffness=tuple(stiffness), iterations=icp_iterations, max_distance=max_distance)
+        _repair_map(reg, source, target)
+        _CACHE.clear()  # one pair at a time is what a run needs; keep memory flat
+        _CACHE[key] = reg
+    return _CACHE[key]
+
+
+def _repair_map(reg: Registration, source: Character, target: Character) -> None:
+    """Target vertices whose closest source point faces away (a lip touching the other lip) get
+    the nearest registered source vertex whose normal agrees instead."""
+    m = reg.target_on_source
+    X = reg.registered.astype(np.float64)
+    F = source.triangles
+    tn = vertex_normals(target.neutral, target.triangles)
+    fn = face_normals(X, F)[m.face]
+    facing = (fn * tn).sum(1)
+    diag = target.diagonal
+    bad = np.nonzero((facing < 0.3) & (m.distance < 0.04 * diag))[0]
+    if len(bad) == 0:
+        return
+    sn = vertex_normals(X, F)
+    tree = cKDTree(X)
+    k = min(16, len(X))
+    d, nn = tree.query(target.neutral[bad], k=k)
+    ok = (sn[nn] * tn[bad][:, None]).sum(2) > 0.3
+    first = np.argmax(ok, axis=1)
+    has = ok[np.arange(len(bad)), first]
+    # a face incident to the chosen vertex, with all weight on that vertex
+    vf = np.full(len(X), -1, np.int64)
+    vf[F[:, 0]], vf[F[:, 1]], vf[F[:, 2]] = np.arange(len(F)), np.arange(len(F)), np.arange(len(F))
+    for b, f_i, h, row, dist in zip(bad, first, has, nn, d):
+        if not h:
+            continue
+        v = row[f_i]
+        face = vf[v]
+        m.face[b] = face
+        m.bary[b] = (F[face] == v).astype(np.float64)
+        m.distance[b] = dist[f_i]
+    reg.report["lip_repairs"] = int(has.sum())
