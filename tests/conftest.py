@@ -1,0 +1,47 @@
+"""Shared fixtures. Tests that need ../shared/data skip with a reason when it is absent."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED = REPO.parent / "shared" / "data"
+ICT_NPZ = SHARED / "ict-facekit" / "ict_facekit.npz"
+FACEX_SAMPLE = SHARED / "ict-facekit" / "FaceXModel-sample"
+MPFB = SHARED / "mpfb-hm08"
+
+needs_shared = pytest.mark.skipif(
+    not ICT_NPZ.exists(),
+    reason=f"needs the shared data at {SHARED} (ICT FaceKit, MPFB hm08); a user's clone has none")
+
+
+@pytest.fixture(scope="session")
+def demo():
+    """(source, target, ground truth) of the shipped demo pair."""
+    from framework.io import load_character, load_shapes
+    from framework.pipeline import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
+
+    s, t = load_character(DEMO_SOURCE), load_character(DEMO_TARGET)
+    return s, t, load_shapes(DEMO_GROUNDTRUTH, t)
+
+
+@pytest.fixture(scope="session")
+def ict_face_head():
+    """ICT FaceKit's face + head region (11,248 vertices) with its expressions."""
+    from framework.synth import load_ict
+
+    if not ICT_NPZ.exists():
+        pytest.skip(f"needs {ICT_NPZ}")
+    return load_ict(ICT_NPZ)
+
+
+def tetra_character(name="tet"):
+    """A tiny closed mesh (octahedron) as a Character, for unit tests."""
+    from framework.character import Character
+
+    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
+    F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5],
+                  [0, 3, 5]], np.int32)
+    return Character(name=name, neutral=V, polygons=F)

@@ -1,0 +1,53 @@
+import pytest
+
+from framework import arkit
+
+
+def test_52_unique_names_and_mirrors():
+    assert len(arkit.ARKIT_NAMES) == 52 == len(set(arkit.ARKIT_NAMES))
+    assert len(arkit.MIRROR_PAIRS) == 20
+    for a, b in arkit.MIRROR_PAIRS:
+        assert arkit.MIRROR[a] == b and arkit.MIRROR[b] == a
+    assert arkit.MIRROR["jawOpen"] == "jawOpen"
+    assert set(arkit.SEED_EVAL_20) <= arkit.ARKIT_SET and len(set(arkit.SEED_EVAL_20)) == 20
+    assert set(arkit.SEED_FIGURE_7) <= arkit.ARKIT_SET and len(set(arkit.SEED_FIGURE_7)) == 7
+
+
+@pytest.mark.parametrize("raw", ["eyeBlink_L", "EyeBlinkLeft", "eye_blink_left",
+                                 "blendShape2.eyeBlink_L", "eyeBlinkLeft", "eyeBlink_L.obj",
+                                 "Face:eyeBlinkLeft", "EYEBLINK_LEFT"])
+def test_aliases(raw):
+    assert arkit.normalize_name(raw) == "eyeBlinkLeft"
+
+
+@pytest.mark.parametrize("raw,expected", [("mouthRollLower", "mouthRollLower"),
+                                          ("jawForward", "jawForward"), ("MouthLeft", "mouthLeft"),
+                                          ("mouthShrugUpper", "mouthShrugUpper"),
+                                          ("TongueOut", "tongueOut"), ("nose_sneer_r", "noseSneerRight"),
+                                          ("ctrl_07", None), ("smile", None)])
+def test_names_that_end_like_sides(raw, expected):
+    assert arkit.normalize_name(raw) == expected
+
+
+def test_every_arkit_name_roundtrips_through_live_link_spelling():
+    for n in arkit.ARKIT_NAMES:
+        assert arkit.normalize_name(n[0].upper() + n[1:]) == n
+        assert arkit.normalize_name(n) == n
+
+
+def test_ict_split_shapes_are_summed():
+    assert arkit.normalize_name("browInnerUp_L") == "browInnerUpLeft"
+    merged = arkit.merge_split({"browInnerUpLeft": 1.0, "browInnerUpRight": 2.0, "cheekPuffLeft": 3.0,
+                                "cheekPuffRight": 4.0, "jawOpen": 5.0})
+    assert merged == {"browInnerUp": 3.0, "cheekPuff": 7.0, "jawOpen": 5.0}
+
+
+def test_duplicate_meaning_is_an_error():
+    with pytest.raises(ValueError, match="both mean 'eyeBlinkLeft'"):
+        arkit.normalize_names(["eyeBlink_L", "EyeBlinkLeft"], "x")
+
+
+def test_unknown_names_warn():
+    with pytest.warns(UserWarning, match="not ARKit"):
+        out = arkit.normalize_names(["jawOpen", "smirk"], "x")
+    assert out == {"jawOpen": "jawOpen"}

@@ -1,0 +1,232 @@
+"""Readers and writers on real files, round trips, and clear errors on bad input."""
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from conftest import FACEX_SAMPLE, ICT_NPZ, MPFB, needs_shared, tetra_character
+from framework.errors import InputError
+from framework.io import (load_character, load_shapes, read_gltf, read_obj, save_character_folder,
+                          write_character_glb, write_glb, write_obj)
+
+
+def _naive_obj_vertices(path):
+    return np.array([l.split()[1:4] for l in open(path) if l.startswith("v ")], np.float32)
+
+
+@needs_shared
+def test_obj_keeps_order_quads_and_uvs(tmp_path):
+    src = FACEX_SAMPLE / "generic_neutral_mesh.obj"
+    m = read_obj(src)
+    assert m.vertices.shape == (26719, 3) and m.polygons.shape == (26384, 4)
+    np.testing.assert_array_equal(m.vertices, _naive_obj_vertices(src))
+    assert m.texcoords.shape == (28911, 2) and m.face_texcoords.shape == m.polygons.shape
+    assert m.mtllib == "ICTFaceModelMaterial.mtl"
+    out = tmp_path / "n.obj"
+    write_obj(out, m.vertices, m.polygons, m.texcoords, m.face_texcoords)
+    back = read_obj(out)
+    np.testing.assert_allclose(back.vertices, m.vertices, atol=1e-5)
+    np.testing.assert_array_equal(back.polygons, m.polygons)
+    np.testing.assert_array_equal(back.face_texcoords, m.face_texcoords)
+    n_quads = int((m.polygons[:, 3] >= 0).sum())
+    assert n_quads > 25000
+    assert sum(1 for l in open(out) if l.startswith("f ") and len(l.split()) == 5) == n_quads
+
+
+def test_obj_mixed_polygons_and_negative_indices(tmp_path):
+    p = tmp_path / "m.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nf 1 2 3 4\nf -4 -1 -3\n")
+    m = read_obj(p)
+    np.testing.assert_array_equal(m.polygons, [[0, 1, 2, 3], [1, 4, 2, -1]])
+
+
+@pytest.mark.parametrize("text,message", [
+    ("", "no vertices"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "face 0 references vertex 9 but the file has 3 vertices"),
+    ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "NaN or infinite"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\n", "no faces"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 x 3\n", "cannot parse face"),
+])
+def test_obj_errors_name_the_file_and_problem(tmp_path, text, message):
+    p = tmp_path / "bad.obj"
+    p.write_text(text)
+    with pytest.raises(InputError, match=message) as e:
+        read_obj(p)
+    assert str(p) in str(e.value)
+
+
+def test_glb_roundtrip_positions_names_and_animation(tmp_path):
+    ch = tetra_character()
+    rng = np.random.default_rng(0)
+    targets = {"jawOpen": rng.normal(size=(6, 3)).astype(np.float32),
+               "eyeBlinkLeft": rng.normal(size=(6, 3)).astype(np.float32)}
+    W = rng.random((5, 2)).astype(np.float32)
+    write_glb(tmp_path / "a.glb", ch.neutral, ch.triangles, targets, weights=W, fps=25)
+    g = read_gltf(tmp_path / "a.glb")
+    np.testing.assert_array_equal(g.vertices, ch.neutral)
+    assert g.target_names == ["jawOpen", "eyeBlinkLeft"]
+    np.testing.assert_array_equal(g.target_deltas, np.stack(list(targets.values())))
+    np.testing.assert_array_equal(g.triangles, ch.triangles)
+    np.testing.assert_allclose(g.weights, W)
+    np.testing.assert_allclose(g.weights_times, np.arange(5) / 25, atol=1e-7)
+    back = load_character(tmp_path / "a.glb")
+    assert list(back.blendshapes) == ["eyeBlinkLeft", "jawOpen"]
+    np.testing.assert_allclose(back.blendshapes["jawOpen"], ch.neutral + targets["jawOpen"], atol=1e-6)
+    assert back.animation.shape == (5, 6, 3)
+
+
+def _gltf_by_hand(tmp_path, sparse=True, node_translation=(0, 0, 0), prim_extras=False, two_prims=False):
+    """A .gltf written without blendforge's writer: sparse target, node transform, 2 primitives."""
+    import base64
+
+    import pygltflib as g
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], np.float32)
+    idx = np.array([0, 1, 2, 1, 3, 2], np.uint16)
+    sp_idx = np.array([3], np.uint16)
+    sp_val = np.array([[0, 0, 0.5]], np.float32)
+    dense = np.zeros((4, 3), np.float32)
+    dense[3] = [0, 0, 0.5]
+    blobs = [V.tobytes(), idx.tobytes() + b"\0\0", sp_idx.tobytes() + b"\0\0", sp_val.tobytes(), dense.tobytes()]
+    offs = np.cumsum([0] + [len(b) for b in blobs])
+    data = b"".join(blobs)
+    views = [g.BufferView(buffer=0, byteOffset=int(offs[i]), byteLength=len(blobs[i])) for i in range(5)]
+    acc = [g.Accessor(bufferView=0, componentType=g.FLOAT, count=4, type=g.VEC3, min=[0, 0, 0], max=[1, 1, 0]),
+           g.Accessor(bufferView=1, componentType=g.UNSIGNED_SHORT, count=6, type=g.SCALAR)]
+    if sparse:
+        acc.append(g.Accessor(componentType=g.FLOAT, count=4, type=g.VEC3, sparse=g.Sparse(
+            count=1, indices=g.AccessorSparseIndices(bufferView=2, componentType=g.UNSIGNED_SHORT),
+            values=g.AccessorSparseValues(bufferView=3))))
+    else:
+        acc.append(g.Accessor(bufferView=4, componentType=g.FLOAT, count=4, type=g.VEC3))
+    extras = {"targetNames": ["eyeBlink_L"]}
+    prim = g.Primitive(attributes=g.Attributes(POSITION=0), indices=1, targets=[{"POSITION": 2}],
+                       extras=extras if prim_extras else {})
+    prims = [prim, prim] if two_prims else [prim]
+    mesh = g.Mesh(primitives=prims, extras={} if prim_extras else extras)
+    gl = g.GLTF2(scene=0, scenes=[g.Scene(nodes=[0])],
+                 nodes=[g.Node(children=[1], translation=list(node_translation)), g.Node(mesh=0)],
+                 meshes=[mesh], accessors=acc, bufferViews=views,
+                 buffers=[g.Buffer(byteLength=len(data),
+                                   uri="data:application/octet-stream;base64," + base64.b64encode(data).decode())])
+    p = tmp_path / "hand.gltf"
+    gl.save(str(p))
+    return p
+
+
+@pytest.mark.parametrize("sparse", [True, False])
+@pytest.mark.parametrize("prim_extras", [True, False])
+def test_gltf_sparse_transform_names(tmp_path, sparse, prim_extras):
+    p = _gltf_by_hand(tmp_path, sparse=sparse, node_translation=(0, 2, 0), prim_extras=prim_extras)
+    ch = load_character(p)
+    np.testing.assert_allclose(ch.neutral[:, 1], [2, 2, 3, 3])  # parent node's translation applied
+    assert list(ch.blendshapes) == ["eyeBlinkLeft"]
+    np.testing.assert_allclose(ch.blendshapes["eyeBlinkLeft"] - ch.neutral, [[0, 0, 0]] * 3 + [[0, 0, 0.5]])
+
+
+def test_gltf_several_primitives_concatenate(tmp_path):
+    g = read_gltf(_gltf_by_hand(tmp_path, two_prims=True))
+    assert g.vertices.shape == (8, 3) and g.triangles.max() == 7
+    assert g.target_deltas.shape == (1, 8, 3)
+
+
+@pytest.mark.parametrize("content,message", [(b"", "empty"), (b"glTF\x02\x00\x00\x00garbage", "not a readable glTF")])
+def test_gltf_errors(tmp_path, content, message):
+    p = tmp_path / "bad.glb"
+    p.write_bytes(content)
+    with pytest.raises(InputError, match=message):
+        load_character(p)
+
+
+def test_character_folder_roundtrip_and_aliases(tmp_path):
+    ch = tetra_character()
+    ch.blendshapes = {"jawOpen": ch.neutral + 0.1, "eyeBlinkLeft": ch.neutral * 1.1}
+    ch.rig = {"lid_L": ch.neutral * 0.9}
+    ch.animation = np.stack([ch.neutral, ch.neutral + 0.2]).astype(np.float32)
+    ch.landmarks = np.array([0, 1, 2, 3, 4, 5] + [-1] * 62, np.int32)
+    save_character_folder(ch, tmp_path / "c")
+    (tmp_path / "c" / "blendshapes" / "eyeBlinkLeft.obj").rename(tmp_path / "c" / "blendshapes" / "eyeBlink_L.obj")
+    back = load_character(tmp_path / "c")
+    assert sorted(back.blendshapes) == ["eyeBlinkLeft", "jawOpen"] and list(back.rig) == ["lid_L"]
+    np.testing.assert_allclose(back.blendshapes["eyeBlinkLeft"], ch.neutral * 1.1, atol=1e-6)
+    np.testing.assert_array_equal(back.landmarks, ch.landmarks)
+    assert back.animation.shape == (2, 6, 3)
+
+
+def _folder(tmp_path):
+    ch = tetra_character()
+    save_character_folder(ch, tmp_path / "c")
+    return tmp_path / "c", ch
+
+
+def test_folder_errors(tmp_path):
+    d, ch = _folder(tmp_path)
+    (d / "blendshapes").mkdir()
+    write_obj(d / "blendshapes" / "jawOpen.obj", ch.neutral[:5], ch.polygons[:1])
+    with pytest.raises(InputError, match="jawOpen.obj: has 5 vertices but the neutral has 6"):
+        load_character(d)
+    write_obj(d / "blendshapes" / "jawOpen.obj", ch.neutral, ch.polygons)
+    write_obj(d / "blendshapes" / "JawOpen.obj", ch.neutral, ch.polygons)
+    with pytest.raises(ValueError, match="both mean 'jawOpen'"):
+        load_character(d)
+    (d / "blendshapes" / "JawOpen.obj").unlink()
+    (d / "landmarks.json").write_text(json.dumps({"scheme": "multipie68", "vertices": [99] * 68}))
+    with pytest.raises(InputError, match="landmark vertex 99 is out of range"):
+        load_character(d)
+    (d / "landmarks.json").unlink()
+    np.savez(d / "animation.npz", frames=np.zeros((2, 5, 3), np.float32))
+    with pytest.raises(InputError, match=r"frames must be \(N, 6, 3\)"):
+        load_character(d)
+    with pytest.raises(InputError, match="is not a character folder"):
+        load_character(tmp_path)
+    with pytest.raises(InputError, match="no such file"):
+        load_character(tmp_path / "missing")
+
+
+def test_unknown_names_become_rig_with_warning_and_degenerate_faces_warn(tmp_path):
+    d, ch = _folder(tmp_path)
+    (d / "blendshapes").mkdir()
+    write_obj(d / "blendshapes" / "smirk.obj", ch.neutral * 1.2, ch.polygons)
+    with pytest.warns(UserWarning, match="not ARKit"):
+        back = load_character(d)
+    assert "smirk" in back.rig and not back.blendshapes
+    V = np.vstack([ch.neutral, ch.neutral[:1]])
+    P = np.vstack([ch.polygons, [[0, 6, 1]]])
+    write_obj(d / "neutral.obj", V, P)
+    import shutil
+    shutil.rmtree(d / "blendshapes")
+    with pytest.warns(UserWarning, match="degenerate"):
+        load_character(d)
+
+
+@needs_shared
+def test_facekit_folder_and_npz_agree():
+    fx = load_character(FACEX_SAMPLE)
+    assert sorted(fx.blendshapes) == ["eyeBlinkLeft", "jawOpen", "mouthSmileLeft"]
+    npz = load_character(ICT_NPZ)
+    assert len(npz.blendshapes) == 51 and "browInnerUp" in npz.blendshapes and npz.units == "cm"
+    for n in fx.blendshapes:
+        np.testing.assert_allclose(fx.blendshapes[n], npz.blendshapes[n], atol=2e-5)
+    np.testing.assert_array_equal(fx.landmarks, npz.landmarks)
+    np.testing.assert_array_equal(fx.triangles, np.load(ICT_NPZ)["triangles"])  # fan split in order
+
+
+@needs_shared
+def test_mpfb_npz_with_sibling_landmarks():
+    ch = load_character(MPFB)
+    assert ch.n_vertices == 4409 and len(ch.blendshapes) == 51 and ch.landmarks.shape == (68,)
+
+
+def test_glb_of_character_and_load_shapes(tmp_path, demo):
+    s, t, gt = demo
+    write_character_glb(tmp_path / "t.glb", t, gt)
+    back = load_character(tmp_path / "t.glb")
+    np.testing.assert_array_equal(back.neutral, t.neutral)
+    assert list(back.blendshapes) == list(gt)
+    for n in gt:
+        np.testing.assert_allclose(back.blendshapes[n], gt[n], atol=1e-5)
+    (tmp_path / "gt").mkdir()
+    write_obj(tmp_path / "gt" / "jawOpen.obj", gt["jawOpen"], t.polygons)
+    shapes = load_shapes(tmp_path / "gt", t)
+    np.testing.assert_allclose(shapes["jawOpen"], gt["jawOpen"], atol=1e-5)

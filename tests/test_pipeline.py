@@ -1,0 +1,134 @@
+"""The CLI exactly as users run it, on folders, with scoring, tracking, sweeps and failures."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from framework.io import atomic_folder, load_character, read_obj, save_character_folder, write_obj
+
+
+def run_cli(*args, cwd=REPO, check=True):
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), *args], cwd=cwd, capture_output=True,
+                       text=True, timeout=900)
+    if check and p.returncode != 0:
+        raise AssertionError(f"run.py {' '.join(args)} failed ({p.returncode}):\n{p.stdout}\n{p.stderr}")
+    return p
+
+
+@pytest.fixture(scope="module")
+def pair_folders(tmp_path_factory, demo):
+    s, t, gt = demo
+    root = tmp_path_factory.mktemp("pair")
+    save_character_folder(s, root / "source")
+    save_character_folder(t, root / "target")
+    (root / "truth").mkdir()
+    for n, x in gt.items():
+        write_obj(root / "truth" / f"{n}.obj", x, t.polygons)
+    return root
+
+
+@pytest.mark.slow
+def test_cli_on_folders_writes_the_run_folder(pair_folders, tmp_path):
+    out = tmp_path / "out"
+    p = run_cli(f"source.path={pair_folders / 'source'}", f"target.path={pair_folders / 'target'}",
+                f"target.groundtruth={pair_folders / 'truth'}", f"output_dir={out}",
+                "backend=deformation_transfer", "tracking=none")
+    assert "rel_mean" in p.stdout
+    t = load_character(pair_folders / "target")
+    names = json.loads((out / "arkit_names.json").read_text())
+    assert len(names) == 51 and "tongueOut" not in names
+    assert sorted(f.stem for f in (out / "blendshapes").glob("*.obj")) == sorted(names)
+    obj = read_obj(out / "blendshapes" / "jawOpen.obj")
+    np.testing.assert_array_equal(obj.polygons, t.polygons)      # target topology and order
+    assert np.abs(obj.vertices - t.neutral).max() > 1e-3 * t.diagonal
+    glb = load_character(out / "target.glb")
+    np.testing.assert_array_equal(glb.neutral, t.neutral)
+    assert sorted(glb.blendshapes) == sorted(names)
+    np.testing.assert_allclose(glb.blendshapes["jawOpen"], obj.vertices, atol=1e-5)
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m["per_shape"]) == set(names)
+    assert 0 < m["summary"]["all"]["rel_mean"] < 1
+    for f in ("grid.png", "report.html", "config.yaml"):
+        assert (out / f).stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_mlflow_run_has_per_blendshape_metrics(tmp_path):
+    db = tmp_path / "t.db"
+    run_cli("backend=wrap", f"output_dir={tmp_path / 'o'}", f"tracking.uri=sqlite:///{db}",
+            f"tracking.artifact_location={tmp_path / 'art'}", "tracking.experiment=test")
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(tracking_uri=f"sqlite:///{db}")
+    exp = client.get_experiment_by_name("test")
+    runs = client.search_runs([exp.experiment_id])
+    assert len(runs) == 1
+    metrics = runs[0].data.metrics
+    assert len([k for k in metrics if k.startswith("bs_err/")]) == 51
+    assert 0 < metrics["bs_err/jawOpen"] < 2 and "all/rel_mean" in metrics and "time/transfer" in metrics
+    assert runs[0].data.params["backend._name_"] == "wrap"
+    arts = {a.path for a in client.list_artifacts(runs[0].info.run_id)}
+    assert {"grid.png", "stylized_demo.glb", "metrics.json"} <= arts
+
+
+@pytest.mark.slow
+def test_bad_input_fails_clearly_and_writes_nothing(pair_folders, tmp_path):
+    bad = tmp_path / "bad"
+    import shutil
+
+    shutil.copytree(pair_folders / "target", bad)
+    t = load_character(bad)
+    (bad / "blendshapes").mkdir(exist_ok=True)
+    write_obj(bad / "blendshapes" / "jawOpen.obj", t.neutral[:-3], t.polygons[:10])
+    out = tmp_path / "out"
+    p = run_cli(f"target.path={bad}", f"output_dir={out}", "tracking=none", check=False)
+    assert p.returncode != 0
+    assert "jawOpen.obj: has" in p.stderr and "vertices but the neutral has" in p.stderr
+    assert not out.exists() and not list(tmp_path.glob(".out.*"))
+    p = run_cli("backend=wrp", f"output_dir={out}", "tracking=none", check=False)
+    assert p.returncode != 0 and "wrap" in p.stderr
+
+
+def test_atomic_folder_leaves_nothing_on_failure(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError):
+        with atomic_folder(out) as tmp:
+            (tmp / "half.obj").write_text("v 0 0 0\n")
+            raise RuntimeError("boom")
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    with atomic_folder(out) as tmp:
+        (tmp / "a").write_text("1")
+    with pytest.raises(RuntimeError):
+        with atomic_folder(out) as tmp:
+            raise RuntimeError("second run fails")
+    assert (out / "a").read_text() == "1"  # the previous good result survives
+
+
+@pytest.mark.slow
+def test_sweep_prints_a_summary_table(tmp_path):
+    p = run_cli("-m", "backend=wrap,deformation_transfer", f"output_dir={tmp_path / 's'}", "tracking=none")
+    assert "sweep summary" in p.stdout
+    rows = [l for l in p.stdout.splitlines() if l.startswith("| backend=")]
+    assert len(rows) == 2
+    assert (tmp_path / "s" / "backend=wrap" / "metrics.json").exists()
+    assert (tmp_path / "s" / "sweep_summary.md").exists()
+
+
+def test_every_config_option_composes():
+    from hydra import compose, initialize_config_dir
+
+    from framework.registry import available, load_plugins
+
+    load_plugins()
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        for name in available("backend"):
+            cfg = compose("config", overrides=[f"backend={name}"])
+            assert cfg.backend._name_ == name
+        for tr in ("mlflow", "none"):
+            assert compose("config", overrides=[f"tracking={tr}"]).tracking._name_ == tr
+        for exp in sorted(p.stem for p in (REPO / "configs" / "experiment").glob("*.yaml")):
+            compose("config", overrides=[f"+experiment={exp}"])
