@@ -173,6 +173,15 @@ class Backend:
     """
 
     log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
+    #: plugin kinds this backend is built from, with their default names (e.g. the latent
+    #: backend's {"extractor": "vae", ...}); the pipeline creates them from the config groups
+    #: of the same names and hands them to ``use_components``.
+    components: dict[str, str] = {}
+
+    def use_components(self, parts: dict[str, Any]) -> None:
+        """Receive the configured component plugins (kind -> instance)."""
+        for kind, obj in parts.items():
+            setattr(self, kind, obj)
 
     def transfer(self, source: Character, target: Character) -> dict[str, np.ndarray]:
         if not source.blendshapes:

@@ -111,8 +111,9 @@ def run(cfg) -> dict[str, Any]:
     with timer("load"):
         source, target, truth = resolve_inputs(cfg)
     backend = create_from_config("backend", cfg["backend"])
-    if hasattr(backend, "use_components"):
-        backend.use_components({k: create_from_config(k, cfg[k]) for k in backend.components if k in cfg})
+    if backend.components:
+        backend.use_components({k: create_from_config(k, cfg.get(k) or {"_name_": default})
+                                for k, default in backend.components.items()})
     out_dir = Path(cfg.get("output_dir") or "outputs/run")
     tracker = make_tracker(cfg.get("tracking"))
     bname = cfg["backend"]["_name_"]

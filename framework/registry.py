@@ -163,6 +163,11 @@ def create(kind: str, name: str, **cfg):
     return cls(**cfg)
 
 
+def default_config(kind: str, name: str) -> dict:
+    """The generated config of a plugin as a plain dict (``_name_`` included)."""
+    return dataclasses.asdict(config_dataclass(kind, name, get(kind, name))())
+
+
 def create_from_config(kind: str, node) -> object:
     """Instantiate from a config node (dict or DictConfig) with a ``_name_`` key."""
     try:

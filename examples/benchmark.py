@@ -1,0 +1,104 @@
+"""Run backends on every benchmark case and write a markdown table.
+
+    python examples/benchmark.py [--backends wrap deformation_transfer ...] [--cases bench_cases]
+                                 [--out bench_out] [--shared ../shared/data] [--frames 1200]
+                                 [--set backend.foo=1 ...]
+
+Cases (framework/benchmark.py) are built once from ../shared/data into --cases: four stylized ICT
+identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artist-made shapes).
+Each run goes through the same pipeline as ``python run.py`` with scoring on; its run folder
+lands in --out/<case>/<backend>/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from framework.benchmark import build_cases  # noqa: E402
+from framework.pipeline import run  # noqa: E402
+from framework.registry import available, default_config, get, load_plugins  # noqa: E402
+
+
+def _config(backend: str, case: Path, out: Path, extra: list[str]) -> dict:
+    cfg = {"backend": default_config("backend", backend),
+           "source": {"path": str(case / "source")},
+           "target": {"path": str(case / "target"), "groundtruth": str(case / "truth")},
+           "output_dir": str(out), "tracking": {"_name_": "none"}, "seed": 0}
+    for kind, default in get("backend", backend).components.items():
+        cfg[kind] = default_config(kind, default)
+    for item in extra:
+        key, _, value = item.partition("=")
+        node = cfg
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        try:
+            node[parts[-1]] = json.loads(value)
+        except json.JSONDecodeError:
+            node[parts[-1]] = value
+    return cfg
+
+
+def main() -> None:
+    load_plugins()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--backends", nargs="+", default=None, help=f"default: all ({', '.join(available('backend'))})")
+    ap.add_argument("--cases", default=str(REPO / "bench_cases"))
+    ap.add_argument("--out", default=str(REPO / "bench_out"))
+    ap.add_argument("--shared", default=str(REPO.parent / "shared" / "data"))
+    ap.add_argument("--frames", type=int, default=1200, help="frames of each target's animation")
+    ap.add_argument("--only", nargs="*", default=None, help="case names to run")
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides, e.g. backend.prior_weight=0.01")
+    args = ap.parse_args()
+    cases_dir, out = Path(args.cases), Path(args.out)
+    cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
+    if not cases:
+        print(f"building benchmark cases into {cases_dir} ...")
+        cases = build_cases(args.shared, cases_dir, n_frames=args.frames)
+    if args.only:
+        cases = [c for c in cases if c.name in args.only]
+    backends = args.backends or available("backend")
+    results: dict[str, dict[str, dict]] = {}
+    for case in cases:
+        for b in backends:
+            t = time.perf_counter()
+            m = run(_config(b, case, out / case.name / b, args.set))
+            m["seconds"] = time.perf_counter() - t
+            results.setdefault(case.name, {})[b] = m
+    lines = ["| case | " + " | ".join(backends) + " |", "|---|" + "---|" * len(backends)]
+    for case, row in results.items():
+        lines.append(f"| {case} | " + " | ".join(
+            f"{row[b]['summary']['all']['rel_mean']:.3f}" for b in backends) + " |")
+    synth = [c for c in results if json.loads((cases_dir / c / "case.json").read_text())["kind"] == "synthetic"]
+    for label, group in (("mean over stylized (synthetic)", synth),
+                         ("mean over all cases", list(results))):
+        if group:
+            lines.append(f"| **{label}** | " + " | ".join(
+                f"**{np.mean([results[c][b]['summary']['all']['rel_mean'] for c in group]):.3f}**"
+                for b in backends) + " |")
+    lines.append("")
+    lines.append("| case | " + " | ".join(f"{b} s" for b in backends) + " |")
+    lines.append("|---|" + "---|" * len(backends))
+    for case, row in results.items():
+        lines.append(f"| {case} | " + " | ".join(f"{row[b]['seconds']:.1f}" for b in backends) + " |")
+    table = ("Mean relative error |R-G|/|G-N| over each case's shapes (lower is better; 1 = the "
+             "neutral).\n\n" + "\n".join(lines) + "\n")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "benchmark.md").write_text(table)
+    (out / "benchmark.json").write_text(json.dumps(
+        {c: {b: {"summary": m["summary"], "seconds": m["seconds"]} for b, m in row.items()}
+         for c, row in results.items()}, indent=1))
+    print(table)
+    print(f"wrote {out / 'benchmark.md'}")
+
+
+if __name__ == "__main__":
+    main()

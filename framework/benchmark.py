@@ -1,0 +1,110 @@
+"""Scored benchmark cases: stylized ICT identities (synthetic) and the MPFB hm08 head (artist-made).
+
+Each case is a folder with ``source/``, ``target/`` (character folders) and ``truth/`` (one
+``<arkitName>.obj`` per ground-truth shape), so that any backend runs on it through the CLI
+exactly as a user would::
+
+    python run.py source.path=CASE/source target.path=CASE/target target.groundtruth=CASE/truth
+
+The target brings only its neutral, its landmarks and its own animation (made by its hidden
+rig); its ARKit shapes are never in ``target/``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .character import Character
+from .dataset import sample_rig
+from .io import load_character, save_character_folder, write_obj
+from .synth import (apply_warp, hidden_rig, load_ict, remesh, stylization_warp)
+
+
+@dataclass
+class CaseSpec:
+    """A synthetic case: ICT identity ``identity`` warped by ``preset``, remeshed at ``edge``."""
+
+    name: str
+    identity: int
+    preset: str
+    edge: float = 0.85
+
+
+#: the default synthetic cases (four presets, four identities)
+ICT_CASES = (
+    CaseSpec("ict_big_eyes", identity=11, preset="big_eyes"),
+    CaseSpec("ict_anime", identity=23, preset="anime", edge=0.8),
+    CaseSpec("ict_cartoon", identity=37, preset="cartoon", edge=0.9),
+    CaseSpec("ict_chibi", identity=41, preset="chibi"),
+)
+
+
+def _write_case(root: Path, source: Character, target: Character, truth: dict[str, np.ndarray],
+                info: dict) -> Path:
+    root.mkdir(parents=True, exist_ok=True)
+    save_character_folder(source, root / "source")
+    save_character_folder(target, root / "target", blendshapes=False)
+    tdir = root / "truth"
+    tdir.mkdir(exist_ok=True)
+    for n, x in truth.items():
+        write_obj(tdir / f"{n}.obj", x, target.polygons)
+    (root / "case.json").write_text(json.dumps(info, indent=1))
+    return root
+
+
+def benchmark_source(ict_npz, edge: float = 0.95) -> Character:
+    """The benchmark's source: ICT FaceKit's generic head (face + head region), remeshed."""
+    src, _ = remesh(load_ict(ict_npz), edge, name="ict_source")
+    return src
+
+
+def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frames: int = 1200,
+                  seed: int = 0) -> Path:
+    """Write one synthetic case (see the module docstring)."""
+    ident = load_ict(ict_npz, identity=spec.identity)
+    warp = stylization_warp(ident.neutral, ident.landmarks, spec.preset)
+    styl = apply_warp(ident, warp, name=spec.name)
+    target, _ = remesh(styl, spec.edge, name=spec.name)
+    truth = dict(target.blendshapes)
+    rigged = hidden_rig(target, seed=seed + spec.identity)
+    anim = sample_rig(rigged, n_frames, seed=seed + 1, shapes="rig").frames
+    tgt = target.replace(blendshapes={}, rig={}, animation=anim)
+    info = {"kind": "synthetic", "identity": spec.identity, "preset": spec.preset,
+            "edge": spec.edge, "target_vertices": tgt.n_vertices, "frames": n_frames}
+    return _write_case(out / spec.name, source, tgt, truth, info)
+
+
+def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200, seed: int = 0) -> Path:
+    """Write the MPFB hm08 case: a real head scored against its own artist-made ARKit shapes.
+
+    Its animation is sampled from those shapes (its rig); its landmarks are the stored
+    ``landmarks.json`` of the shared data (68 points placed once, automatically, checked by eye).
+    """
+    ch = load_character(mpfb_dir)
+    truth = dict(ch.blendshapes)
+    rigged = hidden_rig(ch, seed=seed + 99)
+    anim = sample_rig(rigged, n_frames, seed=seed + 2, shapes="rig").frames
+    tgt = ch.replace(name="mpfb_hm08", blendshapes={}, rig={}, animation=anim, units="m")
+    info = {"kind": "artist", "character": "MakeHuman hm08 (CC0)", "target_vertices": tgt.n_vertices,
+            "frames": n_frames}
+    return _write_case(out / "mpfb_hm08", source, tgt, truth, info)
+
+
+def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True) -> list[Path]:
+    """Build every case under ``out`` from ``shared_data`` (the folder holding ict-facekit/ ...).
+
+    Returns:
+        The case folders.
+    """
+    shared_data, out = Path(shared_data), Path(out)
+    ict = shared_data / "ict-facekit" / "ict_facekit.npz"
+    if not ict.exists():
+        raise FileNotFoundError(f"the benchmark is built from ICT FaceKit: {ict} is missing")
+    source = benchmark_source(ict)
+    paths = [make_ict_case(ict, spec, out, source, n_frames) for spec in cases]
+    if mpfb and (shared_data / "mpfb-hm08").exists():
+        paths.append(make_mpfb_case(shared_data / "mpfb-hm08", out, source, n_frames))
+    return paths
