@@ -1,8 +1,19 @@
-# Compositions only: every plugin's defaults live in its __init__ signature (see framework/registry.py).
+# Compositions only: every plugin's defaults live in its __init__ signature (framework/registry.py
+# generates each plugin's config from it). Choose plugins by name: backend=wrap, extractor=pca ...
 defaults:
-  - backend: deformation_transfer
-  - tracking: mlflow
+  - backend: latent             # latent | deformation_transfer | wrap | third-party names
+  - features: dr                # parts of backend=latent (ignored by the classical backends)
+  - extractor: vae
+  - converter: mlp
+  - miner: landmark
+  - tracking: mlflow            # mlflow | none
   - _self_
+  - experiment: fast            # fast (CPU minutes) | paper (the seed's numbers)
+  # per-experiment training budgets of the chosen plugins (configs/budget/<kind>/<experiment>_<name>.yaml)
+  - optional budget/backend@backend: ${experiment}_${backend}
+  - optional budget/extractor@extractor: ${experiment}_${extractor}
+  - optional budget/converter@converter: ${experiment}_${converter}
+  - optional budget/miner@miner: ${experiment}_${miner}
   - override hydra/job_logging: stdout
 
 source:

@@ -38,6 +38,43 @@ def _codes(obj, what: str, z, dim: int | None) -> np.ndarray:
     return a
 
 
+class Features:
+    """Per-vertex features of a character's frames, and back.
+
+    Contract: ``fit(character, frames)`` returns self; ``forward(frames (N, V, 3)) -> (N, V, C)``
+    float32 with ``C == channels``; ``inverse(features (N, V, C)) -> (N, V, 3)`` float32 with
+    ``inverse(forward(x)) ~= x`` for the character's own frames.
+    """
+
+    channels: int = 3
+
+    def fit(self, character: Character, frames=None) -> "Features":
+        self._fit(character, None if frames is None else _frames(self, "fit", frames, character.n_vertices))
+        self.n_vertices_ = character.n_vertices
+        return self
+
+    def forward(self, frames) -> np.ndarray:
+        check_is_fitted(self, "n_vertices_")
+        return np.asarray(self._forward(_frames(self, "forward", frames, self.n_vertices_)), np.float32)
+
+    def inverse(self, features) -> np.ndarray:
+        check_is_fitted(self, "n_vertices_")
+        f = np.asarray(features, np.float32)
+        if f.ndim != 3 or f.shape[1:] != (self.n_vertices_, self.channels):
+            raise ShapeError(f"{type(self).__name__}.inverse expects features (N, {self.n_vertices_}, "
+                             f"{self.channels}), got {f.shape}")
+        return np.asarray(self._inverse(f), np.float32)
+
+    def _fit(self, character: Character, frames: np.ndarray | None) -> None:
+        raise NotImplementedError
+
+    def _forward(self, frames: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _inverse(self, features: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
 class Extractor:
     """A latent space of one character's expressions.
 
@@ -47,28 +84,46 @@ class Extractor:
     - ``decode(codes (N, d)) -> (N, V, 3)`` float32 absolute positions;
     - before fit both raise :class:`NotFittedError`; a frame with another V raises ShapeError;
     - the same ``seed`` gives the same result.
+
+    Subclasses work in feature space: ``_fit(F (N, V, C), character)``, ``_encode(F) -> (N, d)``,
+    ``_decode(codes) -> F``; the base class turns frames into features and back with
+    ``self.features`` (a :class:`Features`, set by the backend that composes the extractor;
+    Deformation Representation when unset). After fit, ``codes_`` holds the training frames'
+    codes and ``log`` (a ``callable(key, value, step)``) receives training curves.
     """
+
+    features: "Features | None" = None
+    log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
 
     def fit(self, frames, character: Character) -> "Extractor":
         frames = _frames(self, "fit", frames, character.n_vertices)
-        self._fit(frames, character)
+        feats = self.features
+        if feats is None:
+            from .registry import create, load_plugins
+
+            load_plugins()
+            feats = create("features", "dr")
+        self.features_ = feats.fit(character, frames)
+        F = self.features_.forward(frames)
+        self._fit(F, character)
         self.n_vertices_ = character.n_vertices
+        self.codes_ = np.asarray(self._encode(F), np.float32)
         return self
 
     def encode(self, frames) -> np.ndarray:
         check_is_fitted(self, "n_vertices_")
-        out = self._encode(_frames(self, "encode", frames, self.n_vertices_))
-        return np.asarray(out, dtype=np.float32)
+        F = self.features_.forward(_frames(self, "encode", frames, self.n_vertices_))
+        return np.asarray(self._encode(F), dtype=np.float32)
 
     def decode(self, codes) -> np.ndarray:
         check_is_fitted(self, "n_vertices_")
-        out = self._decode(_codes(self, "decode", codes, self.latent_dim_))
-        return np.asarray(out, dtype=np.float32)
+        F = self._decode(_codes(self, "decode", codes, self.latent_dim_))
+        return self.features_.inverse(F)
 
-    def _fit(self, frames: np.ndarray, character: Character) -> None:
+    def _fit(self, features: np.ndarray, character: Character) -> None:
         raise NotImplementedError
 
-    def _encode(self, frames: np.ndarray) -> np.ndarray:
+    def _encode(self, features: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
     def _decode(self, codes: np.ndarray) -> np.ndarray:
@@ -81,6 +136,8 @@ class Converter:
     Contract: ``fit(z_source (M, d), z_target (M, d2))`` returns self; ``predict((K, d)) ->
     (K, d2)`` float32; NotFittedError before fit; ShapeError on a wrong d.
     """
+
+    log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
 
     def fit(self, z_source, z_target) -> "Converter":
         zs = _codes(self, "fit", z_source, None)
@@ -207,5 +264,5 @@ class Backend:
         raise NotImplementedError
 
 
-__all__ = ["Extractor", "Converter", "PairMiner", "Backend", "FrameSet", "Pairs",
+__all__ = ["Features", "Extractor", "Converter", "PairMiner", "Backend", "FrameSet", "Pairs",
            "NotFittedError", "ShapeError"]

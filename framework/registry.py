@@ -16,7 +16,7 @@ import typing
 from importlib.metadata import entry_points
 
 ENTRY_POINT_GROUP = "blendforge.plugins"
-KINDS = ("backend", "extractor", "converter", "miner")
+KINDS = ("backend", "extractor", "converter", "miner", "features")
 
 _REGISTRY: dict[str, dict[str, type]] = {k: {} for k in KINDS}
 _PLACES: dict[tuple[str, str], str] = {}

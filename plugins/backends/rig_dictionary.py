@@ -1,0 +1,144 @@
+"""Backend ``rig_dictionary``: a geometric transfer refined by the target's own animation.
+
+The seed's premise is that the target's own animation carries its style. This backend uses it
+without mined pairs: the target's frames are explained as sparse, non-negative combinations of
+one atom per ARKit shape, the atoms starting from (and pulled towards) a geometric transfer
+(deformation transfer by default). Alternating:
+
+- codes: W = argmin_{W >= 0} |F - W D|^2 + alpha |W|_1 (FISTA, all frames at once);
+- atoms: D = argmin |F - W D|^2 + mu |D - D0|^2 (one K x K solve for every vertex),
+  then each atom's change is kept only where its geometric transfer moves (its support): the
+  transfer says *where* a shape acts, the target's animation says *how* it moves there. A rig
+  that ties left and right cannot then smear a one-sided shape onto the other side.
+Frames fix an atom's shape but not its size (W D = (W / a)(a D)), so each atom finally takes the
+geometric transfer's size.
+
+It tells which case it is in without ground truth: atoms that the animation does not use, or
+that explain too little of the frames, stay at the geometric transfer (``report_`` lists them).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from framework.dataset import character_frames, sample_rig
+from framework.registry import create, load_plugins, register
+
+from .wrap import WrapBackend
+
+
+def nonneg_sparse_codes(F: np.ndarray, D: np.ndarray, alpha: float, iters: int = 150,
+                        W0: np.ndarray | None = None) -> np.ndarray:
+    """argmin_{W >= 0} 1/2 |F - W D|^2 + alpha sum W by FISTA. F (N, P), D (K, P) -> W (N, K)."""
+    G = D @ D.T
+    B = F @ D.T
+    L = float(np.linalg.eigvalsh(G).max()) + 1e-12
+    W = np.zeros((len(F), len(D))) if W0 is None else W0.copy()
+    Y, t = W.copy(), 1.0
+    for _ in range(iters):
+        Wn = np.maximum(Y - (Y @ G - B + alpha) / L, 0.0)
+        tn = (1 + np.sqrt(1 + 4 * t * t)) / 2
+        Y = Wn + ((t - 1) / tn) * (Wn - W)
+        W, t = Wn, tn
+    return W
+
+
+@register("backend", "rig_dictionary")
+class RigDictionaryBackend(WrapBackend):
+    """Geometric transfer refined into a sparse dictionary of the target's own frames.
+
+    Args:
+        landmarks: landmark set used for the registration: "all" (68), "inner49" or a list of ids.
+        stiffness: non-rigid ICP Laplacian weights, relaxed in this order.
+        icp_iterations: ICP iterations at each stiffness.
+        max_distance: ICP rejects closest points farther than this (share of the target diagonal).
+        init: the geometric backend giving the starting atoms ("deformation_transfer" or "wrap").
+        iterations: alternations of codes and atoms.
+        sparsity: L1 weight of the codes, relative to the mean atom energy.
+        prior: pull of each atom towards its geometric transfer, relative to the codes' energy.
+        support: an atom may change only where its geometric transfer moves more than this share
+            of its largest motion (smoothly widened by one ring).
+        n_frames: frames sampled from the target's rig when it has no animation.
+        min_usage: atoms used (in code energy) less than this share of the mean stay geometric.
+        seed: seed of the frame sampling.
+    """
+
+    def __init__(self, landmarks: str = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
+                 icp_iterations: int = 3, max_distance: float = 0.05,
+                 init: str = "deformation_transfer", iterations: int = 8, sparsity: float = 0.05,
+                 prior: float = 0.05, support: float = 0.05, n_frames: int = 1200,
+                 min_usage: float = 0.05, seed: int = 0):
+        super().__init__(landmarks, stiffness, icp_iterations, max_distance)
+        self.init = init
+        self.iterations = iterations
+        self.sparsity = sparsity
+        self.prior = prior
+        self.support = support
+        self.n_frames = n_frames
+        self.min_usage = min_usage
+        self.seed = seed
+
+    def _support_masks(self, D0: np.ndarray, target) -> np.ndarray:
+        """(K, V) soft masks where each geometric atom moves, widened by one ring."""
+        import scipy.sparse as sp
+
+        mag = np.linalg.norm(D0, axis=2)                              # (K, V)
+        rel = mag / np.maximum(mag.max(1, keepdims=True), 1e-30)
+        m = np.clip(rel / max(self.support, 1e-9), 0, 1)
+        T = target.triangles
+        n = target.n_vertices
+        i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
+        j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
+        A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+        A = ((A + A.T) > 0).astype(np.float64) + sp.eye(n)
+        A = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
+        return np.maximum(m, (A @ m.T).T)
+
+    def _transfer(self, source, target):
+        load_plugins()
+        geo = create("backend", self.init, landmarks=self.landmarks, stiffness=self.stiffness,
+                     icp_iterations=self.icp_iterations, max_distance=self.max_distance)
+        base = geo.transfer(source, target)
+        self.report_.update(geo.report_)
+        names = list(base)
+        N0 = target.neutral.astype(np.float64)
+        D0 = np.stack([base[n] - N0 for n in names])                  # (K, V, 3)
+        if target.animation is not None and len(target.animation):
+            frames = character_frames(target)
+        elif target.rig or target.blendshapes:
+            frames = sample_rig(target, self.n_frames, seed=self.seed).frames
+        else:
+            self.report_["dictionary/used"] = False
+            return base
+        F = (frames.astype(np.float64) - N0[None]).reshape(len(frames), -1)
+        F = F[np.linalg.norm(F, axis=1) > 1e-9 * target.diagonal]      # the neutral frame says nothing
+        K = len(names)
+        D0f = D0.reshape(K, -1)
+        masks = np.repeat(self._support_masks(D0, target), 3, axis=1)  # (K, V*3)
+        atom_energy = float((D0f ** 2).sum(1).mean())
+        alpha = self.sparsity * atom_energy
+        D = D0f.copy()
+        W = None
+        history = []
+        for _ in range(self.iterations):
+            W = nonneg_sparse_codes(F, D, alpha, W0=W)
+            WtW = W.T @ W
+            mu = self.prior * float(np.trace(WtW)) / K + 1e-12
+            D_new = np.linalg.solve(WtW + mu * np.eye(K), W.T @ F + mu * D0f)
+            D = D0f + masks * (D_new - D0f)
+            history.append(float(np.linalg.norm(F - W @ D) / np.linalg.norm(F)))
+        # frames fix an atom's shape but not its size (W D = (W/a)(a D)): keep the geometric
+        # transfer's size, the animation's shape
+        D *= (np.linalg.norm(D0f, axis=1) / np.maximum(np.linalg.norm(D, axis=1), 1e-30))[:, None]
+        usage = (W ** 2).sum(0)
+        unused = usage < self.min_usage * usage.mean()
+        D[unused] = D0f[unused]
+        self.report_.update({
+            "dictionary/frames": int(len(F)), "dictionary/fit_residual": history[-1],
+            "dictionary/fit_residual_start": float(np.linalg.norm(
+                F - nonneg_sparse_codes(F, D0f, alpha) @ D0f) / np.linalg.norm(F)),
+            "dictionary/atoms_kept_geometric": int(unused.sum()),
+            "dictionary/mean_change": float(np.linalg.norm(D - D0f) / np.linalg.norm(D0f)),
+        })
+        self.report_["dictionary/geometric_only"] = [n for n, u in zip(names, unused) if u]
+        out = D.reshape(K, -1, 3)
+        return {n: (N0 + out[k]).astype(np.float32) for k, n in enumerate(names)}

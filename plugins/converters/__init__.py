@@ -1,0 +1,2 @@
+"""Built-in converters."""
+from . import mlp, rbf  # noqa: F401

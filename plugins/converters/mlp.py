@@ -1,0 +1,81 @@
+"""Converter ``mlp``: the seed's latent-to-latent MLP (Wang et al. 2023, Table 2)."""
+from __future__ import annotations
+
+import numpy as np
+
+from framework.interfaces import Converter
+from framework.registry import register
+
+
+@register("converter", "mlp")
+class MLPConverter(Converter):
+    """d -> hidden x layers -> d2 multilayer perceptron trained with MSE on paired codes.
+
+    Codes are standardised on the way in and out (the two latent spaces have their own scales).
+
+    Args:
+        hidden: width of each hidden layer (100 in the seed).
+        layers: number of hidden layers (5).
+        epochs: training epochs (50).
+        lr: Adam learning rate (1e-4), times ``lr_gamma`` every ``lr_step`` epochs (0.6, 10).
+        batch_size: pairs per step.
+        weight_decay: L2 on the weights.
+        device: "cpu" or "cuda".
+        seed: torch seed.
+    """
+
+    def __init__(self, hidden: int = 100, layers: int = 5, epochs: int = 50, lr: float = 1e-4,
+                 lr_step: int = 10, lr_gamma: float = 0.6, batch_size: int = 30,
+                 weight_decay: float = 0.0, device: str = "cpu", seed: int = 0):
+        self.hidden = hidden
+        self.layers = layers
+        self.epochs = epochs
+        self.lr = lr
+        self.lr_step = lr_step
+        self.lr_gamma = lr_gamma
+        self.batch_size = batch_size
+        self.weight_decay = weight_decay
+        self.device = device
+        self.seed = seed
+
+    def _fit(self, zs, zt):
+        import torch
+        from tqdm.auto import tqdm
+
+        torch.manual_seed(self.seed)
+        rng = np.random.default_rng(self.seed)
+        self.in_ = (zs.mean(0), zs.std(0) + 1e-6)
+        self.out_ = (zt.mean(0), zt.std(0) + 1e-6)
+        X = torch.tensor((zs - self.in_[0]) / self.in_[1], dtype=torch.float32, device=self.device)
+        Y = torch.tensor((zt - self.out_[0]) / self.out_[1], dtype=torch.float32, device=self.device)
+        mods, d = [], zs.shape[1]
+        for _ in range(self.layers):
+            mods += [torch.nn.Linear(d, self.hidden), torch.nn.ReLU()]
+            d = self.hidden
+        mods.append(torch.nn.Linear(d, zt.shape[1]))
+        self.net_ = torch.nn.Sequential(*mods).to(self.device)
+        opt = torch.optim.Adam(self.net_.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, self.lr_step), gamma=self.lr_gamma)
+        self.losses_ = []
+        for epoch in tqdm(range(self.epochs), desc="MLP converter", leave=False, unit="epoch"):
+            perm = rng.permutation(len(X))
+            tot = 0.0
+            for s in range(0, len(X), self.batch_size):
+                b = perm[s:s + self.batch_size]
+                loss = torch.mean((self.net_(X[b]) - Y[b]) ** 2)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                tot += loss.item() * len(b)
+            sched.step()
+            self.losses_.append(tot / len(X))
+            self.log("converter/mse", tot / len(X), epoch)
+        self.net_.eval()
+
+    def _predict(self, zs):
+        import torch
+
+        with torch.no_grad():
+            x = torch.tensor((zs - self.in_[0]) / self.in_[1], dtype=torch.float32, device=self.device)
+            y = self.net_(x).cpu().numpy()
+        return y * self.out_[1] + self.out_[0]

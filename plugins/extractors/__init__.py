@@ -1,0 +1,2 @@
+"""Built-in extractors."""
+from . import pca, vae  # noqa: F401

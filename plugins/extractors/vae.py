@@ -1,0 +1,179 @@
+"""Extractor ``vae``: the seed's mesh VAE (Wang et al. 2023, Table 1).
+
+Input 9|V| (DR features); per-vertex graph convolutions with 128, 64, 64, 64, 1 channels over
+the mesh's one-ring; reshape to |V|; FC 300; a 25-d latent with mean / log-variance and a
+sample; FC 300; output 9|V|. Loss: L1 reconstruction + KL.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from framework.interfaces import Extractor
+from framework.registry import register
+
+from .pca import feature_scaling
+
+
+def _torch():
+    try:
+        import torch
+    except ImportError:
+        raise ImportError("VAEExtractor needs torch: pip install torch==2.13.0") from None
+    return torch
+
+
+def one_ring_operator(triangles: np.ndarray, n: int):
+    """Row-normalised one-ring adjacency (V, V) as a torch sparse tensor."""
+    torch = _torch()
+    F = np.asarray(triangles, np.int64)
+    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
+    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    A.data[:] = 1.0
+    deg = np.asarray(A.sum(1)).ravel()
+    A = sp.diags(1.0 / np.maximum(deg, 1)) @ A
+    A = A.tocsr()
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "sparse CSR support is in beta": the product we use is stable
+        return torch.sparse_csr_tensor(torch.from_numpy(A.indptr.astype(np.int64)), torch.from_numpy(A.indices.astype(np.int64)),
+                                       torch.from_numpy(A.data.astype(np.float32)), (n, n))
+
+
+def _build(n_vertices: int, channels: int, conv: tuple[int, ...], hidden: int, latent: int):
+    torch = _torch()
+    nn = torch.nn
+
+    class GraphConv(nn.Module):
+        def __init__(self, cin, cout):
+            super().__init__()
+            self.neighbours = nn.Linear(cin, cout)
+            self.self_ = nn.Linear(cin, cout, bias=False)
+
+        def forward(self, x, A):
+            # A (x W) == (A x) W: aggregate over the one-ring on the narrower side
+            def ring(h):
+                B, V, C = h.shape
+                return torch.sparse.mm(A, h.transpose(0, 1).reshape(V, B * C)).reshape(V, B, C).transpose(0, 1)
+
+            if self.neighbours.in_features <= self.neighbours.out_features:
+                nb = self.neighbours(ring(x))
+            else:
+                nb = ring(self.neighbours(x))
+            return nb + self.self_(x)
+
+    class MeshVAE(nn.Module):
+        def __init__(self):
+            super().__init__()
+            chans = (channels,) + tuple(conv)
+            self.convs = nn.ModuleList(GraphConv(a, b) for a, b in zip(chans[:-1], chans[1:]))
+            self.enc = nn.Linear(n_vertices * chans[-1], hidden)
+            self.mu = nn.Linear(hidden, latent)
+            self.logvar = nn.Linear(hidden, latent)
+            self.dec1 = nn.Linear(latent, hidden)
+            self.dec2 = nn.Linear(hidden, n_vertices * channels)
+            self.act = nn.Tanh()
+
+        def encode(self, x, A):
+            for k, c in enumerate(self.convs):
+                x = c(x, A)
+                if k < len(self.convs) - 1:
+                    x = self.act(x)
+            h = self.act(self.enc(x.reshape(x.shape[0], -1)))
+            return self.mu(h), self.logvar(h)
+
+        def decode(self, z):
+            return self.dec2(self.act(self.dec1(z))).reshape(z.shape[0], n_vertices, channels)
+
+    return MeshVAE()
+
+
+@register("extractor", "vae")
+class VAEExtractor(Extractor):
+    """The seed's graph-convolutional mesh VAE over a character's DR features.
+
+    Args:
+        latent_dim: size of a code (25 in the seed).
+        conv_channels: per-vertex graph convolution widths (128, 64, 64, 64, 1 in the seed).
+        hidden: width of the fully connected layers (300).
+        epochs: training epochs (80 in the seed).
+        lr: Adam learning rate (1e-4), multiplied by ``lr_gamma`` every ``lr_step`` epochs (0.5, 10).
+        batch_size: frames per step (30).
+        kl_weight: weight of the KL term against the L1 reconstruction.
+        device: "cpu" or "cuda".
+        seed: torch seed (same seed, same model).
+    """
+
+    def __init__(self, latent_dim: int = 25, conv_channels: list[int] = (128, 64, 64, 64, 1),
+                 hidden: int = 300, epochs: int = 80, lr: float = 1e-4, lr_step: int = 10,
+                 lr_gamma: float = 0.5, batch_size: int = 30, kl_weight: float = 1e-4,
+                 device: str = "cpu", seed: int = 0):
+        self.latent_dim = latent_dim
+        self.conv_channels = conv_channels
+        self.hidden = hidden
+        self.epochs = epochs
+        self.lr = lr
+        self.lr_step = lr_step
+        self.lr_gamma = lr_gamma
+        self.batch_size = batch_size
+        self.kl_weight = kl_weight
+        self.device = device
+        self.seed = seed
+
+    def _fit(self, F, character):
+        torch = _torch()
+        from tqdm.auto import tqdm
+
+        if self.device.startswith("cuda") and not torch.cuda.is_available():
+            raise RuntimeError("device=cuda but torch sees no GPU; use device=cpu")
+        torch.manual_seed(self.seed)
+        rng = np.random.default_rng(self.seed)
+        self.mean_, self.scale_ = feature_scaling(F)
+        X = torch.tensor((F - self.mean_) / self.scale_, dtype=torch.float32, device=self.device)
+        V, C = F.shape[1], F.shape[2]
+        self.A_ = one_ring_operator(character.triangles, V).to(self.device)
+        self.net_ = _build(V, C, tuple(self.conv_channels), self.hidden, self.latent_dim).to(self.device)
+        opt = torch.optim.Adam(self.net_.parameters(), lr=self.lr)
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, self.lr_step), gamma=self.lr_gamma)
+        self.losses_ = []
+        bar = tqdm(range(self.epochs), desc=f"VAE {character.name}", leave=False, unit="epoch")
+        for epoch in bar:
+            perm = rng.permutation(len(X))
+            tot = rec_tot = 0.0
+            self.net_.train()
+            for s in range(0, len(X), self.batch_size):
+                xb = X[perm[s:s + self.batch_size]]
+                mu, logvar = self.net_.encode(xb, self.A_)
+                z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+                rec = (self.net_.decode(z) - xb).abs().mean()
+                kl = -0.5 * torch.mean(torch.sum(1 + logvar - mu ** 2 - logvar.exp(), dim=1))
+                loss = rec + self.kl_weight * kl
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                tot += loss.item() * len(xb)
+                rec_tot += rec.item() * len(xb)
+            sched.step()
+            self.losses_.append(tot / len(X))
+            self.log(f"vae/{character.name}/loss", tot / len(X), epoch)
+            self.log(f"vae/{character.name}/l1", rec_tot / len(X), epoch)
+            bar.set_postfix(l1=f"{rec_tot / len(X):.4f}")
+        self.net_.eval()
+        self.latent_dim_ = self.latent_dim
+
+    def _encode(self, F):
+        torch = _torch()
+        X = torch.tensor((F - self.mean_) / self.scale_, dtype=torch.float32, device=self.device)
+        out = []
+        with torch.no_grad():
+            for s in range(0, len(X), 256):
+                out.append(self.net_.encode(X[s:s + 256], self.A_)[0].cpu().numpy())
+        return np.concatenate(out) if out else np.zeros((0, self.latent_dim), np.float32)
+
+    def _decode(self, z):
+        torch = _torch()
+        with torch.no_grad():
+            X = self.net_.decode(torch.tensor(z, dtype=torch.float32, device=self.device)).cpu().numpy()
+        return X * self.scale_ + self.mean_

@@ -1,0 +1,2 @@
+"""Built-in pair miners."""
+from . import landmark  # noqa: F401
