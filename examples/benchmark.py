@@ -1,8 +1,8 @@
 """Run backends on every benchmark case and write a markdown table.
 
-    python examples/benchmark.py [--backends wrap deformation_transfer ...] [--cases bench_cases]
-                                 [--out bench_out] [--shared ../shared/data] [--frames 1200]
-                                 [--set backend.foo=1 ...]
+    python examples/benchmark.py [--variants wrap deformation_transfer "latent vae+mlp" ...]
+                                 [--cases bench_cases] [--out bench_out] [--shared ../shared/data]
+                                 [--frames 1200] [--set experiment=paper ...]
 
 Cases (framework/benchmark.py) are built once from ../shared/data into --cases: four stylized ICT
 identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artist-made shapes).
@@ -24,39 +24,42 @@ sys.path.insert(0, str(REPO))
 
 from framework.benchmark import build_cases  # noqa: E402
 from framework.pipeline import run  # noqa: E402
-from framework.registry import available, default_config, get, load_plugins  # noqa: E402
+from framework.registry import load_plugins  # noqa: E402
 
 
-def _config(backend: str, case: Path, out: Path, extra: list[str]) -> dict:
-    cfg = {"backend": default_config("backend", backend),
-           "source": {"path": str(case / "source")},
-           "target": {"path": str(case / "target"), "groundtruth": str(case / "truth")},
-           "output_dir": str(out), "tracking": {"_name_": "none"}, "seed": 0}
-    for kind, default in get("backend", backend).components.items():
-        cfg[kind] = default_config(kind, default)
-    for item in extra:
-        key, _, value = item.partition("=")
-        node = cfg
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        try:
-            node[parts[-1]] = json.loads(value)
-        except json.JSONDecodeError:
-            node[parts[-1]] = value
-    return cfg
+#: the default variants: label -> Hydra overrides (the same tokens as on run.py's command line)
+VARIANTS = {
+    "wrap": ["backend=wrap"],
+    "deformation_transfer": ["backend=deformation_transfer"],
+    "rig_dictionary": ["backend=rig_dictionary"],
+    "latent vae+mlp": ["backend=latent", "extractor=vae", "converter=mlp"],
+    "latent vae+rbf": ["backend=latent", "extractor=vae", "converter=rbf"],
+    "latent pca+mlp": ["backend=latent", "extractor=pca", "converter=mlp"],
+    "latent pca+rbf": ["backend=latent", "extractor=pca", "converter=rbf"],
+}
+
+
+def _config(overrides: list[str], case: Path, out: Path, extra: list[str]):
+    """Compose configs/config.yaml exactly as run.py does, with the case's paths."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        return compose("config", overrides=overrides + extra + [
+            f"source.path={case / 'source'}", f"target.path={case / 'target'}",
+            f"target.groundtruth={case / 'truth'}", f"output_dir={out}", "tracking=none"])
 
 
 def main() -> None:
     load_plugins()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--backends", nargs="+", default=None, help=f"default: all ({', '.join(available('backend'))})")
+    ap.add_argument("--variants", nargs="+", default=None,
+                    help=f"labels of VARIANTS (default all: {', '.join(VARIANTS)}) or 'label=override,override'")
     ap.add_argument("--cases", default=str(REPO / "bench_cases"))
     ap.add_argument("--out", default=str(REPO / "bench_out"))
     ap.add_argument("--shared", default=str(REPO.parent / "shared" / "data"))
     ap.add_argument("--frames", type=int, default=1200, help="frames of each target's animation")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run")
-    ap.add_argument("--set", nargs="*", default=[], help="config overrides, e.g. backend.prior_weight=0.01")
+    ap.add_argument("--set", nargs="*", default=[], help="extra overrides for every run, e.g. experiment=paper")
     args = ap.parse_args()
     cases_dir, out = Path(args.cases), Path(args.out)
     cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
@@ -65,12 +68,16 @@ def main() -> None:
         cases = build_cases(args.shared, cases_dir, n_frames=args.frames)
     if args.only:
         cases = [c for c in cases if c.name in args.only]
-    backends = args.backends or available("backend")
+    variants = {}
+    for v in args.variants or list(VARIANTS):
+        label, _, ov = v.partition("=")
+        variants[label] = ov.split(",") if ov else VARIANTS[label]
+    backends = list(variants)
     results: dict[str, dict[str, dict]] = {}
     for case in cases:
         for b in backends:
             t = time.perf_counter()
-            m = run(_config(b, case, out / case.name / b, args.set))
+            m = run(_config(variants[b], case, out / case.name / b.replace(" ", "_").replace("+", "-"), args.set))
             m["seconds"] = time.perf_counter() - t
             results.setdefault(case.name, {})[b] = m
     lines = ["| case | " + " | ".join(backends) + " |", "|---|" + "---|" * len(backends)]

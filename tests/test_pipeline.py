@@ -130,5 +130,41 @@ def test_every_config_option_composes():
             assert cfg.backend._name_ == name
         for tr in ("mlflow", "none"):
             assert compose("config", overrides=[f"tracking={tr}"]).tracking._name_ == tr
-        for exp in sorted(p.stem for p in (REPO / "configs" / "experiment").glob("*.yaml")):
-            compose("config", overrides=[f"+experiment={exp}"])
+        for kind in ("features", "extractor", "converter", "miner"):
+            for name in available(kind):
+                for exp in ("fast", "paper", "smoke"):
+                    cfg = compose("config", overrides=[f"{kind}={name}", f"experiment={exp}"])
+                    assert cfg[kind]._name_ == name
+
+
+def test_experiments_set_their_budgets_and_the_command_line_wins():
+    from hydra import compose, initialize_config_dir
+
+    from framework.registry import load_plugins
+
+    load_plugins()
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        paper = compose("config", overrides=["experiment=paper"])
+        assert (paper.backend.n_frames, paper.extractor.epochs, paper.extractor.lr) == (4800, 80, 1e-4)
+        assert (paper.extractor.lr_step, paper.extractor.lr_gamma, paper.extractor.batch_size) == (10, 0.5, 30)
+        assert list(paper.extractor.conv_channels) == [128, 64, 64, 64, 1]
+        assert (paper.converter.epochs, paper.converter.lr, paper.converter.lr_gamma) == (50, 1e-4, 0.6)
+        assert paper.miner.n_pairs == 900
+        fast = compose("config")
+        assert fast.backend._name_ == "latent" and fast.extractor._name_ == "vae"
+        assert fast.backend.n_frames < 4800 and fast.extractor.epochs < 80
+        mine = compose("config", overrides=["extractor.epochs=3", "experiment=paper"])
+        assert mine.extractor.epochs == 3
+        pca = compose("config", overrides=["extractor=pca", "converter=rbf"])
+        assert "epochs" not in pca.extractor and pca.converter.kernel == "thin_plate_spline"
+
+
+@pytest.mark.slow
+def test_ablation_sweep_runs_the_four_combinations(tmp_path):
+    p = run_cli("-m", "extractor=vae,pca", "converter=mlp,rbf", "experiment=smoke",
+                f"output_dir={tmp_path / 'abl'}", "tracking=none")
+    rows = [l for l in p.stdout.splitlines() if l.startswith("| extractor=")]
+    assert len(rows) == 4, p.stdout[-2000:]
+    for r in rows:
+        rel = float(r.split("|")[3])
+        assert 0 < rel < 5

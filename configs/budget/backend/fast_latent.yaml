@@ -1,1 +1,1 @@
-n_frames: 1000
+n_frames: 600

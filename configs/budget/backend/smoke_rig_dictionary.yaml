@@ -1,0 +1,2 @@
+n_frames: 200
+iterations: 2
