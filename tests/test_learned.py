@@ -1,0 +1,93 @@
+"""The learned parts on known cases: exact PCA, pair mining with a known answer, the latent
+pipeline end to end, and the rig dictionary's side-awareness."""
+import numpy as np
+import pytest
+
+from framework.dataset import sample_rig
+from framework.interfaces import FrameSet
+from framework.registry import create, load_plugins
+
+load_plugins()
+
+
+def test_pca_with_offsets_is_exact_at_the_rigs_rank(demo):
+    s, _, _ = demo
+    names = list(s.blendshapes)[:10]
+    ch = s.replace(blendshapes={n: s.blendshapes[n] for n in names})
+    X = sample_rig(ch, 200, seed=1).frames
+    ext = create("extractor", "pca", latent_dim=10)
+    ext.features = create("features", "offsets")
+    ext.fit(X, ch)
+    back = ext.decode(ext.encode(X))
+    assert np.abs(back - X).max() < 1e-4 * ch.diagonal
+    low = create("extractor", "pca", latent_dim=4)
+    low.features = create("features", "offsets")
+    low.fit(X, ch)
+    assert np.abs(low.decode(low.encode(X)) - X).max() > 1e-3 * ch.diagonal
+
+
+def test_landmark_miner_recovers_a_known_matching(demo):
+    s, _, _ = demo
+    X = sample_rig(s, 300, seed=2).frames
+    perm = np.random.default_rng(0).permutation(len(X))
+    pairs = create("miner", "landmark", n_pairs=0).mine(FrameSet(s, X), FrameSet(s, X[perm]))
+    assert len(pairs) == 300
+    # target frame j shows source frame perm[j]
+    correct = np.mean(perm[pairs.target] == pairs.source)
+    assert correct > 0.9, correct
+    assert pairs.report["pairs"] == 300 and len(pairs.report["histogram_counts"]) == 10
+
+
+def test_landmark_miner_threshold_and_budget(demo):
+    s, t, _ = demo
+    fs, ft = sample_rig(s, 200, seed=0).frames, sample_rig(t, 200, seed=1).frames
+    few = create("miner", "landmark", n_pairs=50).mine(FrameSet(s, fs), FrameSet(t, ft))
+    assert len(few) == 50
+    allp = create("miner", "landmark", n_pairs=0).mine(FrameSet(s, fs), FrameSet(t, ft))
+    assert few.distance.max() <= np.sort(allp.distance)[49] + 1e-6
+    with pytest.raises(RuntimeError, match="no pair under threshold"):
+        create("miner", "landmark", threshold=1e-9).mine(FrameSet(s, fs[1:]), FrameSet(t, ft[1:]))
+
+
+@pytest.mark.slow
+def test_latent_vae_pipeline_end_to_end(demo):
+    s, t, gt = demo
+    s = s.replace(blendshapes={n: s.blendshapes[n] for n in ["jawOpen", "eyeBlinkLeft", "mouthSmileLeft"]})
+    b = create("backend", "latent", n_frames=90)
+    b.use_components({"features": create("features", "dr"),
+                      "extractor": create("extractor", "vae", epochs=2, conv_channels=[8, 4, 1], hidden=32,
+                                          lr=1e-3),
+                      "converter": create("converter", "mlp", epochs=5, lr=1e-3),
+                      "miner": create("miner", "landmark", n_pairs=60)})
+    logged = []
+    b.log = lambda k, v, step=None: logged.append(k)
+    out = b.transfer(s, t)
+    assert set(out) == {"jawOpen", "eyeBlinkLeft", "mouthSmileLeft"}
+    assert all(x.shape == (t.n_vertices, 3) and np.isfinite(x).all() for x in out.values())
+    assert b.report_["miner/pairs"] == 60 and b.report_["frames/source"] == 90
+    assert any(k.startswith("vae/") for k in logged) and "converter/mse" in logged
+
+
+def test_rig_dictionary_improves_on_its_prior_and_keeps_sides(demo):
+    s, t, gt = demo
+    names = ["eyeBlinkLeft", "eyeBlinkRight", "jawOpen", "mouthSmileLeft", "mouthSmileRight", "browInnerUp"]
+    src = s.replace(blendshapes={n: s.blendshapes[n] for n in names})
+    from framework.evaluation import evaluate
+
+    dt = create("backend", "deformation_transfer").transfer(src, t)
+    rd_backend = create("backend", "rig_dictionary", n_frames=400)
+    rig = {f"c{k}": gt[n] for k, n in enumerate(names)}
+    rd = rd_backend.transfer(src, t.replace(rig=rig))
+    e_dt = evaluate(dt, gt, t)["summary"]["all"]["rel_mean"]
+    e_rd = evaluate(rd, gt, t)["summary"]["all"]["rel_mean"]
+    assert e_rd < e_dt, (e_rd, e_dt)
+    # a rig that only blinks both eyes together cannot teach a one-sided blink to blink both
+    both = gt["eyeBlinkLeft"] + gt["eyeBlinkRight"] - t.neutral
+    tied = {"blink": both, "jaw": gt["jawOpen"], "smile": gt["mouthSmileLeft"] + gt["mouthSmileRight"] - t.neutral,
+            "brow": gt["browInnerUp"]}
+    rd2 = create("backend", "rig_dictionary", n_frames=400).transfer(src, t.replace(rig=tied))
+    right_eye = np.linalg.norm(gt["eyeBlinkRight"] - t.neutral, axis=1) > 0.2 * np.linalg.norm(
+        gt["eyeBlinkRight"] - t.neutral, axis=1).max()
+    moved_right = np.linalg.norm(rd2["eyeBlinkLeft"] - t.neutral, axis=1)[right_eye].mean()
+    moved_left_truth = np.linalg.norm(gt["eyeBlinkLeft"] - t.neutral, axis=1).max()
+    assert moved_right < 0.05 * moved_left_truth
