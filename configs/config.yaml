@@ -23,6 +23,7 @@ target:
   groundtruth: null   # folder of <arkitName>.obj, or a character with blendshapes: turns on scoring
 output_dir: outputs/${backend._name_}
 seed: 0
+device: null        # cpu | cuda: sets the device of every chosen plugin that trains (null = each plugin's own)
 
 hydra:
   output_subdir: null

@@ -110,6 +110,11 @@ def run(cfg) -> dict[str, Any]:
     timer = Timer()
     with timer("load"):
         source, target, truth = resolve_inputs(cfg)
+    device = cfg.get("device")
+    if device:  # the top-level device applies to every chosen plugin that takes one
+        for kind in ("backend", "features", "extractor", "converter", "miner"):
+            if isinstance(cfg.get(kind), dict) and "device" in cfg[kind]:
+                cfg[kind]["device"] = device
     backend = create_from_config("backend", cfg["backend"])
     if backend.components:
         backend.use_components({k: create_from_config(k, cfg.get(k) or {"_name_": default})
@@ -175,11 +180,10 @@ def _print_summary(m: dict[str, Any]) -> None:
     for sub, s in m.get("summary", {}).items():
         print(f"  {sub:7s} rel_mean {s['rel_mean']:.3f}  rel_median {s['rel_median']:.3f}  "
               f"rel_global {s['rel_global']:.3f}  cos_mean {s['cos_mean']:.3f}  ({s['n_shapes']} shapes)")
-    if m.get("missing"):
-        print(f"  not generated (no source shape): {', '.join(m['missing'])}")
     missing = [n for n in arkit.ARKIT_NAMES if n not in m["shapes"]]
     if missing:
-        print(f"  the source has no {', '.join(missing)}: not generated")
+        shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+        print(f"  not generated, the source has no {shown} ({len(m['shapes'])} of 52 ARKit shapes made)")
 
 
 def sweep_table(results: list[dict[str, Any]], overrides: list[str]) -> str:

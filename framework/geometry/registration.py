@@ -173,6 +173,8 @@ class Registration:
     target_on_source: SurfaceMap
     residual: float
     report: dict = field(default_factory=dict)
+    source_faces: np.ndarray | None = None
+    target_skin: np.ndarray | None = None
 
 
 def _normalized_laplacian(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
@@ -239,7 +241,8 @@ def register_landmarks_nicp(src_V: np.ndarray, src_F: np.ndarray, src_landmarks:
             b = w[:, None] * C + alpha * delta_w + landmark_weight * St_t
             X = spla.spsolve(A.tocsc(), b)
             history.append(float(sm.distance[sm.valid].mean() / diag) if sm.valid.any() else np.nan)
-    dist, _, _, _ = closest_points(X, tgt_V, tgt_F)
+    used = np.unique(np.asarray(src_F).ravel())
+    dist, _, _, _ = closest_points(X[used], tgt_V, tgt_F)
     tgt_n = vertex_normals(tgt_V, tgt_F)
     t_on_s = surface_map(tgt_V, tgt_n, X, src_F, map_max_distance * diag, 0.0)
     report = {"landmarks_used": int(len(common)), "landmark_error_similarity": lm_err_sim,

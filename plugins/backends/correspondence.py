@@ -7,6 +7,7 @@ of the source neutral onto the target surface. The classical backends (``wrap``,
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from framework.character import Character
@@ -38,19 +39,57 @@ def landmark_ids(ch: Character, subset, role: str) -> np.ndarray:
     return out
 
 
+def skin_faces(ch: Character) -> np.ndarray:
+    """(T,) bool: triangles of the connected components that carry the face's landmarks.
+
+    Eyeballs, teeth, tongue, eyelashes and other separate parts carry none: a registration onto
+    them would glue eyelids to eyeballs, so they are left out (they stay still in the results).
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    T = ch.triangles
+    n = ch.n_vertices
+    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
+    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    _, label = connected_components(A, directed=False)
+    lm = np.asarray(ch.landmarks)
+    lm = lm[lm >= 0]
+    counts = np.bincount(label[lm], minlength=label.max() + 1)
+    keep = counts >= max(1, 0.2 * len(lm))
+    return keep[label[T[:, 0]]]
+
+
 def register_pair(source: Character, target: Character, landmarks="all",
                   stiffness=(3.0, 1.0, 0.3, 0.1), icp_iterations: int = 3,
                   max_distance: float = 0.05) -> Registration:
-    """Register ``source``'s neutral onto ``target``'s (cached per pair and options)."""
+    """Register ``source``'s neutral onto ``target``'s (cached per pair and options).
+
+    Only the landmark-carrying surfaces take part (see :func:`skin_faces`): ``reg.source_faces``
+    lists the source triangles used, and target vertices of other parts are marked unmatched.
+    """
     if isinstance(landmarks, str) and landmarks not in LANDMARK_SETS:
         raise ValueError(f"unknown landmark set '{landmarks}'; known: {', '.join(LANDMARK_SETS)} "
                          f"or a list of 0-based ids")
     key = (_key(source), _key(target), str(landmarks), tuple(stiffness), icp_iterations, max_distance)
     if key not in _CACHE:
+        s_lm = landmark_ids(source, landmarks, "source")
+        t_lm = landmark_ids(target, landmarks, "target")
+        s_faces = np.nonzero(skin_faces(source))[0]
+        t_skin = skin_faces(target)
         reg = register_landmarks_nicp(
-            source.neutral, source.triangles, landmark_ids(source, landmarks, "source"),
-            target.neutral, target.triangles, landmark_ids(target, landmarks, "target"),
+            source.neutral, source.triangles[s_faces], s_lm,
+            target.neutral, target.triangles[t_skin], t_lm,
             stiffness=tuple(stiffness), iterations=icp_iterations, max_distance=max_distance)
+        # faces of the map are ids into the skin triangles: make them ids into source.triangles
+        reg.target_on_source.face = s_faces[reg.target_on_source.face]
+        on_skin = np.zeros(target.n_vertices, bool)
+        on_skin[target.triangles[t_skin].ravel()] = True
+        reg.target_on_source.valid &= on_skin
+        reg.source_faces = s_faces
+        reg.target_skin = on_skin
+        reg.report["source_faces_used"] = float(len(s_faces) / len(source.triangles))
+        reg.report["target_vertices_on_skin"] = float(on_skin.mean())
         _repair_map(reg, source, target)
         _CACHE.clear()  # one pair at a time is what a run needs; keep memory flat
         _CACHE[key] = reg
@@ -63,23 +102,26 @@ def _repair_map(reg: Registration, source: Character, target: Character) -> None
     m = reg.target_on_source
     X = reg.registered.astype(np.float64)
     F = source.triangles
+    skin = np.zeros(len(X), bool)
+    skin[F[reg.source_faces].ravel()] = True
     tn = vertex_normals(target.neutral, target.triangles)
     fn = face_normals(X, F)[m.face]
     facing = (fn * tn).sum(1)
     diag = target.diagonal
-    bad = np.nonzero((facing < 0.3) & (m.distance < 0.04 * diag))[0]
+    bad = np.nonzero((facing < 0.3) & (m.distance < 0.04 * diag) & m.valid)[0]
     if len(bad) == 0:
         return
     sn = vertex_normals(X, F)
     tree = cKDTree(X)
     k = min(16, len(X))
     d, nn = tree.query(target.neutral[bad], k=k)
-    ok = (sn[nn] * tn[bad][:, None]).sum(2) > 0.3
+    ok = ((sn[nn] * tn[bad][:, None]).sum(2) > 0.3) & skin[nn]
     first = np.argmax(ok, axis=1)
     has = ok[np.arange(len(bad)), first]
     # a face incident to the chosen vertex, with all weight on that vertex
     vf = np.full(len(X), -1, np.int64)
-    vf[F[:, 0]], vf[F[:, 1]], vf[F[:, 2]] = np.arange(len(F)), np.arange(len(F)), np.arange(len(F))
+    fs = reg.source_faces
+    vf[F[fs, 0]], vf[F[fs, 1]], vf[F[fs, 2]] = fs, fs, fs
     for b, f_i, h, row, dist in zip(bad, first, has, nn, d):
         if not h:
             continue

@@ -61,8 +61,12 @@ class DeformationTransferBackend(WrapBackend):
         X0 = target.neutral.astype(np.float64)
         # which source triangle each target triangle lies on
         cent = X0[Ft].mean(1)
-        fmap = surface_map(cent, face_normals(X0, Ft), reg.registered, Fs,
+        skin = reg.source_faces if reg.source_faces is not None else np.arange(len(Fs))
+        fmap = surface_map(cent, face_normals(X0, Ft), reg.registered, Fs[skin],
                            0.04 * target.diagonal, 0.0)
+        fmap.face = skin[fmap.face]
+        if reg.target_skin is not None:
+            fmap.valid &= reg.target_skin[Ft].all(1)  # eyeballs, teeth ... stay still
         shapes = np.stack([source.blendshapes[n] for n in names])
         Q = source_gradients(source.neutral, shapes, Fs)[:, fmap.face]      # (K, Tt, 3, 3)
         Rm = reg.rotation
