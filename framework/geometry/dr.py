@@ -46,14 +46,14 @@ def cotangent_weights(V: np.ndarray, F: np.ndarray, floor: float = 1e-4) -> sp.c
     return C
 
 
-def _polar_newton(T: np.ndarray, iters: int = 20, tol: float = 1e-9) -> np.ndarray:
+def _polar_newton(T: np.ndarray, iters: int = 20, tol: float = 1e-9, return_det: bool = False):
     """Rotation factor of a batch of 3x3 matrices (M, 3, 3) by scaled Newton iteration.
 
     X <- (g X + X^{-T} / g) / 2 with Higham's determinant scaling g = |det X|^{-1/3}; X^{-T} is
     the cofactor matrix over the determinant. Works on the 9 entries as separate arrays (no
     Python loop over matrices, no temporaries of 3x3 shape).
     """
-    x = [[np.ascontiguousarray(T[:, a, b]) for b in range(3)] for a in range(3)]
+    x = [[np.ascontiguousarray(T[:, a, b], dtype=np.float64) for b in range(3)] for a in range(3)]
     for _ in range(iters):
         c = [[x[(a + 1) % 3][(b + 1) % 3] * x[(a + 2) % 3][(b + 2) % 3]
               - x[(a + 1) % 3][(b + 2) % 3] * x[(a + 2) % 3][(b + 1) % 3] for b in range(3)]
@@ -75,17 +75,18 @@ def _polar_newton(T: np.ndarray, iters: int = 20, tol: float = 1e-9) -> np.ndarr
     for a in range(3):
         for b in range(3):
             R[:, a, b] = x[a][b]
-    return R
+    return (R, det) if return_det else R
 
 
-def _fold_reflections(R: np.ndarray, S: np.ndarray) -> None:
+def _fold_reflections(R: np.ndarray, S: np.ndarray, det: np.ndarray | None = None) -> None:
     """Make R a proper rotation where T is locally inverted (det T < 0), in place.
 
     There the polar factor Q is a reflection (det -1) and has no log. With v the eigenvector of
     the smallest eigenvalue lam of S, T = (Q (I - 2 v v^T)) (S - 2 lam v v^T): a rotation times
     a symmetric S that is negative along v only, so T is still reproduced exactly.
     """
-    det = np.linalg.det(R)
+    if det is None:
+        det = np.linalg.det(R)
     neg = np.nonzero(det < 0)[0]
     if len(neg) == 0:
         return
@@ -193,9 +194,14 @@ class DeformationRepresentation:
     def _normals(self, P: np.ndarray) -> np.ndarray:
         """Unit area-weighted vertex normals (N, V, 3) of frames (N, V, 3)."""
         F = self._faces
-        fn = np.cross(P[:, F[:, 1]] - P[:, F[:, 0]], P[:, F[:, 2]] - P[:, F[:, 0]])  # (N, F, 3)
-        N, nf = fn.shape[:2]
-        vn = (self._vf @ fn.transpose(1, 0, 2).reshape(nf, N * 3)).reshape(-1, N, 3).transpose(1, 0, 2)
+        a = P[:, F[:, 1]] - P[:, F[:, 0]]
+        b = P[:, F[:, 2]] - P[:, F[:, 0]]
+        N, nf = a.shape[:2]
+        fn = np.empty((nf, N, 3))
+        fn[..., 0] = (a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]).T
+        fn[..., 1] = (a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]).T
+        fn[..., 2] = (a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]).T
+        vn = (self._vf @ fn.reshape(nf, N * 3)).reshape(-1, N, 3).transpose(1, 0, 2)
         return vn / np.maximum(np.linalg.norm(vn, axis=2, keepdims=True), 1e-30)
 
     # ------------------------------------------------------------------ forward
@@ -216,8 +222,7 @@ class DeformationRepresentation:
         A = np.stack([(W @ flat).reshape(n, N, 3) for W in self._W], -1)  # (V, N, 3 rows, 3 k)
         nrm = self._normals(P).transpose(1, 0, 2)                      # (V, N, 3)
         A += self._wn[:, None, None, None] * nrm[:, :, :, None] * self._n0[:, None, None, :]
-        T = np.einsum("vnak,vkb->nvab", A, self._Binv)
-        return T
+        return np.matmul(A, self._Binv[:, None]).transpose(1, 0, 2, 3)
 
     def forward(self, frames: np.ndarray) -> np.ndarray:
         """DR features of frames.
@@ -234,10 +239,10 @@ class DeformationRepresentation:
             T = self.gradients(frames[s:s + self.chunk])
             n_f = T.shape[0]
             Tm = T.reshape(-1, 3, 3)
-            R = _polar_newton(Tm)
+            R, det = _polar_newton(Tm, return_det=True)
             S = np.transpose(R, (0, 2, 1)) @ Tm
             S = 0.5 * (S + np.transpose(S, (0, 2, 1)))
-            _fold_reflections(R, S)
+            _fold_reflections(R, S, det)
             f = np.empty((len(Tm), FEATURE_DIM))
             f[:, :3] = _log_rotation(R)
             for k, (a, b) in enumerate(_SYM):
