@@ -41,7 +41,9 @@ def cotangent_weights(V: np.ndarray, F: np.ndarray, floor: float = 1e-4) -> sp.c
     C = sp.csr_matrix(L, dtype=np.float64)
     C.setdiag(0)
     C.eliminate_zeros()
-    mean = float(np.abs(C.data).mean()) if C.nnz else 1.0
+    C.data[~np.isfinite(C.data)] = 0.0  # zero-area triangles of artist meshes
+    finite = np.abs(C.data[C.data != 0])
+    mean = float(finite.mean()) if len(finite) else 1.0
     C.data = np.maximum(C.data, floor * mean)
     return C
 

@@ -157,7 +157,13 @@ def read_gltf(path) -> GltfMesh:
     if len(with_targets) > 1:
         raise InputError(path, f"{len(with_targets)} meshes have morph targets; blendforge reads one "
                                f"head mesh per file: export the head alone")
-    mi = with_targets[0] if with_targets else 0
+    if with_targets:
+        mi = with_targets[0]
+    else:  # no morph targets anywhere: the head is the biggest mesh (not an eye or a tooth)
+        def n_verts(m):
+            return sum(gltf.accessors[p.attributes.POSITION].count for p in m.primitives
+                       if p.attributes.POSITION is not None)
+        mi = int(np.argmax([n_verts(m) for m in gltf.meshes]))
     mesh = gltf.meshes[mi]
     rd = _Reader(gltf, path)
     verts, tris, deltas = [], [], []

@@ -72,13 +72,19 @@ class DeformationTransferBackend(WrapBackend):
         Rm = reg.rotation
         Q = Rm[None, None] @ Q @ Rm.T[None, None]
         Q[:, ~fmap.valid] = np.eye(3)
+        # zero-area triangles (common in artist meshes) have no gradient: leave them out
+        area = 0.5 * igl.doublearea(X0, Ft)
+        good = area > 1e-12 * target.diagonal ** 2
+        Ft, Q, area = Ft[good], Q[:, good], area[good]
         G = igl.grad(X0, Ft)                                                # (3Tt, V)
         nt = len(Ft)
-        area = 0.5 * igl.doublearea(X0, Ft)
         A = sp.diags(np.tile(area, 3))
         GtA = (G.T @ A).tocsr()
         K = (GtA @ G).tocsr()
-        M = igl.massmatrix(X0, Ft, igl.MASSMATRIX_TYPE_VORONOI)
+        M = sp.csr_matrix(igl.massmatrix(X0, Ft, igl.MASSMATRIX_TYPE_VORONOI))
+        M.resize((len(X0), len(X0)))  # igl sizes it by the last referenced vertex
+        # vertices on no (good) triangle have no mass: a little keeps them at the wrap result
+        M = M + sp.eye(len(X0)) * (1e-6 * M.diagonal().mean())
         lam = self.prior_weight * K.diagonal().mean() / M.diagonal().mean()
         solve = spla.factorized((K + lam * M).tocsc())
         J0 = (G @ X0).reshape(3, nt, 3).transpose(1, 2, 0)   # J0[t, c, d] = d(coord c)/d(axis d)
