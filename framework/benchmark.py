@@ -20,7 +20,7 @@ import numpy as np
 from .character import Character
 from .dataset import sample_rig
 from .io import load_character, save_character_folder, write_obj
-from .synth import (apply_warp, hidden_rig, load_ict, remesh, stylization_warp)
+from .synth import apply_warp, arkit_weights, hidden_rig, load_ict, remesh, stylization_warp
 
 
 @dataclass
@@ -69,12 +69,21 @@ def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frame
     styl = apply_warp(ident, warp, name=spec.name)
     target, _ = remesh(styl, spec.edge, name=spec.name)
     truth = dict(target.blendshapes)
-    rigged = hidden_rig(target, seed=seed + spec.identity)
-    anim = sample_rig(rigged, n_frames, seed=seed + 1, shapes="rig").frames
-    tgt = target.replace(blendshapes={}, rig={}, animation=anim)
+    rigged, key = hidden_rig(target, seed=seed + spec.identity, return_key=True)
+    ds = sample_rig(rigged, n_frames, seed=seed + 1, shapes="rig")
+    tgt = target.replace(blendshapes={}, rig={}, animation=ds.frames)
     info = {"kind": "synthetic", "identity": spec.identity, "preset": spec.preset,
             "edge": spec.edge, "target_vertices": tgt.n_vertices, "frames": n_frames}
-    return _write_case(out / spec.name, source, tgt, truth, info)
+    path = _write_case(out / spec.name, source, tgt, truth, info)
+    _write_weights(path, ds, key)
+    return path
+
+
+def _write_weights(path: Path, ds, key: dict) -> None:
+    """The ARKit weights of every target frame: what the benchmark knows and backends never see
+    (``truth_weights.npz``: ``names``, ``weights`` (N, K)), for pair accuracy."""
+    names, W = arkit_weights(ds.names, ds.weights, key)
+    np.savez_compressed(path / "truth_weights.npz", names=np.array(names), weights=W)
 
 
 def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200, seed: int = 0) -> Path:
@@ -85,12 +94,14 @@ def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200,
     """
     ch = load_character(mpfb_dir)
     truth = dict(ch.blendshapes)
-    rigged = hidden_rig(ch, seed=seed + 99)
-    anim = sample_rig(rigged, n_frames, seed=seed + 2, shapes="rig").frames
-    tgt = ch.replace(name="mpfb_hm08", blendshapes={}, rig={}, animation=anim, units="m")
+    rigged, key = hidden_rig(ch, seed=seed + 99, return_key=True)
+    ds = sample_rig(rigged, n_frames, seed=seed + 2, shapes="rig")
+    tgt = ch.replace(name="mpfb_hm08", blendshapes={}, rig={}, animation=ds.frames, units="m")
     info = {"kind": "artist", "character": "MakeHuman hm08 (CC0)", "target_vertices": tgt.n_vertices,
             "frames": n_frames}
-    return _write_case(out / "mpfb_hm08", source, tgt, truth, info)
+    path = _write_case(out / "mpfb_hm08", source, tgt, truth, info)
+    _write_weights(path, ds, key)
+    return path
 
 
 def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True) -> list[Path]:

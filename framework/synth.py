@@ -199,24 +199,38 @@ def apply_warp(ch: Character, warp: Warp, name: str | None = None) -> Character:
                       animation=None if ch.animation is None else warp(ch.animation))
 
 
-def hidden_rig(ch: Character, seed: int = 0, amplitude: tuple[float, float] = (0.7, 1.3)) -> Character:
+def hidden_rig(ch: Character, seed: int = 0, amplitude: tuple[float, float] = (0.7, 1.3),
+               return_key: bool = False):
     """Turn a character's ARKit blendshapes into an opaque rig: shuffled, renamed, rescaled.
 
     The target of a benchmark case must not see ARKit names; its rig controllers are the same
     motions under names like ``ctrl_07`` in a shuffled order, each at its own amplitude (style).
 
     Returns:
-        A copy with ``rig`` set and ``blendshapes`` empty.
+        A copy with ``rig`` set and ``blendshapes`` empty; with ``return_key`` also the key
+        ``{controller: (arkitName, amplitude)}`` (what only the benchmark knows).
     """
     rng = np.random.default_rng(seed)
     names = list(ch.blendshapes)
     order = rng.permutation(len(names))
     amp = rng.uniform(*amplitude, len(names))
-    rig = {}
+    rig, key = {}, {}
     for k, i in enumerate(order):
         n = names[i]
         rig[f"ctrl_{k:02d}"] = (ch.neutral + amp[i] * (ch.blendshapes[n] - ch.neutral)).astype(np.float32)
-    return ch.replace(blendshapes={}, rig=rig)
+        key[f"ctrl_{k:02d}"] = (n, float(amp[i]))
+    out = ch.replace(blendshapes={}, rig=rig)
+    return (out, key) if return_key else out
+
+
+def arkit_weights(rig_names: list[str], weights: np.ndarray, key: dict) -> tuple[list[str], np.ndarray]:
+    """Rig controller weights (N, K) -> the ARKit weights they amount to (amplitudes applied)."""
+    names = sorted({key[c][0] for c in rig_names})
+    W = np.zeros((len(weights), len(names)), np.float32)
+    for k, c in enumerate(rig_names):
+        n, a = key[c]
+        W[:, names.index(n)] += a * weights[:, k]
+    return names, W
 
 
 def make_stylized_target(ict_npz, identity_seed: int = 7, preset: str = "big_eyes",

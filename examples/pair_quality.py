@@ -1,0 +1,64 @@
+"""How right are mined pairs? Pair accuracy on the benchmark cases, where both rigs are known.
+
+    python examples/pair_quality.py [--cases bench_cases] [--frames 1000] [--miners landmark ...]
+
+A pair (source frame i, target frame j) is scored by the relative error of the expression it
+claims to share: |w_s(i) - w_t(j)| / |w_s(i)| over ARKit weights (the source's sampled weights,
+the target's hidden-rig weights with their amplitudes). Printed beside it: the best any pair
+could do within the target's frames (oracle by weights) and random pairs.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from framework.dataset import sample_rig  # noqa: E402
+from framework.interfaces import FrameSet  # noqa: E402
+from framework.io import load_character  # noqa: E402
+from framework.registry import create, load_plugins  # noqa: E402
+
+
+def relative_weight_error(Ws: np.ndarray, Wt: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(Ws - Wt, axis=1) / np.maximum(np.linalg.norm(Ws, axis=1), 1e-9)
+
+
+def main() -> None:
+    load_plugins()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cases", default=str(REPO / "bench_cases"))
+    ap.add_argument("--frames", type=int, default=1000, help="source frames sampled from its blendshapes")
+    ap.add_argument("--miners", nargs="+", default=["landmark", "landmark:normalize=scale"],
+                    help="miner names, optionally with ':key=value,...' arguments")
+    a = ap.parse_args()
+    rows = ["| case | miner | pairs | mined pair error (median) | oracle (median) | random (median) |",
+            "|---|---|---|---|---|---|"]
+    for case in sorted(p for p in Path(a.cases).glob("*") if (p / "truth_weights.npz").exists()):
+        src, tgt = load_character(case / "source"), load_character(case / "target")
+        tw = np.load(case / "truth_weights.npz")
+        ds = sample_rig(src, a.frames, seed=0, shapes="blendshapes")
+        names = [n for n in tw["names"].tolist() if n in ds.names]
+        Ws = ds.weights[:, [ds.names.index(n) for n in names]]
+        Wt = tw["weights"][:, [tw["names"].tolist().index(n) for n in names]]
+        moving = np.linalg.norm(Ws, axis=1) > 0
+        d = np.linalg.norm(Ws[:, None] - Wt[None], axis=2) / np.maximum(np.linalg.norm(Ws, axis=1), 1e-9)[:, None]
+        oracle = np.median(d.min(1)[moving])
+        rnd = np.median(relative_weight_error(Ws[moving], Wt[np.random.default_rng(0).integers(0, len(Wt), moving.sum())]))
+        for spec in a.miners:
+            name, _, args = spec.partition(":")
+            kw = dict(kv.split("=") for kv in args.split(",")) if args else {}
+            pairs = create("miner", name, **kw).mine(FrameSet(src, ds.frames), FrameSet(tgt, tgt.animation))
+            keep = moving[pairs.source]
+            err = np.median(relative_weight_error(Ws[pairs.source[keep]], Wt[pairs.target[keep]]))
+            rows.append(f"| {case.name} | {spec} | {len(pairs)} | {err:.2f} | {oracle:.2f} | {rnd:.2f} |")
+            print(rows[-1], flush=True)
+    print("\n".join(rows))
+
+
+if __name__ == "__main__":
+    main()
