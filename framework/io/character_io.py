@@ -235,7 +235,8 @@ def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
         ARKit name -> (V, 3) absolute positions, in ``like``'s vertex order.
     """
     path = Path(str(path)).expanduser()
-    if path.is_dir() and not (path / "neutral.obj").exists() and any(path.glob("*.obj")):
+    is_character = (path / "neutral.obj").exists() or (path / "generic_neutral_mesh.obj").exists()
+    if path.is_dir() and not is_character and any(path.glob("*.obj")):
         raw = _read_shape_dir(path, like.n_vertices)
         bs, _ = _shapes_from_named(like.neutral, {k: v - like.neutral for k, v in raw.items()}, str(path))
         return bs
