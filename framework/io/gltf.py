@@ -232,7 +232,8 @@ def read_gltf(path) -> GltfMesh:
 
 
 def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None = None,
-              weights: np.ndarray | None = None, fps: float = 30.0, name: str = "head") -> None:
+              weights: np.ndarray | None = None, fps: float = 30.0, name: str = "head",
+              times: np.ndarray | None = None) -> None:
     """Write a GLB: the neutral, one morph target per named shape, optionally a weight animation.
 
     Args:
@@ -243,6 +244,7 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
         weights: (N, K) morph weights over time, K = len(targets); keyed at ``fps``.
         fps: frames per second of ``weights``.
         name: the mesh and node name.
+        times: (N,) key times in seconds (instead of ``fps``), increasing.
     """
     import pygltflib as g
 
@@ -285,7 +287,10 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
         W = np.asarray(weights, dtype=np.float32)
         if W.ndim != 2 or W.shape[1] != len(names):
             raise ValueError(f"weights must be (N, {len(names)}), got {W.shape}")
-        times = (np.arange(len(W), dtype=np.float32) / float(fps))
+        times = (np.arange(len(W), dtype=np.float32) / float(fps) if times is None
+                 else np.asarray(times, dtype=np.float32))
+        if times.shape != (len(W),):
+            raise ValueError(f"times must be ({len(W)},), got {times.shape}")
         ti = add(times, g.FLOAT, g.SCALAR, minmax=True)
         wo = add(W.reshape(-1), g.FLOAT, g.SCALAR)
         gltf.animations = [g.Animation(name="arkit", samplers=[
