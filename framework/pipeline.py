@@ -71,14 +71,29 @@ def resolve_inputs(cfg: dict[str, Any]) -> tuple[Character, Character, dict[str,
     return source, target, truth
 
 
+UNITS_IN_METRES = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
+
+
 def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]) -> None:
-    """``blendshapes/<arkitName>.obj`` and ``<target>.glb`` in the target's vertex order."""
+    """``blendshapes/<arkitName>.obj``, ``<target>.glb``, ``<target>.usdc`` and
+    ``arkit_mapping.json``, all in the target's vertex order."""
+    from .io.usd import write_usd
+
     (folder / "blendshapes").mkdir()
     for n, s in shapes.items():
         write_obj(folder / "blendshapes" / f"{n}.obj", s, target.polygons, target.texcoords,
                   target.face_texcoords, header=f"blendforge: ARKit blendshape {n} of {target.name}")
     write_character_glb(folder / f"{target.name}.glb", target, shapes)
-    (folder / "arkit_names.json").write_text(json.dumps(list(shapes)))
+    offsets = {n: s - target.neutral for n, s in shapes.items()}
+    write_usd(folder / f"{target.name}.usdc", target.neutral, target.polygons, offsets,
+              meters_per_unit=UNITS_IN_METRES.get(target.units))
+    mapping = {"target": target.name, "vertices": target.n_vertices, "units": target.units,
+               "shapes": [{"arkit": n, "glb_morph_target": k, "obj": f"blendshapes/{n}.obj",
+                           "usd_blend_shape": f"/Root/Head/{n}",
+                           "live_link_column": n[0].upper() + n[1:], "mirror": arkit.MIRROR[n]}
+                          for k, n in enumerate(shapes)],
+               "missing": [n for n in arkit.ARKIT_NAMES if n not in shapes]}
+    (folder / "arkit_mapping.json").write_text(json.dumps(mapping, indent=1))
 
 
 def write_report(folder: Path, metrics: dict[str, Any]) -> None:

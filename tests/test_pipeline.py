@@ -39,8 +39,11 @@ def test_cli_on_folders_writes_the_run_folder(pair_folders, tmp_path):
                 "backend=deformation_transfer", "tracking=none")
     assert "rel_mean" in p.stdout
     t = load_character(pair_folders / "target")
-    names = json.loads((out / "arkit_names.json").read_text())
-    assert len(names) == 51 and "tongueOut" not in names
+    mapping = json.loads((out / "arkit_mapping.json").read_text())
+    names = [e["arkit"] for e in mapping["shapes"]]
+    assert len(names) == 51 and mapping["missing"] == ["tongueOut"]
+    assert mapping["shapes"][names.index("eyeBlinkLeft")]["live_link_column"] == "EyeBlinkLeft"
+    assert mapping["shapes"][names.index("eyeBlinkLeft")]["mirror"] == "eyeBlinkRight"
     assert sorted(f.stem for f in (out / "blendshapes").glob("*.obj")) == sorted(names)
     obj = read_obj(out / "blendshapes" / "jawOpen.obj")
     np.testing.assert_array_equal(obj.polygons, t.polygons)      # target topology and order
@@ -49,6 +52,13 @@ def test_cli_on_folders_writes_the_run_folder(pair_folders, tmp_path):
     np.testing.assert_array_equal(glb.neutral, t.neutral)
     assert sorted(glb.blendshapes) == sorted(names)
     np.testing.assert_allclose(glb.blendshapes["jawOpen"], obj.vertices, atol=1e-5)
+    assert [n for n in glb.blendshapes] == sorted(names, key=names.index)
+    from framework.io.usd import read_usd_blendshapes
+
+    V, offsets = read_usd_blendshapes(out / "target.usdc")
+    np.testing.assert_array_equal(V, t.neutral)
+    assert list(offsets) == names
+    np.testing.assert_allclose(V + offsets["jawOpen"], obj.vertices, atol=1e-5)
     m = json.loads((out / "metrics.json").read_text())
     assert set(m["per_shape"]) == set(names)
     assert 0 < m["summary"]["all"]["rel_mean"] < 1

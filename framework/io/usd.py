@@ -1,0 +1,82 @@
+"""USD export: the target mesh with its ARKit shapes as UsdSkel blend shapes (usd-core).
+
+Layout (what Apple's and Pixar's tools read): ``/Root`` (SkelRoot) holds ``Skel`` (a Skeleton
+with no joints and an animation of blend-shape weights, zero by default) and ``Head`` (the Mesh,
+polygons as given) whose children ``Head/<arkitName>`` are UsdSkel.BlendShape prims with
+point offsets.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def _pxr():
+    try:
+        from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+    except ImportError:
+        raise ImportError("USD export needs usd-core: pip install usd-core") from None
+    return Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+
+def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis: str = "Y",
+              meters_per_unit: float | None = None) -> None:
+    """Write a .usda/.usdc/.usd file (atomically).
+
+    Args:
+        vertices: (V, 3) neutral positions.
+        polygons: (F, K) vertex ids, -1 pads.
+        targets: ARKit name -> (V, 3) offsets from the neutral.
+        up_axis: "Y" or "Z".
+        meters_per_unit: the stage's unit (0.01 for centimetres; None leaves USD's default).
+    """
+    Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    stage = Usd.Stage.CreateNew(str(tmp))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if up_axis == "Y" else UsdGeom.Tokens.z)
+    if meters_per_unit:
+        UsdGeom.SetStageMetersPerUnit(stage, meters_per_unit)
+    root = UsdSkel.Root.Define(stage, "/Root")
+    stage.SetDefaultPrim(root.GetPrim())
+    skel = UsdSkel.Skeleton.Define(stage, "/Root/Skel")
+    mesh = UsdGeom.Mesh.Define(stage, "/Root/Head")
+    P = np.asarray(polygons)
+    counts = (P >= 0).sum(1)
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(vertices, np.float32)))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(P[P >= 0].astype(np.int32)))
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    names = list(targets)
+    paths = []
+    for n in names:
+        bs = UsdSkel.BlendShape.Define(stage, f"/Root/Head/{n}")
+        bs.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(targets[n], np.float32)))
+        paths.append(bs.GetPrim().GetPath())
+    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+    binding.CreateBlendShapesAttr(names)
+    binding.CreateBlendShapeTargetsRel().SetTargets(paths)
+    binding.CreateSkeletonRel().SetTargets([skel.GetPrim().GetPath()])
+    anim = UsdSkel.Animation.Define(stage, "/Root/Skel/Weights")
+    anim.CreateBlendShapesAttr(names)
+    anim.CreateBlendShapeWeightsAttr(Vt.FloatArray.FromNumpy(np.zeros(len(names), np.float32)))
+    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPrim().GetPath()])
+    stage.GetRootLayer().Save()
+    del stage
+    os.replace(tmp, path)
+
+
+def read_usd_blendshapes(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(neutral (V, 3), {name: offsets (V, 3)}) of a file written by :func:`write_usd`."""
+    Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
+    stage = Usd.Stage.Open(str(path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Head"))
+    V = np.array(mesh.GetPointsAttr().Get(), np.float32)
+    binding = UsdSkel.BindingAPI(mesh.GetPrim())
+    names = list(binding.GetBlendShapesAttr().Get())
+    targets = binding.GetBlendShapeTargetsRel().GetTargets()
+    out = {n: np.array(UsdSkel.BlendShape(stage.GetPrimAtPath(t)).GetOffsetsAttr().Get(), np.float32)
+           for n, t in zip(names, targets)}
+    return V, out
