@@ -21,6 +21,7 @@ source:
 target:
   path: null          # null = embedded stylized demo target
   groundtruth: null   # folder of <arkitName>.obj, or a character with blendshapes: turns on scoring
+expressions: null    # emotions | folder of source-pose OBJs | .obj | .json of ARKit weight mixes: also transfer these
 output_dir: outputs/${backend._name_}
 seed: 0
 device: null        # cpu | cuda: sets the device of every chosen plugin that trains (null = each plugin's own)

@@ -263,6 +263,31 @@ class Backend:
     def _transfer(self, source: Character, target: Character) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
+    def transfer_expressions(self, source: Character, target: Character,
+                             expressions: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Transfer arbitrary source poses (the seed's expression transfer, section 6.3).
+
+        Args:
+            source: the source, with its ARKit blendshapes (backends that learn use them).
+            target: the target.
+            expressions: name -> (V_s, 3) absolute source positions (a frame, a weight mix, an OBJ).
+
+        Returns:
+            name -> (V_t, 3) float32 target positions.
+        """
+        for n, x in expressions.items():
+            if np.asarray(x).shape != (source.n_vertices, 3):
+                raise ShapeError(f"expression '{n}' has shape {np.asarray(x).shape}, the source "
+                                 f"has ({source.n_vertices}, 3)")
+        self.report_ = {}
+        out = self._transfer_expressions(source, target, {n: np.asarray(x, np.float32)
+                                                          for n, x in expressions.items()})
+        return {n: np.asarray(out[n], np.float32) for n in expressions}
+
+    def _transfer_expressions(self, source, target, expressions):
+        # backends that map each source shape on its own (the geometric ones) map any pose alike
+        return self._transfer(source.replace(blendshapes=dict(expressions)), target)
+
 
 __all__ = ["Features", "Extractor", "Converter", "PairMiner", "Backend", "FrameSet", "Pairs",
            "NotFittedError", "ShapeError"]

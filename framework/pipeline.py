@@ -150,6 +150,13 @@ def run(cfg) -> dict[str, Any]:
             with timer("evaluate"):
                 ev = evaluate(shapes, truth, target)
             metrics.update(ev)
+        expressions = None
+        if cfg.get("expressions"):
+            from .expressions import load_expressions
+
+            with timer("expressions"):
+                poses = load_expressions(str(cfg["expressions"]), source)
+                expressions = (poses, backend.transfer_expressions(source, target, poses))
         with atomic_folder(out_dir) as tmp:
             with timer("write"):
                 write_outputs(tmp, target, shapes)
@@ -159,6 +166,16 @@ def run(cfg) -> dict[str, Any]:
                     (tmp / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(cfg)))
                 except ImportError:
                     (tmp / "config.yaml").write_text(json.dumps(cfg, indent=1))
+            if expressions:
+                from .expressions import expressions_picture
+
+                (tmp / "expressions").mkdir()
+                for n, x in expressions[1].items():
+                    write_obj(tmp / "expressions" / f"{n}.obj", x, target.polygons, target.texcoords,
+                              target.face_texcoords, header=f"blendforge: expression {n} of {target.name}")
+                expressions_picture(source, target, *expressions,
+                                    title=f"{bname}: expression transfer").save(tmp / "expressions.png")
+                metrics["expressions"] = list(expressions[1])
             with timer("picture"):
                 grid_picture(source, target, shapes, truth,
                              title=f"{bname}: {source.name} -> {target.name}").save(tmp / "grid.png")

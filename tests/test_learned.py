@@ -66,6 +66,10 @@ def test_latent_vae_pipeline_end_to_end(demo):
     assert all(x.shape == (t.n_vertices, 3) and np.isfinite(x).all() for x in out.values())
     assert b.report_["miner/pairs"] == 60 and b.report_["frames/source"] == 90
     assert any(k.startswith("vae/") for k in logged) and "converter/mse" in logged
+    # expressions go through the fitted spaces (no second training): the neutral maps to the neutral
+    ex = b.transfer_expressions(s, t, {"rest": s.neutral, "jaw": s.blendshapes["jawOpen"]})
+    np.testing.assert_allclose(ex["rest"], t.neutral, atol=1e-5 * t.diagonal)
+    np.testing.assert_allclose(ex["jaw"], out["jawOpen"], atol=1e-4 * t.diagonal)
 
 
 def test_rig_dictionary_improves_on_its_prior_and_keeps_sides(demo):
@@ -91,3 +95,33 @@ def test_rig_dictionary_improves_on_its_prior_and_keeps_sides(demo):
     moved_right = np.linalg.norm(rd2["eyeBlinkLeft"] - t.neutral, axis=1)[right_eye].mean()
     moved_left_truth = np.linalg.norm(gt["eyeBlinkLeft"] - t.neutral, axis=1).max()
     assert moved_right < 0.05 * moved_left_truth
+
+
+@pytest.mark.parametrize("name", ["deformation_transfer", "rig_dictionary"])
+def test_expression_transfer_of_weight_mixes(demo, name):
+    from framework.expressions import mix
+
+    s, t, gt = demo
+    b = create("backend", name, **({"n_frames": 300} if name == "rig_dictionary" else {}))
+    poses = {"smile": mix(s, {"mouthSmileLeft": 1.0}), "blink_half": mix(s, {"eyeBlinkLeft": 0.5})}
+    out = b.transfer_expressions(s, t, poses)
+    shapes = b.transfer(s, t)
+    # a single shape at weight 1 transfers like the shape itself; half a shape moves about half as far
+    np.testing.assert_allclose(out["smile"], shapes["mouthSmileLeft"], atol=2e-3 * t.diagonal)
+    half = np.linalg.norm(out["blink_half"] - t.neutral)
+    full = np.linalg.norm(shapes["eyeBlinkLeft"] - t.neutral)
+    assert 0.35 < half / full < 0.65
+
+
+def test_expressions_spec_errors(demo, tmp_path):
+    from framework.errors import InputError
+    from framework.expressions import load_expressions
+
+    s, _, _ = demo
+    assert set(load_expressions("emotions", s)) == {"happy", "sad", "angry", "surprised", "fearful", "disgusted"}
+    bad = tmp_path / "x.json"
+    bad.write_text('{"smirk": {"notAShape": 1}}')
+    with pytest.raises(InputError, match="'notAShape' is not one of the source's ARKit shapes"):
+        load_expressions(str(bad), s)
+    with pytest.raises(InputError, match="no such file"):
+        load_expressions(str(tmp_path / "missing"), s)

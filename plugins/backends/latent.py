@@ -78,14 +78,12 @@ class LatentBackend(Backend):
         conv.log = self.log
         conv.fit(ext_s.codes_[pairs.source], ext_t.codes_[pairs.target])
         t4 = time.perf_counter()
+        self.fitted_ = (ext_s, ext_t, conv, source.neutral, target.neutral)
+        self.fitted_for_ = (id(source), id(target))
         names = list(source.blendshapes)
         S = np.stack([source.neutral] + [source.blendshapes[n] for n in names])
         z = ext_s.encode(S)
-        X = ext_t.decode(conv.predict(z))
-        if self.neutral_correction:
-            X = X[1:] - X[0][None] + target.neutral[None]
-        else:
-            X = X[1:]
+        X = self.generate(S[1:])
         t5 = time.perf_counter()
         # stage diagnostics: how well each latent space holds what passes through it
         S_back = ext_s.decode(z)
@@ -102,4 +100,20 @@ class LatentBackend(Backend):
             "time/frames": t1 - t0, "time/extractors": t2 - t1, "time/mining": t3 - t2,
             "time/converter": t4 - t3, "time/generate": t5 - t4})
         self.pairs_ = pairs
+        return {n: X[k] for k, n in enumerate(names)}
+
+    def generate(self, poses: np.ndarray) -> np.ndarray:
+        """Source poses (K, V_s, 3) -> target poses (K, V_t, 3) through the fitted latent spaces."""
+        ext_s, ext_t, conv, neutral_s, neutral_t = self.fitted_
+        S = np.concatenate([neutral_s[None], np.asarray(poses, np.float32)])
+        X = ext_t.decode(conv.predict(ext_s.encode(S)))
+        if self.neutral_correction:  # the source's neutral lands on the target's exactly
+            return X[1:] - X[0][None] + neutral_t[None]
+        return X[1:]
+
+    def _transfer_expressions(self, source, target, expressions):
+        if getattr(self, "fitted_for_", None) != (id(source), id(target)):
+            self._transfer(source, target)
+        names = list(expressions)
+        X = self.generate(np.stack([expressions[n] for n in names]))
         return {n: X[k] for k, n in enumerate(names)}

@@ -141,4 +141,25 @@ class RigDictionaryBackend(WrapBackend):
         })
         self.report_["dictionary/geometric_only"] = [n for n, u in zip(names, unused) if u]
         out = D.reshape(K, -1, 3)
-        return {n: (N0 + out[k]).astype(np.float32) for k, n in enumerate(names)}
+        result = {n: (N0 + out[k]).astype(np.float32) for k, n in enumerate(names)}
+        self.fitted_for_, self.shapes_ = (id(source), id(target)), result
+        return result
+
+    def _transfer_expressions(self, source, target, expressions):
+        """A pose = a non-negative mix of the source's shapes (least squares), then the same
+        mix of the refined target shapes; the part of the pose outside the mix is reported."""
+        from scipy.optimize import nnls
+
+        if getattr(self, "fitted_for_", None) != (id(source), id(target)):
+            self._transfer(source, target)
+        names = list(self.shapes_)
+        B = np.stack([source.blendshapes[n] - source.neutral for n in names]).reshape(len(names), -1)
+        T = np.stack([self.shapes_[n] - target.neutral for n in names])
+        out, residuals = {}, []
+        for e, pose in expressions.items():
+            d = (pose - source.neutral).ravel().astype(np.float64)
+            w, r = nnls(B.T.astype(np.float64), d)
+            residuals.append(r / max(np.linalg.norm(d), 1e-12))
+            out[e] = target.neutral + np.tensordot(w, T, 1)
+        self.report_["expressions/unexplained_mean"] = float(np.mean(residuals)) if residuals else 0.0
+        return out
