@@ -22,6 +22,8 @@ target:
   path: null          # null = embedded stylized demo target
   groundtruth: null   # folder of <arkitName>.obj, or a character with blendshapes: turns on scoring
 expressions: null    # emotions | folder of source-pose OBJs | .obj | .json of ARKit weight mixes: also transfer these
+viewer: false        # true: serve the preview page of the run on 127.0.0.1 when it is done
+viewer_port: 8765
 output_dir: outputs/${backend._name_}
 seed: 0
 device: null        # cpu | cuda: sets the device of every chosen plugin that trains (null = each plugin's own)

@@ -193,6 +193,10 @@ def run(cfg) -> dict[str, Any]:
         metrics["output_dir"] = str(out_dir)
         metrics["run_id"] = trk.run_id
     _print_summary(metrics)
+    if cfg.get("viewer"):
+        from .viewer import ViewerServer
+
+        ViewerServer(out_dir, int(cfg.get("viewer_port") or 8765)).serve_forever()
     return metrics
 
 
