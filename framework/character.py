@@ -13,8 +13,7 @@ import numpy as np
 
 from .errors import InputError
 
-LANDMARK_SCHEME = "multipie68"
-N_LANDMARKS = 68
+from .landmarks import N_LANDMARKS, SCHEME as LANDMARK_SCHEME  # noqa: F401  (re-exported for the IO)
 
 
 def triangulate(polygons: np.ndarray) -> np.ndarray:

@@ -12,21 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import arkit
-from .character import Character, triangulate
+from . import landmarks as lm
+from .character import Character
 from .geometry.registration import closest_points
 
 #: ICT FaceKit's face + head-and-neck region: one connected surface (holes at eyes, mouth, neck).
 ICT_FACE_HEAD_VERTICES = 11248
 ICT_FACE_HEAD_POLYGONS = 11144
 
-# multi-PIE 68 landmark groups (0-based)
-LM_JAW = list(range(0, 17))
-LM_BROWS = list(range(17, 27))
-LM_NOSE = list(range(27, 36))
-LM_EYE_RIGHT = list(range(36, 42))   # subject's right eye (image left)
-LM_EYE_LEFT = list(range(42, 48))
-LM_MOUTH = list(range(48, 68))
-LM_CHIN = [6, 7, 8, 9, 10]
 
 
 def load_ict(npz_path, identity: int | np.ndarray | None = None, seed: int | None = None,
@@ -110,25 +103,25 @@ def stylization_warp(neutral: np.ndarray, landmarks: np.ndarray, preset: str = "
         raise KeyError(f"unknown stylization preset '{preset}'; known: {', '.join(STYLE_PRESETS)}")
     f = STYLE_PRESETS[preset]
     L = np.asarray(neutral, np.float64)[landmarks]
-    eye_dist = float(np.linalg.norm(L[LM_EYE_LEFT].mean(0) - L[LM_EYE_RIGHT].mean(0)))
+    eye_dist = float(np.linalg.norm(L[lm.EYE_LEFT].mean(0) - L[lm.EYE_RIGHT].mean(0)))
     cs, As, ts, ss = [], [], [], []
-    for eye in (LM_EYE_LEFT, LM_EYE_RIGHT):
+    for eye in (lm.EYE_LEFT, lm.EYE_RIGHT):
         cs.append(L[eye].mean(0))
         As.append(np.diag([f["eyes"], f["eyes"], 1.0 + 0.3 * (f["eyes"] - 1)]))
         ts.append(np.zeros(3))
         ss.append(0.28 * eye_dist)
-    cs.append(L[LM_NOSE].mean(0) + np.array([0, 0, -0.1 * eye_dist]))
+    cs.append(L[lm.NOSE].mean(0) + np.array([0, 0, -0.1 * eye_dist]))
     As.append(np.diag([f["nose"], f["nose"], f["nose"]]))
     ts.append(np.zeros(3))
     ss.append(0.35 * eye_dist)
-    cs.append(L[LM_MOUTH].mean(0))
+    cs.append(L[lm.MOUTH].mean(0))
     As.append(np.diag([f["mouth"], 1.0, 1.0]))
     ts.append(np.zeros(3))
     ss.append(0.45 * eye_dist)
-    chin = L[LM_CHIN].mean(0)
+    chin = L[lm.CHIN].mean(0)
     cs.append(chin)
     As.append(np.diag([f["jaw"], f["jaw"], 1.0]))
-    up = L[LM_NOSE].mean(0) - chin
+    up = L[lm.NOSE].mean(0) - chin
     ts.append((f["jaw"] - 1.0) * 0.5 * up)
     ss.append(0.6 * eye_dist)
     return Warp(np.array(cs), np.array(As), np.array(ts), np.array(ss))
@@ -250,4 +243,4 @@ def make_stylized_target(ict_npz, identity_seed: int = 7, preset: str = "big_eye
 
 
 __all__ = ["load_ict", "Warp", "STYLE_PRESETS", "stylization_warp", "remesh", "apply_warp",
-           "hidden_rig", "make_stylized_target", "Resampling", "triangulate"]
+           "hidden_rig", "make_stylized_target", "Resampling"]

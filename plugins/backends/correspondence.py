@@ -10,14 +10,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from framework import landmarks as lm
 from framework.character import Character
 from framework.errors import InputError
 from framework.geometry.registration import (Registration, face_normals, register_landmarks_nicp,
                                              vertex_normals)
 
-#: the 49 inner landmarks: the 68 without the jaw contour (0..16) and the two inner mouth corners
-INNER_49 = [i for i in range(68) if i >= 17 and i not in (60, 64)]
-LANDMARK_SETS = {"all": list(range(68)), "inner49": INNER_49}
 
 _CACHE: dict[tuple, Registration] = {}
 
@@ -33,7 +31,7 @@ def landmark_ids(ch: Character, subset, role: str) -> np.ndarray:
                          f"the {role} has no landmarks: add a landmarks.json "
                          f'({{"scheme": "multipie68", "vertices": [68 vertex ids, -1 where unknown]}})'
                          f" to the character folder")
-    keep = LANDMARK_SETS[subset] if isinstance(subset, str) else [int(i) for i in subset]
+    keep = lm.subset(subset)
     out = np.full(68, -1, np.int64)
     out[keep] = np.asarray(ch.landmarks)[keep]
     return out
@@ -68,9 +66,7 @@ def register_pair(source: Character, target: Character, landmarks="all",
     Only the landmark-carrying surfaces take part (see :func:`skin_faces`): ``reg.source_faces``
     lists the source triangles used, and target vertices of other parts are marked unmatched.
     """
-    if isinstance(landmarks, str) and landmarks not in LANDMARK_SETS:
-        raise ValueError(f"unknown landmark set '{landmarks}'; known: {', '.join(LANDMARK_SETS)} "
-                         f"or a list of 0-based ids")
+    lm.subset(landmarks)  # a clear error for an unknown set, before any work
     key = (_key(source), _key(target), str(landmarks), tuple(stiffness), icp_iterations, max_distance)
     if key not in _CACHE:
         s_lm = landmark_ids(source, landmarks, "source")

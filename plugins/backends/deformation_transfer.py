@@ -47,7 +47,7 @@ class DeformationTransferBackend(WrapBackend):
         prior_weight: weight of the pull towards the wrap result, relative to the gradient term.
     """
 
-    def __init__(self, landmarks: str = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
+    def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
                  icp_iterations: int = 3, max_distance: float = 0.05, prior_weight: float = 1e-3):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.prior_weight = prior_weight

@@ -62,7 +62,7 @@ class RigDictionaryBackend(WrapBackend):
         seed: seed of the frame sampling.
     """
 
-    def __init__(self, landmarks: str = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
+    def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
                  icp_iterations: int = 3, max_distance: float = 0.05,
                  init: str = "deformation_transfer", iterations: int = 8, sparsity: float = 0.05,
                  prior: float = 0.05, support: float = 0.05, n_frames: int = 1200,

@@ -27,7 +27,7 @@ class WrapBackend(Backend):
 
     needs_landmarks = True
 
-    def __init__(self, landmarks: str = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
+    def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
                  icp_iterations: int = 3, max_distance: float = 0.05):
         self.landmarks = landmarks
         self.stiffness = stiffness

@@ -3,14 +3,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from framework import landmarks as lm
 from framework.errors import InputError
 from framework.geometry.registration import similarity_transform
 from framework.interfaces import Pairs, PairMiner
 from framework.registry import register
 
-#: landmarks that expressions barely move (nose bridge and tip, eye corners): head pose comes from them
-STABLE = [27, 28, 29, 30, 31, 35, 36, 39, 42, 45]
-INNER_49 = [i for i in range(68) if i >= 17 and i not in (60, 64)]
 
 
 def landmark_motion(frames: np.ndarray, neutral: np.ndarray, ids: np.ndarray, stable: np.ndarray,
@@ -59,7 +57,7 @@ def common_landmarks(source, target, subset: str) -> tuple[np.ndarray, np.ndarra
         if ch.landmarks is None:
             raise InputError(ch.source or ch.name, f"the {side} has no landmarks.json; pair mining by "
                                                    f"landmarks needs the 68-point landmark vertices")
-    keep = np.array(INNER_49 if subset == "inner49" else range(68))
+    keep = np.array(lm.subset(subset))
     ok = keep[(source.landmarks[keep] >= 0) & (target.landmarks[keep] >= 0)]
     if len(ok) < 6:
         raise InputError(target.source or target.name, f"only {len(ok)} landmarks known on both characters")
@@ -86,7 +84,7 @@ class LandmarkPairMiner(PairMiner):
 
     def motions(self, source, target):
         si, ti, which = common_landmarks(source.character, target.character, self.landmarks)
-        stable = np.array([k for k, w in enumerate(which) if w in STABLE])
+        stable = np.array([k for k, w in enumerate(which) if w in lm.STABLE])
         if len(stable) < 4:
             stable = np.arange(len(which))
         ms = landmark_motion(source.frames, source.character.neutral, si, stable, self.normalize)
