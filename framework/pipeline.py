@@ -257,6 +257,9 @@ except ImportError:  # pragma: no cover - hydra is a dependency
     _HydraCallback = object
 
 
+_PLACES = ("output_dir", "tracking", "source.path", "target.path", "target.groundtruth", "viewer")
+
+
 class SweepSummary(_HydraCallback):
     """Hydra callback: prints a table of every job of a multirun when the sweep ends."""
 
@@ -271,7 +274,9 @@ class SweepSummary(_HydraCallback):
             value = {"backend": f"failed: {type(e).__name__}: {e}"}
         if isinstance(value, dict):
             self.results.append(value)
-            self.overrides.append(" ".join(job_return.overrides or []))
+            # the table names a run by what it chose, not by where it wrote
+            shown = [o for o in job_return.overrides or [] if not o.split("=", 1)[0].lstrip("+~").startswith(_PLACES)]
+            self.overrides.append(" ".join(shown))
 
     def on_multirun_end(self, config, **kwargs) -> None:
         if self.results:
