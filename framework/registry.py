@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import inspect
+import types
 import typing
 from importlib.metadata import entry_points
 
@@ -51,7 +52,7 @@ def _field_type(annotation):
         return annotation
     origin = typing.get_origin(annotation)
     args = [a for a in typing.get_args(annotation) if a is not type(None)]
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and len(args) == 1 \
+    if origin in (typing.Union, types.UnionType) and len(args) == 1 \
             and args[0] in _SIMPLE:
         return typing.Optional[args[0]]
     if origin in (list, tuple) and args and all(a in _SIMPLE for a in args[:1]):
