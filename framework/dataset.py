@@ -230,12 +230,17 @@ def sample_rig(ch: Character, n_frames: int = 4800, seed: int = 0, shapes: str =
     return RigDataset(names, W, frames.astype(np.float32), kinds)
 
 
-def character_frames(ch: Character, n_frames: int = 4800, seed: int = 0) -> np.ndarray:
+def character_frames(ch: Character, n_frames: int = 4800, seed: int = 0, shapes: str = "auto",
+                     emotion_fraction: float = 0.1) -> np.ndarray:
     """A character's training frames: its own animation if it has one, else sampled from its rig.
+
+    Args:
+        ch: the character.
+        n_frames, seed, shapes, emotion_fraction: passed to :func:`sample_rig` when sampling.
 
     Returns:
         (N, V, 3) float32; frame 0 is the neutral when sampled.
     """
     if ch.animation is not None and len(ch.animation):
         return np.asarray(ch.animation, dtype=np.float32)
-    return sample_rig(ch, n_frames, seed).frames
+    return sample_rig(ch, n_frames, seed, shapes=shapes, emotion_fraction=emotion_fraction).frames

@@ -11,10 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import arkit
 from . import landmarks as lm
 from .character import Character
 from .geometry.registration import closest_points
+from .io.character_io import split_named_shapes
 
 #: ICT FaceKit's face + head-and-neck region: one connected surface (holes at eyes, mouth, neck).
 ICT_FACE_HEAD_VERTICES = 11248
@@ -50,9 +50,7 @@ def load_ict(npz_path, identity: int | np.ndarray | None = None, seed: int | Non
         deltas = deltas[:, :ICT_FACE_HEAD_VERTICES]
         P = P[:ICT_FACE_HEAD_POLYGONS]
     named = {str(n): d for n, d in zip(z["expression_names"], deltas)}
-    mapping = {r: arkit.normalize_name(r) for r in named}
-    ark = arkit.merge_split({mapping[r]: d for r, d in named.items()})
-    bs = {n: (N + ark[n]).astype(np.float32) for n in arkit.sort_arkit(ark)}
+    bs, _ = split_named_shapes(N, named, str(npz_path))
     name = "ict_generic" if identity is None else f"ict_identity{identity if np.isscalar(identity) else ''}"
     return Character(name=name, neutral=N.astype(np.float32), polygons=P.astype(np.int32),
                      blendshapes=bs, landmarks=z["landmarks_multipie68"].astype(np.int32),

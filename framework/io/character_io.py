@@ -28,8 +28,11 @@ CHARACTER_FORMATS = ("character folder (neutral.obj ...)", "ICT FaceKit FaceXMod
                      ".glb/.gltf", ".npz")
 
 
-def _shapes_from_named(neutral: np.ndarray, named_deltas: dict[str, np.ndarray], where: str):
-    """Split raw-named offsets into ARKit blendshapes (absolute) and rig shapes (absolute)."""
+def split_named_shapes(neutral: np.ndarray, named_deltas: dict[str, np.ndarray], where: str):
+    """Split raw-named offsets into ARKit blendshapes and rig shapes (both absolute positions).
+
+    Names are normalised (aliases, ICT's split shapes summed); ARKit shapes come in ARKit order.
+    """
     mapping = arkit.normalize_names(list(named_deltas), where)
     ark = {mapping[r]: d for r, d in named_deltas.items() if r in mapping}
     ark = arkit.merge_split(ark)
@@ -80,7 +83,7 @@ def read_character_folder(path) -> Character:
     obj = read_obj(path / "neutral.obj")
     N = obj.vertices
     blend_raw = _read_shape_dir(path / "blendshapes", len(N)) if (path / "blendshapes").is_dir() else {}
-    bs, extra_rig = _shapes_from_named(N, {k: v - N for k, v in blend_raw.items()},
+    bs, extra_rig = split_named_shapes(N, {k: v - N for k, v in blend_raw.items()},
                                        str(path / "blendshapes"))
     rig = _read_shape_dir(path / "rig", len(N)) if (path / "rig").is_dir() else {}
     for k, v in extra_rig.items():
@@ -125,7 +128,7 @@ def read_facekit_folder(path) -> Character:
         if len(V) != len(N):
             raise InputError(f, f"has {len(V)} vertices but generic_neutral_mesh.obj has {len(N)}")
         deltas[f.stem] = V - N
-    bs, rig = _shapes_from_named(N, deltas, str(path))
+    bs, rig = split_named_shapes(N, deltas, str(path))
     return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig,
                      landmarks=lm, units="cm", texcoords=obj.texcoords,
                      face_texcoords=obj.face_texcoords, source=str(path)).validate()
@@ -136,7 +139,7 @@ def read_gltf_character(path) -> Character:
     path = Path(path)
     g = read_gltf(path)
     deltas = dict(zip(g.target_names, g.target_deltas))
-    bs, rig = _shapes_from_named(g.vertices, deltas, str(path))
+    bs, rig = split_named_shapes(g.vertices, deltas, str(path))
     anim = None
     if g.weights is not None and len(g.target_names):
         anim = g.vertices[None] + np.einsum("nk,kvc->nvc", g.weights, g.target_deltas)
@@ -178,7 +181,7 @@ def read_npz_character(path) -> Character:
     for d in named.values():
         if d.shape != N.shape:
             raise InputError(path, f"a shape has {d.shape[0]} vertices but the neutral has {len(N)}")
-    bs, rig = _shapes_from_named(N, named, str(path))
+    bs, rig = split_named_shapes(N, named, str(path))
     if "rig_names" in z:
         rig.update({str(n): N + d.astype(np.float32) for n, d in zip(z["rig_names"], z["rig_deltas"])})
     lm = next((z[k] for k in ("landmarks", "landmarks_multipie68") if k in z), None)
@@ -238,7 +241,7 @@ def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
     is_character = (path / "neutral.obj").exists() or (path / "generic_neutral_mesh.obj").exists()
     if path.is_dir() and not is_character and any(path.glob("*.obj")):
         raw = _read_shape_dir(path, like.n_vertices)
-        bs, _ = _shapes_from_named(like.neutral, {k: v - like.neutral for k, v in raw.items()}, str(path))
+        bs, _ = split_named_shapes(like.neutral, {k: v - like.neutral for k, v in raw.items()}, str(path))
         return bs
     ch = load_character(path)
     if ch.n_vertices != like.n_vertices:
@@ -324,4 +327,4 @@ def write_character_glb(path, ch: Character, shapes: dict[str, np.ndarray] | Non
 __all__ = ["load_character", "load_shapes", "read_character_folder", "read_facekit_folder",
            "read_gltf_character", "read_npz_character", "save_character_folder",
            "save_character_npz", "write_character_glb", "read_landmarks", "write_landmarks",
-           "atomic_folder"]
+           "atomic_folder", "split_named_shapes"]

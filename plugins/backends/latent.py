@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from framework.dataset import character_frames, sample_rig
+from framework.dataset import character_frames
 from framework.interfaces import Backend, FrameSet
 from framework.registry import create, load_plugins, register
 
@@ -52,11 +52,9 @@ class LatentBackend(Backend):
         return part
 
     def frames(self, ch, use_blendshapes: bool) -> np.ndarray:
-        if ch.animation is not None and len(ch.animation):
-            return character_frames(ch)
-        shapes = "blendshapes" if use_blendshapes else "auto"
-        return sample_rig(ch, self.n_frames, seed=self.seed, shapes=shapes,
-                          emotion_fraction=self.emotion_fraction).frames
+        return character_frames(ch, self.n_frames, self.seed,
+                                shapes="blendshapes" if use_blendshapes else "auto",
+                                emotion_fraction=self.emotion_fraction)
 
     def _extractor(self, ch, frames):
         ext = copy.deepcopy(self._part("extractor"))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from framework.dataset import character_frames, sample_rig
+from framework.dataset import character_frames
 from framework.registry import create, load_plugins, register
 
 from .wrap import WrapBackend
@@ -102,10 +102,8 @@ class RigDictionaryBackend(WrapBackend):
         names = list(base)
         N0 = target.neutral.astype(np.float64)
         D0 = np.stack([base[n] - N0 for n in names])                  # (K, V, 3)
-        if target.animation is not None and len(target.animation):
-            frames = character_frames(target)
-        elif target.rig or target.blendshapes:
-            frames = sample_rig(target, self.n_frames, seed=self.seed).frames
+        if (target.animation is not None and len(target.animation)) or target.rig or target.blendshapes:
+            frames = character_frames(target, self.n_frames, self.seed)
         else:
             self.report_["dictionary/used"] = False
             return base
