@@ -21,6 +21,8 @@ source:
 target:
   path: null          # null = embedded stylized demo target
   groundtruth: null   # folder of <arkitName>.obj, or a character with blendshapes: turns on scoring
+landmarks: auto      # auto: if a character has no landmarks.json, both get MediaPipe's (on renders) | fill: only the missing | off
+cache_dir: null      # renders and face-model outputs by content hash (null = $BLENDFORGE_CACHE or ~/.cache/blendforge; off = none)
 expressions: null    # emotions | folder of source-pose OBJs | .obj | .json of ARKit weight mixes: also transfer these
 viewer: false        # true: serve the preview page of the run on 127.0.0.1 when it is done
 viewer_port: 8765

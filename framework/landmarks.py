@@ -1,6 +1,10 @@
 """The 68-point multi-PIE landmark scheme that ``landmarks.json`` uses: its groups and subsets."""
 from __future__ import annotations
 
+import numpy as np
+
+from .errors import InputError
+
 SCHEME = "multipie68"
 N_LANDMARKS = 68
 
@@ -19,6 +23,10 @@ STABLE = [27, 28, 29, 30, 31, 35, 36, 39, 42, 45]
 SUBSETS = {"all": list(range(N_LANDMARKS)), "inner49": INNER_49}
 
 
+class LandmarkDetectionError(InputError):
+    """Automatic landmarks failed on a character; the message says how to supply them."""
+
+
 def subset(spec) -> list[int]:
     """Landmark indices of a named subset ("all", "inner49") or an explicit list of 0-based ids."""
     if isinstance(spec, str):
@@ -29,3 +37,165 @@ def subset(spec) -> list[int]:
     if any(i < 0 or i >= N_LANDMARKS for i in ids):
         raise ValueError(f"landmark ids must lie in 0..{N_LANDMARKS - 1}, got {ids}")
     return ids
+
+
+# --- automatic landmarks -------------------------------------------------------------------------
+#: MediaPipe FaceMesh point(s) for each of the 68 points (the mean where two are given). Jaw 0-16
+#: runs from the subject's right ear to the left, as in multi-PIE; brows, nose, eyes, mouth follow.
+MEDIAPIPE_TO_68: list[tuple[int, ...]] = [
+    (127,), (234,), (93,), (132, 58), (58, 172), (136,), (150,), (176,), (152,),
+    (400,), (379,), (365,), (397, 288), (361,), (323,), (454,), (356,),
+    (70,), (63,), (105,), (66,), (107,), (336,), (296,), (334,), (293,), (300,),
+    (168,), (197, 6), (5,), (4,), (75,), (97,), (2,), (326,), (305,),
+    (33,), (160,), (158,), (133,), (153,), (144,), (362,), (385,), (387,), (263,), (373,), (380,),
+    (61,), (39,), (37,), (0,), (267,), (269,), (291,), (405,), (314,), (17,), (84,), (181,),
+    (78,), (82,), (13,), (312,), (308,), (317,), (14,), (87,),
+]
+#: the two outer eye corners: the unit of landmark errors
+EYE_CORNERS = (36, 45)
+#: detected landmarks are refused when the nose tip (30) is less than this many eye-corner
+#: distances in front of the outer eye corners
+MIN_NOSE_RELIEF = 0.2
+
+_HOW_TO_SUPPLY = ("Give the character a landmarks.json beside its neutral.obj: "
+                  '{"scheme": "multipie68", "vertices": [68 vertex ids, -1 where unknown]} '
+                  "(the 68-point multi-PIE order: jaw 0-16, brows 17-26, nose 27-35, eyes 36-47, mouth 48-67); "
+                  "in Blender, select each vertex and read its index from the spreadsheet. "
+                  "The head must face +Z with Y up for automatic detection.")
+
+
+def mediapipe_to_68(points: np.ndarray) -> np.ndarray:
+    """(478, k) MediaPipe points -> (68, k) in the 68-point scheme."""
+    P = np.asarray(points)
+    return np.stack([P[list(ids)].mean(0) for ids in MEDIAPIPE_TO_68])
+
+
+def landmark_errors(found: np.ndarray, truth: np.ndarray, vertices: np.ndarray,
+                    truth_vertices: np.ndarray | None = None) -> np.ndarray:
+    """Per-point distance between two landmark sets in units of the true outer-eye-corner distance.
+
+    Args:
+        found, truth: (68,) vertex ids (-1 unknown).
+        vertices: (V, 3) positions for ``found``; ``truth_vertices`` for ``truth`` (default the same).
+
+    Returns:
+        (68,) distances, NaN where either is unknown.
+    """
+    Vt = vertices if truth_vertices is None else truth_vertices
+    found, truth = np.asarray(found), np.asarray(truth)
+    unit = float(np.linalg.norm(Vt[truth[EYE_CORNERS[0]]] - Vt[truth[EYE_CORNERS[1]]]))
+    ok = (found >= 0) & (truth >= 0)
+    d = np.full(len(found), np.nan)
+    d[ok] = np.linalg.norm(vertices[found[ok]] - Vt[truth[ok]], axis=1) / unit
+    return d
+
+
+def detect_landmarks(character, size: int = 512, landmarker=None):
+    """The 68 landmark vertices of a character's neutral, found on renders by MediaPipe.
+
+    Renders the neutral (the whole head, then a second time framed on the detected face),
+    detects MediaPipe's 478 points, maps them to the 68-point scheme, casts each back onto
+    the mesh and takes the nearest visible vertex.
+
+    Args:
+        character: a :class:`framework.character.Character` facing +Z, Y up.
+        size: render size in pixels.
+        landmarker: a :class:`framework.perception.FaceLandmarker` (one is made when None).
+
+    Returns:
+        ((68,) int32 vertex ids, report dict: the render it used ("image", "camera", "render"),
+        the 68 detected pixel positions, how many rays fell into holes, the nose relief).
+
+    Raises:
+        LandmarkDetectionError: no face was found on any render, with how to supply landmarks.
+    """
+    from scipy.spatial import cKDTree
+
+    from .perception import shared_model
+    from .render import Camera, render_grey, unproject, visible_vertices
+
+    det = landmarker or shared_model("landmarker")
+    V, T = np.asarray(character.neutral, np.float64), character.triangles
+    tries = [("whole mesh", Camera.fit(V, size))]
+    top = V[:, 1] > np.quantile(V[:, 1], 0.35)   # a head with neck and shoulders: its upper part
+    tries.append(("upper part", Camera.fit(V, size, region=top)))
+    front = V[:, 2] > np.quantile(V[:, 2], 0.5)
+    tries.append(("front half", Camera.fit(V, size, region=front & top)))
+    result, cam, how = None, None, None
+    for how_, cam_ in tries:
+        r = det(np.repeat(render_grey(V, T, cam_)[..., None], 3, -1))
+        if r.found:
+            result, cam, how = r, cam_, how_
+            break
+    if result is None:
+        raise LandmarkDetectionError(
+            character.source or character.name,
+            f"automatic landmarks failed: MediaPipe found no face on {len(tries)} renders of the neutral "
+            f"({', '.join(t[0] for t in tries)}); the face may be too stylized for the detector. " + _HOW_TO_SUPPLY)
+    # second pass framed on the detected face: more pixels on it
+    lo, hi = np.nanmin(result.points[:, :2], 0), np.nanmax(result.points[:, :2], 0)
+    s = 2 * cam.half_extent / cam.size
+    c_px = (lo + hi) / 2
+    centre = np.array([cam.center[0] + (c_px[0] - size / 2) * s, cam.center[1] - (c_px[1] - size / 2) * s])
+    cam2 = Camera(centre, float((hi - lo).max() / 2 * s * 1.3), size)
+    image = render_grey(V, T, cam2)
+    r2 = det(np.repeat(image[..., None], 3, -1))
+    if r2.found:
+        result, cam = r2, cam2
+    else:
+        image = render_grey(V, T, cam)
+    px = mediapipe_to_68(result.points)[:, :2]
+    hits = unproject(V, T, cam, px)
+    # a ray through a hole (an eye without an eyeball, an open mouth) can hit the inside of the
+    # head far behind the face: such hits count as misses, and so do vertices that deep
+    s = 2 * cam.half_extent / cam.size                 # mesh units per pixel
+    eye = float(np.linalg.norm(px[EYE_CORNERS[0]] - px[EYE_CORNERS[1]])) * s
+    ok = np.isfinite(hits[:, 2])
+    z_face = float(np.median(hits[ok, 2])) if ok.any() else float(V[:, 2].max())
+    ok &= hits[:, 2] > z_face - 0.6 * eye
+    vis_mask = visible_vertices(V, T, cam) & (V[:, 2] > z_face - 0.6 * eye)
+    vis = np.nonzero(vis_mask)[0]
+    if len(vis) == 0:
+        vis = np.arange(len(V))
+    ids = np.empty(N_LANDMARKS, np.int32)
+    if ok.any():
+        ids[ok] = vis[cKDTree(V[vis]).query(hits[ok])[1]]
+    if (~ok).any():  # the ray fell into a hole (an eye without an eyeball, an open mouth)
+        proj = cam.project(V[vis])
+        ids[~ok] = vis[cKDTree(proj).query(px[~ok])[1]]
+    # MediaPipe can "find" a face on a ball: a head's nose tip stands well in front of its eye
+    # corners (0.35-0.70 eye-corner distances on the faces measured; 0.11 on a sphere)
+    eye3 = float(np.linalg.norm(V[ids[EYE_CORNERS[0]]] - V[ids[EYE_CORNERS[1]]]))
+    relief = float((V[ids[30], 2] - V[ids[list(EYE_CORNERS)], 2].mean()) / max(eye3, 1e-12))
+    if relief < MIN_NOSE_RELIEF:
+        raise LandmarkDetectionError(
+            character.source or character.name,
+            f"automatic landmarks rejected: MediaPipe reported a face, but on the mesh the nose tip stands only "
+            f"{relief:.2f} eye-corner distances in front of the eye corners (a head: 0.35-0.70; required "
+            f"{MIN_NOSE_RELIEF}), so the points do not sit on a face. " + _HOW_TO_SUPPLY)
+    report = {"nose_relief": relief, "render": how + (" then face" if r2.found else ""), "image": image, "points_px": px,
+              "camera": cam, "rays_missed": int((~ok).sum())}
+    return ids, report
+
+
+def landmark_picture(character, landmarks: np.ndarray, report: dict | None = None, size: int = 512):
+    """The neutral with its 68 landmarks drawn and numbered (PIL image), for a person to check."""
+    from PIL import Image, ImageDraw
+
+    from .render import Camera, render_grey
+
+    cam = (report or {}).get("camera") or Camera.fit_face(character.neutral, landmarks, size)
+    img = (report or {}).get("image")
+    if img is None:
+        img = render_grey(character.neutral, character.triangles, cam)
+    im = Image.fromarray(img).convert("RGB")
+    d = ImageDraw.Draw(im)
+    ok = np.asarray(landmarks) >= 0
+    px = cam.project(character.neutral[np.asarray(landmarks)[ok]])
+    for k, (x, y) in zip(np.nonzero(ok)[0], px):
+        d.ellipse([x - 2.5, y - 2.5, x + 2.5, y + 2.5], fill=(220, 30, 30))
+        d.text((x + 3, y - 4), str(k), fill=(30, 30, 160))
+    if report is not None and "points_px" in report:
+        for x, y in report["points_px"]:
+            d.point((x, y), fill=(0, 160, 0))
+    return im

@@ -71,6 +71,42 @@ def resolve_inputs(cfg: dict[str, Any]) -> tuple[Character, Character, dict[str,
     return source, target, truth
 
 
+def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dict[str, tuple[Character, dict]]:
+    """Detect the 68 landmarks of the characters that have no ``landmarks.json``.
+
+    ``landmarks``:
+    - ``auto`` (default): when a character has none, both characters get detected landmarks
+      (a stored set on the other side is set aside, and the run says so): the detector's own
+      conventions then hold on both sides, which measured better than mixing stored and detected
+      landmarks (examples/landmark_accuracy.py --transfer);
+    - ``fill``: detect only the missing ones;
+    - ``off``: detect nothing (backends that need landmarks then say which file to supply).
+
+    Returns side -> (character, detection report) for the characters that got landmarks here.
+    """
+    mode = str(cfg.get("landmarks", "auto")).lower()
+    if mode not in ("auto", "fill", "off"):
+        raise ValueError(f"landmarks must be 'auto', 'fill' or 'off', got '{mode}'")
+    missing = [side for side, ch in characters.items() if ch.landmarks is None]
+    if mode == "off" or not missing:
+        return {}
+    todo = list(characters) if mode == "auto" else missing
+    from .landmarks import detect_landmarks
+
+    found = {}
+    for side in todo:
+        ch = characters[side]
+        why = "has no landmarks.json" if side in missing else \
+            "has a landmarks.json, set aside so that both sides use the detector's landmarks (landmarks=fill keeps it)"
+        print(f"blendforge: {side} '{ch.name}' {why}: detecting its 68 landmarks on a render (MediaPipe FaceLandmarker)")
+        ids, rep = detect_landmarks(ch)
+        ch.landmarks = ids
+        print(f"  found on the {rep['render']} render; {rep['rays_missed']} of 68 points fell into a hole and took "
+              f"the nearest visible vertex; check landmarks/{side}_landmarks.png in the output folder")
+        found[side] = (ch, rep)
+    return found
+
+
 UNITS_IN_METRES = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 
 
@@ -125,11 +161,13 @@ def run(cfg) -> dict[str, Any]:
     timer = Timer()
     with timer("load"):
         source, target, truth = resolve_inputs(cfg)
-    device = cfg.get("device")
-    if device:  # the top-level device applies to every chosen plugin that takes one
-        for kind in ("backend", "features", "extractor", "converter", "miner"):
-            if isinstance(cfg.get(kind), dict) and "device" in cfg[kind]:
-                cfg[kind]["device"] = device
+    with timer("landmarks"):
+        found_landmarks = fill_landmarks(cfg, {"source": source, "target": target})
+    for key in ("device", "cache_dir"):  # top-level settings apply to every chosen plugin that takes them
+        if cfg.get(key) is not None:
+            for kind in ("backend", "features", "extractor", "converter", "miner"):
+                if isinstance(cfg.get(kind), dict) and key in cfg[kind]:
+                    cfg[kind][key] = cfg[key]
     backend = create_from_config("backend", cfg["backend"])
     if backend.components:
         backend.use_components({k: create_from_config(k, cfg.get(k) or {"_name_": default})
@@ -166,6 +204,14 @@ def run(cfg) -> dict[str, Any]:
                     (tmp / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(cfg)))
                 except ImportError:
                     (tmp / "config.yaml").write_text(json.dumps(cfg, indent=1))
+            for side, (ch, rep) in found_landmarks.items():
+                from .io import write_landmarks
+                from .landmarks import landmark_picture
+
+                (tmp / "landmarks").mkdir(exist_ok=True)
+                write_landmarks(tmp / "landmarks" / f"{side}_landmarks.json", ch.landmarks)
+                landmark_picture(ch, ch.landmarks, rep).save(tmp / "landmarks" / f"{side}_landmarks.png")
+            metrics["landmarks_detected"] = sorted(found_landmarks)
             if expressions:
                 from .expressions import expressions_picture
 
@@ -183,7 +229,12 @@ def run(cfg) -> dict[str, Any]:
             (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1))
             write_report(tmp, metrics)
             trk.log_metrics({f"time/{k}": v for k, v in timer.seconds.items()})
-            trk.log_metrics({k: v for k, v in metrics["report"].items() if isinstance(v, (int, float))})
+            trk.log_metrics({k: v for k, v in metrics["report"].items()
+                             if isinstance(v, (int, float)) and not isinstance(v, bool)})
+            for k, v in metrics["report"].items():  # histograms (lists of counts): one step per bin
+                if k.endswith(("histogram_counts", "histogram")) and isinstance(v, list):
+                    for b, c in enumerate(v):
+                        trk.log_metric(k, float(c), step=b)
             if truth:
                 trk.log_metrics({f"bs_err/{n}": m["rel"] for n, m in metrics["per_shape"].items()})
                 trk.log_metrics({f"bs_cos/{n}": m["cos"] for n, m in metrics["per_shape"].items()})

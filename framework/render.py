@@ -62,6 +62,38 @@ def _o3d():
     return o3d
 
 
+def _shade(vertices: np.ndarray, triangles: np.ndarray, camera: Camera):
+    """Cast the camera's rays: (hit mask, hit triangle ids, barycentrics, Lambert shade)."""
+    o3d = _o3d()
+    V = np.ascontiguousarray(vertices, np.float32)
+    T = np.ascontiguousarray(triangles, np.uint32)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(T))
+    n = camera.size
+    cols, rows = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5)
+    s = 2 * camera.half_extent / n
+    z0 = float(V[:, 2].max()) + 1.0 + camera.half_extent
+    rays = np.zeros((n, n, 6), np.float32)
+    rays[..., 0] = camera.center[0] + (cols - n / 2) * s
+    rays[..., 1] = camera.center[1] - (rows - n / 2) * s
+    rays[..., 2] = z0
+    rays[..., 5] = -1.0
+    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    ok = np.isfinite(hit["t_hit"].numpy())
+    prim = hit["primitive_ids"].numpy()
+    uv = hit["primitive_uvs"].numpy()
+    tri = T[np.where(ok, prim, 0)].astype(np.int64)
+    w = np.stack([1 - uv[..., 0] - uv[..., 1], uv[..., 0], uv[..., 1]], -1)
+    from .geometry.registration import vertex_normals
+
+    vn = vertex_normals(V, T.astype(np.int64))
+    nrm = (vn[tri] * w[..., None]).sum(-2)                 # smooth (Phong-interpolated) normals
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
+    light = np.array([0.25, 0.35, 1.0]) / np.linalg.norm([0.25, 0.35, 1.0])
+    shade = np.abs(nrm @ light)  # abs so that back faces seen through holes still shade
+    return ok, tri, w, 0.12 + 0.88 * shade
+
+
 def render(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
            colors: np.ndarray | None = None, background: float = 1.0) -> np.ndarray:
     """Render one mesh.
@@ -76,35 +108,8 @@ def render(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
     Returns:
         (size, size, 3) uint8 image.
     """
-    o3d = _o3d()
-    V = np.ascontiguousarray(vertices, np.float32)
-    T = np.ascontiguousarray(triangles, np.uint32)
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(T))
+    ok, tri, w, shade = _shade(vertices, triangles, camera)
     n = camera.size
-    cols, rows = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5)
-    s = 2 * camera.half_extent / n
-    x = camera.center[0] + (cols - n / 2) * s
-    y = camera.center[1] - (rows - n / 2) * s
-    z0 = float(V[:, 2].max()) + 1.0 + camera.half_extent
-    rays = np.zeros((n, n, 6), np.float32)
-    rays[..., 0], rays[..., 1], rays[..., 2] = x, y, z0
-    rays[..., 5] = -1.0
-    hit = scene.cast_rays(o3d.core.Tensor(rays))
-    t = hit["t_hit"].numpy()
-    ok = np.isfinite(t)
-    prim = hit["primitive_ids"].numpy()
-    uv = hit["primitive_uvs"].numpy()
-    tri = T[np.where(ok, prim, 0)].astype(np.int64)
-    w = np.stack([1 - uv[..., 0] - uv[..., 1], uv[..., 0], uv[..., 1]], -1)
-    from .geometry.registration import vertex_normals
-
-    vn = vertex_normals(V, T.astype(np.int64))
-    nrm = (vn[tri] * w[..., None]).sum(-2)                 # smooth (Phong-interpolated) normals
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
-    light = np.array([0.25, 0.35, 1.0]) / np.linalg.norm([0.25, 0.35, 1.0])
-    shade = np.abs(nrm @ light)  # abs so that back faces seen through holes still shade
-    shade = 0.12 + 0.88 * shade
     img = np.full((n, n, 3), background, np.float32)
     if colors is not None:
         C = np.asarray(colors, np.float32)
@@ -113,6 +118,41 @@ def render(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
     else:
         img[ok] = shade[ok, None] * np.array([0.82, 0.82, 0.84])
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def render_grey(vertices: np.ndarray, triangles: np.ndarray, camera: Camera) -> np.ndarray:
+    """One grey shaded image (size, size) uint8 on white: what the face models see."""
+    ok, _, _, shade = _shade(vertices, triangles, camera)
+    img = np.ones(ok.shape, np.float32)
+    img[ok] = shade[ok] * 0.83
+    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cache=None,
+                  key: str | None = None, desc: str = "render") -> np.ndarray:
+    """Grey renders of many frames of one mesh, (N, size, size) uint8, with a progress bar.
+
+    With a :class:`framework.cache.Cache`, the renders are stored under a content hash of the
+    frames, triangles and camera (or ``key``) and a second call reads them back instead.
+    """
+    from .cache import content_key
+
+    frames = np.asarray(frames, np.float32)
+    if frames.ndim != 3 or frames.shape[2] != 3:
+        raise ValueError(f"frames must be (N, V, 3), got {frames.shape}")
+    if cache is not None:
+        key = key or content_key(frames, np.asarray(triangles), camera.center, camera.half_extent,
+                                 camera.size, "grey-v1")
+        got = cache.get(f"render-{key}")
+        if got is not None and got["images"].shape == (len(frames), camera.size, camera.size):
+            return got["images"]
+    from tqdm.auto import tqdm
+
+    images = np.stack([render_grey(f, triangles, camera)
+                       for f in tqdm(frames, desc=desc, leave=False, unit="frame", mininterval=1.0)])
+    if cache is not None:
+        cache.put(f"render-{key}", images=images)
+    return images
 
 
 def error_colors(error: np.ndarray, vmax: float) -> np.ndarray:
@@ -144,3 +184,48 @@ def grid_image(cells: list[list[np.ndarray | None]], row_labels: list[str], col_
             if c is not None:
                 im.paste(Image.fromarray(c), (left + j * size, top + i * size))
     return im
+
+
+def unproject(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
+              pixels: np.ndarray) -> np.ndarray:
+    """Cast the camera's rays through ``pixels`` (n, 2: column, row) onto the mesh.
+
+    Returns:
+        (n, 3) surface points, NaN where a ray misses (a hole, off the mesh).
+    """
+    o3d = _o3d()
+    V = np.ascontiguousarray(vertices, np.float32)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(np.ascontiguousarray(triangles, np.uint32)))
+    px = np.asarray(pixels, np.float64)
+    s = 2 * camera.half_extent / camera.size
+    z0 = float(V[:, 2].max()) + 1.0 + camera.half_extent
+    rays = np.zeros((len(px), 6), np.float32)
+    rays[:, 0] = camera.center[0] + (px[:, 0] - camera.size / 2) * s
+    rays[:, 1] = camera.center[1] - (px[:, 1] - camera.size / 2) * s
+    rays[:, 2] = z0
+    rays[:, 5] = -1.0
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+    out = rays[:, :3].astype(np.float64).copy()
+    out[:, 2] = z0 - t
+    out[~np.isfinite(t)] = np.nan
+    return out
+
+
+def visible_vertices(vertices: np.ndarray, triangles: np.ndarray, camera: Camera | None = None) -> np.ndarray:
+    """(V,) bool: nothing lies between the vertex and the (orthographic, +Z) camera.
+
+    A ray leaves each vertex towards the camera, starting a hair in front of it, so vertices on
+    the rim of a hole or on a silhouette count as visible when nothing covers them.
+    """
+    o3d = _o3d()
+    V = np.ascontiguousarray(vertices, np.float32)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(np.ascontiguousarray(triangles, np.uint32)))
+    eps = 1e-4 * float(np.linalg.norm(V.max(0) - V.min(0)))
+    rays = np.zeros((len(V), 6), np.float32)
+    rays[:, :3] = V
+    rays[:, 2] += eps
+    rays[:, 5] = 1.0
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    return ~np.isfinite(t)

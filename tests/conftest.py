@@ -45,3 +45,26 @@ def tetra_character(name="tet"):
     F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5],
                   [0, 3, 5]], np.int32)
     return Character(name=name, neutral=V, polygons=F)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache(tmp_path_factory):
+    """Renders and model outputs go to a cache of this test session, not the user's."""
+    import os
+
+    old = os.environ.get("BLENDFORGE_CACHE")
+    os.environ["BLENDFORGE_CACHE"] = str(tmp_path_factory.mktemp("blendforge_cache"))
+    yield
+    if old is None:
+        os.environ.pop("BLENDFORGE_CACHE", None)
+    else:
+        os.environ["BLENDFORGE_CACHE"] = old
+
+
+def posed(character, shapes, weights):
+    """The neutral plus weighted shape offsets (shapes: name -> absolute (V, 3))."""
+    out = character.neutral.astype(np.float64).copy()
+    for n, w in weights.items():
+        if n in shapes:
+            out += w * (shapes[n] - character.neutral)
+    return out.astype(np.float32)

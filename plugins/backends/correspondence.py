@@ -11,6 +11,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from framework import landmarks as lm
+from framework.cache import content_key
 from framework.character import Character
 from framework.errors import InputError
 from framework.geometry.registration import (Registration, face_normals, register_landmarks_nicp,
@@ -20,8 +21,10 @@ from framework.geometry.registration import (Registration, face_normals, registe
 _CACHE: dict[tuple, Registration] = {}
 
 
-def _key(ch: Character) -> tuple:
-    return (ch.name, ch.n_vertices, float(ch.neutral.sum()), float(np.abs(ch.neutral).sum()))
+def _key(ch: Character) -> str:
+    """What a registration depends on: the mesh and the landmarks (edited or detected ones too)."""
+    lm_ids = np.asarray(ch.landmarks) if ch.landmarks is not None else np.zeros(0, np.int32)
+    return content_key(np.asarray(ch.neutral), ch.triangles, lm_ids)
 
 
 def landmark_ids(ch: Character, subset, role: str) -> np.ndarray:

@@ -90,7 +90,7 @@ class LatentBackend(Backend):
         ft_sub = ft[:: max(1, len(ft) // 200)]
         tgt_rec = np.linalg.norm(ext_t.decode(ext_t.encode(ft_sub)) - ft_sub, axis=(1, 2)) / np.maximum(
             np.linalg.norm(ft_sub - target.neutral, axis=(1, 2)), 1e-12)
-        self.report_.update({f"miner/{k}": v for k, v in pairs.report.items() if not isinstance(v, list)})
+        self.report_.update({f"miner/{k}": v for k, v in pairs.report.items()})  # lists: histograms
         self.report_.update({
             "frames/source": int(len(fs)), "frames/target": int(len(ft)),
             "extractor/source_shape_reconstruction_rel": float(np.median(src_rec)),

@@ -1,2 +1,3 @@
 """Built-in pair miners."""
 from . import landmark  # noqa: F401
+from . import perceptual  # noqa: F401

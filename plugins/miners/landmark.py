@@ -10,7 +10,6 @@ from framework.interfaces import Pairs, PairMiner
 from framework.registry import register
 
 
-
 def landmark_motion(frames: np.ndarray, neutral: np.ndarray, ids: np.ndarray, stable: np.ndarray,
                     normalize: str = "spread") -> np.ndarray:
     """Per-frame landmark displacement from the neutral, head pose removed, normalised.
@@ -95,8 +94,11 @@ class LandmarkPairMiner(PairMiner):
         ms, mt = self.motions(source, target)
         D = pairwise_distances(ms, mt)
         j = np.argmin(D, axis=1)
-        d = D[np.arange(len(j)), j]
-        i = np.arange(len(j))
+        return self.select(np.arange(len(j)), j, D[np.arange(len(j)), j], {"source_frames": int(len(j))})
+
+    def select(self, i: np.ndarray, j: np.ndarray, d: np.ndarray, report: dict) -> Pairs:
+        """Keep the candidate pairs (i, j) at landmark distance d under the threshold, at most
+        ``n_pairs`` of them (the closest), and report what was kept."""
         keep = np.ones(len(i), bool)
         if self.threshold > 0:
             keep &= d <= self.threshold
@@ -105,13 +107,14 @@ class LandmarkPairMiner(PairMiner):
         if self.n_pairs:
             idx = idx[: self.n_pairs]
         idx = np.sort(idx)
-        hist, edges = np.histogram(d, bins=10)
-        report = {"source_frames": int(len(i)), "pairs": int(len(idx)),
-                  "distinct_target_frames": int(len(np.unique(j[idx]))),
-                  "distance_median_all": float(np.median(d)), "distance_median_kept": float(np.median(d[idx])) if len(idx) else float("nan"),
-                  "distance_max_kept": float(d[idx].max()) if len(idx) else float("nan"),
-                  "histogram_counts": hist.tolist(), "histogram_edges": edges.tolist()}
         if len(idx) == 0:
+            closest = f"closest {d.min():.3f}" if len(d) else "no candidate pair"
             raise RuntimeError(f"{type(self).__name__}: no pair under threshold {self.threshold} "
-                               f"(closest {d.min():.3f}); raise miner.threshold")
+                               f"({closest}); raise miner.threshold")
+        hist, edges = np.histogram(d, bins=10)
+        report = dict(report)
+        report.update({"pairs": int(len(idx)), "distinct_target_frames": int(len(np.unique(j[idx]))),
+                       "distance_median_all": float(np.median(d)), "distance_median_kept": float(np.median(d[idx])),
+                       "distance_max_kept": float(d[idx].max()),
+                       "histogram_counts": hist.tolist(), "histogram_edges": edges.tolist()})
         return Pairs(i[idx], j[idx], d[idx], report)

@@ -1,0 +1,237 @@
+"""The renderer's cache, the packaged face models on real renders, automatic landmarks, and the
+miners that use them (emotion_landmark, expression)."""
+import json
+
+import numpy as np
+import pytest
+
+from conftest import needs_shared, posed
+from framework import landmarks as lm
+from framework.cache import Cache, content_key
+from framework.dataset import EMOTIONS
+from framework.perception import EMOTION_CLASSES, FaceLandmarker, analyze_frames, jensen_shannon
+from framework.render import Camera, render_frames
+
+
+def test_content_key_tells_arrays_apart():
+    a = np.zeros((3, 2), np.float32)
+    assert content_key(a, 1) == content_key(a.copy(), 1)
+    assert content_key(a, 1) != content_key(a, 2)
+    assert content_key(a) != content_key(a.astype(np.float64))     # dtype counts
+    assert content_key(a) != content_key(a.reshape(2, 3))          # shape counts
+    b = a.copy()
+    b[1, 1] = 1e-7
+    assert content_key(a) != content_key(b)
+
+
+def test_cache_round_trip_and_off(tmp_path):
+    c = Cache(tmp_path)
+    assert c.get("k") is None
+    c.put("k", x=np.arange(5), y=np.eye(2))
+    got = c.get("k")
+    np.testing.assert_array_equal(got["x"], np.arange(5))
+    np.testing.assert_array_equal(got["y"], np.eye(2))
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")       # a damaged entry is a miss
+    assert c.get("bad") is None
+    off = Cache("off")
+    off.put("k", x=np.arange(3))
+    assert off.get("k") is None
+
+
+def test_render_frames_renders_once_then_reads_the_cache(demo, tmp_path, monkeypatch):
+    s, _, _ = demo
+    cam = Camera.fit_face(s.neutral, s.landmarks, 64)
+    frames = np.stack([s.neutral, s.blendshapes["jawOpen"], s.blendshapes["mouthSmileLeft"]])
+    cache = Cache(tmp_path)
+    first = render_frames(frames, s.triangles, cam, cache=cache)
+    assert first.shape == (3, 64, 64) and first.dtype == np.uint8
+    assert (first[0] != first[1]).mean() > 0.01             # jawOpen changes the picture
+    import framework.render as render
+
+    def fail(*a, **k):
+        raise AssertionError("rendered again although the frames are cached")
+
+    monkeypatch.setattr(render, "render_grey", fail)
+    np.testing.assert_array_equal(render_frames(frames, s.triangles, cam, cache=cache), first)
+    with pytest.raises(AssertionError, match="rendered again"):       # other frames: a miss
+        render_frames(frames[:2] * 1.01, s.triangles, cam, cache=cache)
+
+
+def test_jensen_shannon_known_values():
+    P = np.array([[1, 0, 0], [0.5, 0.5, 0], [1 / 3, 1 / 3, 1 / 3]])
+    J = jensen_shannon(P, P)
+    np.testing.assert_allclose(np.diag(J), 0, atol=1e-6)
+    np.testing.assert_allclose(J, J.T, atol=1e-6)
+    assert jensen_shannon(np.array([[1, 0]]), np.array([[0, 1]]))[0, 0] == pytest.approx(1.0, abs=1e-6)  # bits
+    # JSD([1,0],[.5,.5]) = 1 - 0.75*log2(4/3)... computed directly
+    m = np.array([0.75, 0.25])
+    kl = lambda p, q: sum(a * np.log2(a / b) for a, b in zip(p, q) if a > 0)  # noqa: E731
+    want = 0.5 * kl([1, 0], m) + 0.5 * kl([0.5, 0.5], m)
+    assert jensen_shannon(np.array([[1, 0]]), np.array([[0.5, 0.5]]))[0, 0] == pytest.approx(want, abs=1e-5)
+
+
+@pytest.fixture(scope="module")
+def smiles(demo):
+    """Neutral and smile renders of both demo characters through both models."""
+    s, t, gt = demo
+    out = {}
+    for ch, shapes in ((s, s.blendshapes), (t, gt)):
+        frames = np.stack([ch.neutral, posed(ch, shapes, EMOTIONS["happy"]), posed(ch, shapes, {"jawOpen": 1.0})])
+        out[ch.name] = analyze_frames(ch, frames, ("emotion", "blendshapes"), cache=Cache("off"))
+    return out
+
+
+def test_emotion_classifier_reads_a_smile_as_happier_than_the_neutral(smiles):
+    happy = EMOTION_CLASSES.index("happy")
+    for name, a in smiles.items():
+        assert a.emotion.shape == (3, 7)
+        np.testing.assert_allclose(a.emotion.sum(1), 1, atol=1e-4)
+        assert a.emotion_face_found.all(), name
+        assert a.emotion[1, happy] > a.emotion[0, happy] + 0.08, (name, a.emotion[:2, happy])
+
+
+def test_face_landmarker_scores_respond_to_the_expression(smiles):
+    names = FaceLandmarker.blendshape_names
+    assert len(names) == 51 and "jawOpen" in names and "tongueOut" not in names and "_neutral" not in names
+    smile = [names.index("mouthSmileLeft"), names.index("mouthSmileRight")]
+    jaw = names.index("jawOpen")
+    for name, a in smiles.items():
+        assert a.landmarker_face_found.all(), name
+        assert a.blendshapes[1, smile].mean() > a.blendshapes[0, smile].mean() + 0.3, name
+        assert a.blendshapes[2, jaw] > a.blendshapes[0, jaw] + 0.3, name
+
+
+def test_analyze_frames_second_call_comes_from_the_cache(demo, tmp_path):
+    s, _, _ = demo
+    frames = np.stack([s.neutral, s.blendshapes["jawOpen"]])
+    a = analyze_frames(s, frames, ("emotion", "blendshapes"), size=128, cache=Cache(tmp_path))
+    b = analyze_frames(s, frames, ("emotion", "blendshapes"), size=128, cache=Cache(tmp_path))
+    assert a.cached == {"emotion": False, "blendshapes": False}
+    assert b.cached == {"emotion": True, "blendshapes": True}
+    np.testing.assert_array_equal(a.emotion, b.emotion)
+    np.testing.assert_array_equal(a.blendshapes, b.blendshapes)
+
+
+def _detect_as_if_unknown(ch):
+    import copy
+
+    c = copy.copy(ch)
+    truth, c.landmarks = ch.landmarks, None
+    ids, rep = lm.detect_landmarks(c)
+    return lm.landmark_errors(ids, truth, ch.neutral), ids, rep
+
+
+def test_automatic_landmarks_land_near_the_known_ones_on_the_demo_pair(demo):
+    s, t, _ = demo
+    for ch in (s, t):
+        e, ids, rep = _detect_as_if_unknown(ch)
+        assert ids.shape == (68,) and ids.min() >= 0 and ids.max() < ch.n_vertices
+        # in outer-eye-corner distances (measured: inner 0.05-0.06, jaw 0.12-0.16)
+        assert np.nanmean(e[lm.INNER_49]) < 0.12, (ch.name, np.nanmean(e[lm.INNER_49]))
+        assert np.nanmean(e[lm.JAW]) < 0.3, ch.name
+        assert np.nanmax(e[lm.INNER_49]) < 0.4, ch.name
+
+
+@needs_shared
+def test_automatic_landmarks_on_ict_ground_truth(ict_face_head):
+    e, _, rep = _detect_as_if_unknown(ict_face_head)
+    assert np.nanmean(e[lm.INNER_49]) < 0.08, np.nanmean(e[lm.INNER_49])   # measured 0.038
+    # the head has no eyeballs: eyelid rays fall into the holes and must not land inside the skull
+    assert np.nanmax(e[lm.EYE_LEFT + lm.EYE_RIGHT]) < 0.2
+
+
+def test_landmark_detection_fails_clearly_on_something_that_is_not_a_face():
+    import trimesh
+
+    from framework.character import Character
+
+    sph = trimesh.creation.icosphere(subdivisions=3)
+    ch = Character(name="ball", neutral=np.asarray(sph.vertices, np.float32), polygons=np.asarray(sph.faces, np.int32))
+    with pytest.raises(lm.LandmarkDetectionError, match="landmarks.json") as e:
+        lm.detect_landmarks(ch)
+    assert "multipie68" in str(e.value)            # it says how to supply them
+
+
+def test_mediapipe_map_covers_the_68_points():
+    assert len(lm.MEDIAPIPE_TO_68) == 68
+    assert all(0 <= i < 478 for ids in lm.MEDIAPIPE_TO_68 for i in ids)
+    P = np.random.default_rng(0).normal(size=(478, 3))
+    out = lm.mediapipe_to_68(P)
+    np.testing.assert_allclose(out[3], P[[132, 58]].mean(0))
+    np.testing.assert_allclose(out[36], P[33])
+
+
+@pytest.mark.parametrize("name", ["emotion_landmark", "expression"])
+def test_perceptual_miners_pass_the_miner_contract(demo, name):
+    from framework.registry import create, load_plugins
+    from framework.testing import check_miner
+
+    load_plugins()
+    s, _, _ = demo
+    from framework.dataset import sample_rig
+
+    frames = sample_rig(s, 40, seed=1, shapes="blendshapes").frames
+    check_miner(lambda: create("miner", name, n_pairs=0), s, frames)
+
+
+def test_emotion_landmark_miner_reports_what_it_did(demo):
+    from framework.dataset import sample_rig
+    from framework.interfaces import FrameSet
+    from framework.registry import create, load_plugins
+
+    load_plugins()
+    s, t, _ = demo
+    fs = FrameSet(s, sample_rig(s, 30, seed=2, shapes="blendshapes").frames)
+    ft = FrameSet(t, sample_rig(t, 40, seed=3).frames)
+    m = create("miner", "emotion_landmark", top_k=5, n_pairs=20)
+    pairs = m.mine(fs, ft)
+    r = pairs.report
+    assert len(pairs) == 20 and r["pairs"] == 20 and r["top_k"] == 5
+    for k in ("emotion_no_face_source", "emotion_no_face_target", "histogram_counts", "perceptual_histogram",
+              "source_frames_comparable"):
+        assert k in r, k
+    assert sum(r["histogram_counts"]) == r["source_frames_comparable"]
+    # the chosen target frame is among the 5 closest by emotion, so the landmark distance can
+    # only be worse than the best over all target frames
+    assert r["distance_median_all"] >= r["landmark_distance_median_unconstrained"] - 1e-6
+    json.dumps(r)
+    again = create("miner", "emotion_landmark", top_k=5, n_pairs=20).mine(fs, ft)
+    assert again.report["renders_cached"] is True
+    np.testing.assert_array_equal(again.target, pairs.target)
+
+
+@pytest.mark.slow
+def test_cli_detects_missing_landmarks_and_writes_them_for_checking(demo, tmp_path):
+    from test_pipeline import run_cli
+
+    from framework.io import read_landmarks, save_character_folder, write_obj
+
+    s, t, gt = demo
+    save_character_folder(s, tmp_path / "source")
+    save_character_folder(t, tmp_path / "target")
+    (tmp_path / "target" / "landmarks.json").unlink()
+    (tmp_path / "truth").mkdir()
+    for n, x in gt.items():
+        write_obj(tmp_path / "truth" / f"{n}.obj", x, t.polygons)
+    args = [f"source.path={tmp_path / 'source'}", f"target.path={tmp_path / 'target'}",
+            f"target.groundtruth={tmp_path / 'truth'}", "backend=deformation_transfer", "tracking=none"]
+    p = run_cli(*args, f"output_dir={tmp_path / 'out'}")
+    assert "target 'target' has no landmarks.json" in p.stdout
+    assert "source 'source' has a landmarks.json, set aside" in p.stdout     # both sides: one detector
+    lm_dir = tmp_path / "out" / "landmarks"
+    found = read_landmarks(lm_dir / "target_landmarks.json")
+    assert (lm_dir / "target_landmarks.png").stat().st_size > 10_000
+    assert (lm_dir / "source_landmarks.json").exists()
+    e = lm.landmark_errors(found, t.landmarks, t.neutral)
+    assert np.nanmean(e[lm.INNER_49]) < 0.12
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["landmarks_detected"] == ["source", "target"]
+    assert m["summary"]["all"]["rel_mean"] < 0.5        # measured 0.35 (0.275 with the shipped landmarks)
+    # landmarks=fill keeps the source's own file and detects only the target's
+    p = run_cli(*args, f"output_dir={tmp_path / 'out1'}", "landmarks=fill")
+    assert "set aside" not in p.stdout
+    assert json.loads((tmp_path / "out1" / "metrics.json").read_text())["landmarks_detected"] == ["target"]
+    # turned off, the missing landmarks are an error that names the file to supply
+    p = run_cli(*args, f"output_dir={tmp_path / 'out2'}", "landmarks=off", check=False)
+    assert p.returncode != 0 and "landmarks.json" in p.stderr + p.stdout
+    assert not (tmp_path / "out2").exists()
