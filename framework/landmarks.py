@@ -90,7 +90,7 @@ def landmark_errors(found: np.ndarray, truth: np.ndarray, vertices: np.ndarray,
     return d
 
 
-def detect_landmarks(character, size: int = 512, landmarker=None):
+def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5):
     """The 68 landmark vertices of a character's neutral, found on renders by MediaPipe.
 
     Renders the neutral (the whole head, then a second time framed on the detected face),
@@ -101,6 +101,7 @@ def detect_landmarks(character, size: int = 512, landmarker=None):
         character: a :class:`framework.character.Character` facing +Z, Y up.
         size: render size in pixels.
         landmarker: a :class:`framework.perception.FaceLandmarker` (one is made when None).
+        views: framings of the face whose detections are averaged (1 to 5).
 
     Returns:
         ((68,) int32 vertex ids, report dict: the render it used ("image", "camera", "render"),
@@ -132,19 +133,28 @@ def detect_landmarks(character, size: int = 512, landmarker=None):
             character.source or character.name,
             f"automatic landmarks failed: MediaPipe found no face on {len(tries)} renders of the neutral "
             f"({', '.join(t[0] for t in tries)}); the face may be too stylized for the detector. " + _HOW_TO_SUPPLY)
-    # second pass framed on the detected face: more pixels on it
+    # then framed on the detected face (more pixels on it), from a few framings: MediaPipe's
+    # points move a little with the framing, and the view is orthographic, so their mean in
+    # mesh coordinates is steadier than any one of them
     lo, hi = np.nanmin(result.points[:, :2], 0), np.nanmax(result.points[:, :2], 0)
     s = 2 * cam.half_extent / cam.size
     c_px = (lo + hi) / 2
     centre = np.array([cam.center[0] + (c_px[0] - size / 2) * s, cam.center[1] - (c_px[1] - size / 2) * s])
-    cam2 = Camera(centre, float((hi - lo).max() / 2 * s * 1.3), size)
-    image = render_grey(V, T, cam2)
-    r2 = det(np.repeat(image[..., None], 3, -1))
-    if r2.found:
-        result, cam = r2, cam2
+    half = float((hi - lo).max() / 2 * s * 1.3)
+    framings = [(1.0, 0.0, 0.0), (1.15, 0.03, 0.02), (0.9, -0.03, 0.02), (1.08, 0.0, -0.04), (0.95, 0.02, -0.02)]
+    xy, used = [], 0
+    for scale, dx, dy in framings[:max(1, views)]:
+        cam_v = Camera(centre + half * np.array([dx, dy]), half * scale, size)
+        r = det(np.repeat(render_grey(V, T, cam_v)[..., None], 3, -1))
+        if r.found:
+            xy.append(cam_v.unproject_xy(mediapipe_to_68(r.points)[:, :2]))
+            used += 1
+    if not xy:   # the face framing lost it: keep the first detection
+        xy = [cam.unproject_xy(mediapipe_to_68(result.points)[:, :2])]
     else:
-        image = render_grey(V, T, cam)
-    px = mediapipe_to_68(result.points)[:, :2]
+        cam = Camera(centre, half, size)
+    image = render_grey(V, T, cam)
+    px = cam.project(np.concatenate([np.mean(xy, 0), np.zeros((N_LANDMARKS, 1))], 1))
     hits = unproject(V, T, cam, px)
     # a ray through a hole (an eye without an eyeball, an open mouth) can hit the inside of the
     # head far behind the face: such hits count as misses, and so do vertices that deep
@@ -173,7 +183,7 @@ def detect_landmarks(character, size: int = 512, landmarker=None):
             f"automatic landmarks rejected: MediaPipe reported a face, but on the mesh the nose tip stands only "
             f"{relief:.2f} eye-corner distances in front of the eye corners (a head: 0.35-0.70; required "
             f"{MIN_NOSE_RELIEF}), so the points do not sit on a face. " + _HOW_TO_SUPPLY)
-    report = {"nose_relief": relief, "render": how + (" then face" if r2.found else ""), "image": image, "points_px": px,
+    report = {"nose_relief": relief, "render": how + (f" then {used} face framings" if used else ""), "image": image, "points_px": px,
               "camera": cam, "rays_missed": int((~ok).sum())}
     return ids, report
 

@@ -44,6 +44,13 @@ class Camera:
         lo, hi = V[:, :2].min(0), V[:, :2].max(0)
         return cls((lo + hi) / 2, float((hi - lo).max() / 2 * margin), size)
 
+    def unproject_xy(self, pixels: np.ndarray) -> np.ndarray:
+        """(n, 2) pixel coordinates (column, row) -> (n, 2) mesh x, y (the inverse of project)."""
+        px = np.asarray(pixels, np.float64)
+        s = 2 * self.half_extent / self.size
+        return np.stack([self.center[0] + (px[:, 0] - self.size / 2) * s,
+                         self.center[1] - (px[:, 1] - self.size / 2) * s], 1)
+
     def project(self, points: np.ndarray) -> np.ndarray:
         """(n, 3) -> (n, 2) pixel coordinates (column, row)."""
         p = np.asarray(points)[:, :2]

@@ -235,3 +235,25 @@ def test_cli_detects_missing_landmarks_and_writes_them_for_checking(demo, tmp_pa
     p = run_cli(*args, f"output_dir={tmp_path / 'out2'}", "landmarks=off", check=False)
     assert p.returncode != 0 and "landmarks.json" in p.stderr + p.stdout
     assert not (tmp_path / "out2").exists()
+
+
+@pytest.mark.slow
+def test_emotion_landmark_run_logs_the_miner_report_to_mlflow(tmp_path):
+    from test_pipeline import run_cli
+
+    db = tmp_path / "t.db"
+    run_cli("backend=latent", "extractor=pca", "converter=rbf", "miner=emotion_landmark", "experiment=smoke",
+            f"output_dir={tmp_path / 'o'}", f"tracking.uri=sqlite:///{db}",
+            f"tracking.artifact_location={tmp_path / 'art'}", "tracking.experiment=miners")
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(tracking_uri=f"sqlite:///{db}")
+    run = client.search_runs([client.get_experiment_by_name("miners").experiment_id])[0]
+    m = run.data.metrics
+    assert m["miner/source_frames"] == 80 and 0 < m["miner/pairs"] <= 60    # the smoke budget
+    assert m["miner/emotion_no_face_source"] >= 0 and m["miner/emotion_no_face_target"] >= 0
+    hist = client.get_metric_history(run.info.run_id, "miner/histogram_counts")
+    assert [h.step for h in sorted(hist, key=lambda h: h.step)] == list(range(10))
+    assert sum(h.value for h in hist) == m["miner/source_frames_comparable"]
+    report = json.loads((tmp_path / "o" / "metrics.json").read_text())["report"]
+    assert len(report["miner/emotion_top_class_counts_source"]) == 7
