@@ -1,11 +1,13 @@
 """How right are mined pairs? Pair accuracy on the benchmark cases, where both rigs are known.
 
     python examples/pair_quality.py [--cases bench_cases] [--frames 1000] [--miners landmark ...]
+                                    [--picture examples/images/pairs.png]
 
 A pair (source frame i, target frame j) is scored by the relative error of the expression it
 claims to share: |w_s(i) - w_t(j)| / |w_s(i)| over ARKit weights (the source's sampled weights,
 the target's hidden-rig weights with their amplitudes). Printed beside it: the best any pair
-could do within the target's frames (oracle by weights) and random pairs.
+could do within the target's frames (oracle by weights) and random pairs. ``--picture`` draws,
+for the first case, the same six source frames beside the target frame each miner paired them with.
 """
 from __future__ import annotations
 
@@ -35,7 +37,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=1000, help="source frames sampled from its blendshapes")
     ap.add_argument("--miners", nargs="+", default=["landmark", "landmark:normalize=scale"],
                     help="miner names, optionally with ':key=value,...' arguments")
+    ap.add_argument("--picture", default=None, help="PNG of six source frames and each miner's target frames")
     a = ap.parse_args()
+    shown = {}
     rows = ["| case | miner | pairs | mined pair error (median) | oracle (median) | random (median) |",
             "|---|---|---|---|---|---|"]
     for case in sorted(p for p in Path(a.cases).glob("*") if (p / "truth_weights.npz").exists()):
@@ -56,8 +60,49 @@ def main() -> None:
             keep = moving[pairs.source]
             err = np.median(relative_weight_error(Ws[pairs.source[keep]], Wt[pairs.target[keep]]))
             rows.append(f"| {case.name} | {spec} | {len(pairs)} | {err:.2f} | {oracle:.2f} | {rnd:.2f} |")
+            if a.picture and (not shown or shown["case"] == case.name):
+                shown.update(case=case.name, src=src, tgt=tgt, frames=ds.frames, Ws=Ws, Wt=Wt)
+                shown.setdefault("pairs", {})[spec] = pairs
             print(rows[-1], flush=True)
     print("\n".join(rows))
+    if a.picture and shown:
+        pairs_picture(shown, a.picture)
+
+
+def pairs_picture(shown: dict, path: str, n: int = 6) -> None:
+    """Rows: six source frames, then per miner the target frame it paired with each (and the
+    pair's weight error)."""
+    from PIL import ImageDraw
+
+    from framework.cache import Cache
+    from framework.render import Camera, grid_image, render_frames
+
+    common = None
+    for p in shown["pairs"].values():
+        ids = set(p.source.tolist())
+        common = ids if common is None else common & ids
+    moving = [i for i in sorted(common) if np.linalg.norm(shown["Ws"][i]) > 0]
+    pick = [moving[k] for k in np.linspace(0, len(moving) - 1, n).astype(int)]
+    src, tgt = shown["src"], shown["tgt"]
+    cs = Camera.fit_face(src.neutral, src.landmarks, 160)
+    ct = Camera.fit_face(tgt.neutral, tgt.landmarks, 160)
+    grey = lambda im: np.repeat(im[..., None], 3, -1)  # noqa: E731
+    cells = [[grey(im) for im in render_frames(shown["frames"][pick], src.triangles, cs, cache=Cache())]]
+    labels, errs = ["source frame"], []
+    for spec, p in shown["pairs"].items():
+        j = [int(p.target[np.nonzero(p.source == i)[0][0]]) for i in pick]
+        cells.append([grey(im) for im in render_frames(tgt.animation[j], tgt.triangles, ct, cache=Cache())])
+        labels.append(spec.split(":")[0][:15])
+        errs.append(relative_weight_error(shown["Ws"][pick], shown["Wt"][j]))
+    im = grid_image(cells, labels, [f"frame {i}" for i in pick],
+                    title=f"{shown['case']}: source frames and the target frames each miner paired them with "
+                          f"(number: relative weight error of the pair)")
+    d = ImageDraw.Draw(im)
+    for r, e in enumerate(errs, start=1):
+        for c, v in enumerate(e):
+            d.text((110 + c * 160 + 6, 58 + r * 160 + 4), f"{v:.2f}", fill=(200, 0, 0))
+    im.save(path)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
