@@ -268,25 +268,23 @@ def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: in
                                    desc=f"render {desc}".strip())
         return images
 
-    if "emotion" in outputs:
-        got = cache.get(f"emotion-{EMOTION_MODEL_ID}-{key}")
-        out.cached["emotion"] = got is not None
+    def outputs_of(output: str, model_name: str, name: str, label: str, collect):
+        """One model's outputs on every frame, from the cache or by running it on the renders."""
+        got = cache.get(f"{output}-{name}-{key}")
+        out.cached[output] = got is not None
         if got is None:
-            model = shared_model("emotion")
-            imgs = images_()
-            res = [model(im) for im in _bar(imgs, f"emotions {desc}")]
-            got = {"p": np.stack([r[0] for r in res]), "found": np.array([r[1] for r in res])}
-            cache.put(f"emotion-{EMOTION_MODEL_ID}-{key}", **got)
+            model = shared_model(model_name)
+            got = collect([model(im) for im in _bar(images_(), f"{label} {desc}")])
+            cache.put(f"{output}-{name}-{key}", **got)
+        return got
+
+    if "emotion" in outputs:
+        got = outputs_of("emotion", "emotion", EMOTION_MODEL_ID, "emotions",
+                         lambda res: {"p": np.stack([r[0] for r in res]), "found": np.array([r[1] for r in res])})
         out.emotion, out.emotion_face_found = got["p"], got["found"].astype(bool)
     if "blendshapes" in outputs:
-        model_id = f"landmarker-c{shared_model('landmarker').min_confidence}"
-        got = cache.get(f"blendshapes-{model_id}-{key}")
-        out.cached["blendshapes"] = got is not None
-        if got is None:
-            model = shared_model("landmarker")
-            imgs = images_()
-            res = [model(im) for im in _bar(imgs, f"face landmarker {desc}")]
-            got = {"s": np.stack([r.blendshapes for r in res]), "found": np.array([r.found for r in res])}
-            cache.put(f"blendshapes-{model_id}-{key}", **got)
+        got = outputs_of("blendshapes", "landmarker", f"landmarker-c{shared_model('landmarker').min_confidence}",
+                         "face landmarker",
+                         lambda res: {"s": np.stack([r.blendshapes for r in res]), "found": np.array([r.found for r in res])})
         out.blendshapes, out.landmarker_face_found = got["s"], got["found"].astype(bool)
     return out
