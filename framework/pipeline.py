@@ -90,7 +90,9 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
     missing = [side for side, ch in characters.items() if ch.landmarks is None]
     if mode == "off" or not missing:
         return {}
-    todo = list(characters) if mode == "auto" else missing
+    # the missing ones first: if one of them fails, that is the error to report
+    todo = missing + ([side for side in characters if side not in missing] if mode == "auto" else [])
+    from .errors import InputError
     from .landmarks import detect_landmarks
 
     found = {}
@@ -99,7 +101,13 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
         why = "has no landmarks.json" if side in missing else \
             "has a landmarks.json, set aside so that both sides use the detector's landmarks (landmarks=fill keeps it)"
         print(f"blendforge: {side} '{ch.name}' {why}: detecting its 68 landmarks on a render (MediaPipe FaceLandmarker)")
-        ids, rep = detect_landmarks(ch)
+        try:
+            ids, rep = detect_landmarks(ch)
+        except InputError as e:
+            if side in missing:
+                raise
+            print(f"  detection failed ({e}); keeping its landmarks.json")
+            continue
         ch.landmarks = ids
         print(f"  found on the {rep['render']} render; {rep['rays_missed']} of 68 points fell into a hole and took "
               f"the nearest visible vertex; check landmarks/{side}_landmarks.png in the output folder")

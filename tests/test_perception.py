@@ -152,6 +152,34 @@ def test_landmark_detection_fails_clearly_on_something_that_is_not_a_face():
     assert "multipie68" in str(e.value)            # it says how to supply them
 
 
+def test_auto_landmarks_keep_a_stored_set_when_its_detection_fails(demo, capsys):
+    """landmarks=auto detects both sides once one lacks landmarks; a side whose own detection
+    fails keeps its landmarks.json instead of stopping the run, a missing side's failure stops it."""
+    import copy
+
+    import trimesh
+
+    from framework.character import Character
+    from framework.pipeline import fill_landmarks
+
+    _, t, _ = demo
+    sph = trimesh.creation.icosphere(subdivisions=3)
+    ball = Character(name="ball", neutral=np.asarray(sph.vertices, np.float32), polygons=np.asarray(sph.faces, np.int32))
+    stored = np.arange(68, dtype=np.int32)
+    ball.landmarks = stored.copy()
+    target = copy.copy(t)
+    target.landmarks = None
+    found = fill_landmarks({"landmarks": "auto"}, {"source": ball, "target": target})
+    assert list(found) == ["target"] and target.landmarks.shape == (68,)
+    np.testing.assert_array_equal(ball.landmarks, stored)
+    assert "keeping its landmarks.json" in capsys.readouterr().out
+    ball.landmarks = None
+    with pytest.raises(lm.LandmarkDetectionError, match="landmarks.json"):
+        fill_landmarks({"landmarks": "auto"}, {"source": ball, "target": target})
+    with pytest.raises(ValueError, match="'auto', 'fill' or 'off'"):
+        fill_landmarks({"landmarks": "maybe"}, {"source": ball, "target": target})
+
+
 def test_mediapipe_map_covers_the_68_points():
     assert len(lm.MEDIAPIPE_TO_68) == 68
     assert all(0 <= i < 478 for ids in lm.MEDIAPIPE_TO_68 for i in ids)
