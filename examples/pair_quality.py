@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
@@ -55,7 +56,8 @@ def main() -> None:
         rnd = np.median(relative_weight_error(Ws[moving], Wt[np.random.default_rng(0).integers(0, len(Wt), moving.sum())]))
         for spec in a.miners:
             name, _, args = spec.partition(":")
-            kw = dict(kv.split("=") for kv in args.split(",")) if args else {}
+            # values as YAML reads them, as on the command line of run.py (top_k=300 is an int)
+            kw = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.split(","))} if args else {}
             pairs = create("miner", name, **kw).mine(FrameSet(src, ds.frames), FrameSet(tgt, tgt.animation))
             keep = moving[pairs.source]
             err = np.median(relative_weight_error(Ws[pairs.source[keep]], Wt[pairs.target[keep]]))
