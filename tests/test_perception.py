@@ -228,6 +228,23 @@ def test_emotion_landmark_miner_reports_what_it_did(demo):
     np.testing.assert_array_equal(again.target, pairs.target)
 
 
+def test_emotion_reference_neutral_removes_the_characters_own_bias():
+    from framework.perception import FrameAnalysis
+    from framework.registry import create, load_plugins
+
+    load_plugins()
+    bias = np.array([0.05, 0.05, 0.05, 0.05, 0.7, 0.05, 0.05])      # reads "sad" on its neutral
+    happier = bias * np.array([1, 1, 1, 4, 1, 1, 1])
+    x = FrameAnalysis(emotion=np.stack([bias, bias, happier / happier.sum()]))
+    m = create("miner", "emotion_landmark", reference="neutral")
+    p = m._emotions(x)
+    np.testing.assert_allclose(p[0], np.full(7, 1 / 7), atol=1e-6)   # the neutral itself: no emotion left
+    assert p[1].argmax() == EMOTION_CLASSES.index("happy") and p[1, 3] == pytest.approx(4 / 10, abs=1e-6)
+    np.testing.assert_allclose(create("miner", "emotion_landmark")._emotions(x), x.emotion[1:])  # the seed's
+    with pytest.raises(ValueError, match="reference"):
+        create("miner", "emotion_landmark", reference="mean")
+
+
 @pytest.mark.slow
 def test_cli_detects_missing_landmarks_and_writes_them_for_checking(demo, tmp_path):
     from test_pipeline import run_cli

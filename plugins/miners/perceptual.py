@@ -83,15 +83,35 @@ class EmotionLandmarkMiner(_TopKLandmarkMiner):
         threshold: drop pairs with a landmark distance above this; 0 = no threshold.
         render_size: render size in pixels.
         cache_dir: cache of renders and model outputs (None: the default cache; "off": none).
+        reference: "none" (the seed: the classifier's probabilities as they are) or "neutral":
+            each frame's probabilities divided by those of its character's own neutral render and
+            renormalised, so a class the classifier sees in every render of that character (a
+            grey head without eyes reads as sad) stops dominating.
     """
 
     outputs = ("emotion",)
+
+    def __init__(self, top_k: int = 30, landmarks: str = "inner49", normalize: str = "spread",
+                 n_pairs: int = 900, threshold: float = 0.0, render_size: int = 256,
+                 cache_dir: str | None = None, reference: str = "none"):
+        super().__init__(top_k=top_k, landmarks=landmarks, normalize=normalize, n_pairs=n_pairs,
+                         threshold=threshold, render_size=render_size, cache_dir=cache_dir)
+        if reference not in ("none", "neutral"):
+            raise ValueError(f"reference must be 'none' or 'neutral', got '{reference}'")
+        self.reference = reference
+
+    def _emotions(self, x) -> np.ndarray:
+        p = x.emotion[1:]
+        if self.reference == "neutral":
+            p = p / np.clip(x.emotion[0], 1e-6, None)
+            p = p / p.sum(1, keepdims=True)
+        return p
 
     def perceptual(self, source, target):
         from framework.perception import jensen_shannon
 
         a, b = self.analyze(source, "source"), self.analyze(target, "target")
-        P = jensen_shannon(a.emotion[1:], b.emotion[1:])
+        P = jensen_shannon(self._emotions(a), self._emotions(b))
         no_face = {s: int((~x.emotion_face_found[1:]).sum()) for s, x in (("source", a), ("target", b))}
         top = lambda x: np.bincount(x.emotion[1:].argmax(1), minlength=7).tolist()  # noqa: E731
         return P, {"emotion_no_face_source": no_face["source"], "emotion_no_face_target": no_face["target"],
