@@ -109,7 +109,7 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
             print(f"  detection failed ({e}); keeping its landmarks.json")
             continue
         ch.landmarks = ids
-        print(f"  found on the {rep['render']} render; {rep['rays_missed']} of 68 points fell into a hole and took "
+        print(f"  found on renders of the {rep['render']}; {rep['rays_missed']} of 68 points fell into a hole and took "
               f"the nearest visible vertex; check landmarks/{side}_landmarks.png in the output folder")
         found[side] = (ch, rep)
     return found
@@ -158,8 +158,39 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> None:
 <img src="grid.png" style="max-width:100%">
 <h2>Summary</h2><table><tr><th>subset</th>{head}</tr>{summ or '<tr><td>no ground truth given</td></tr>'}</table>
 <h2>Per shape (worst first)</h2><table><tr><th>shape</th><th>rel</th><th>cos</th><th>mean dist</th></tr>{''.join(rows)}</table>
+{_landmarks_html(metrics)}{_backend_report_html(metrics.get("report", {}))}
 <h2>Timings (s)</h2><pre>{html.escape(json.dumps(metrics['timings'], indent=1))}</pre></body></html>"""
     (folder / "report.html").write_text(page)
+
+
+def _landmarks_html(metrics: dict[str, Any]) -> str:
+    sides = metrics.get("landmarks_detected") or []
+    if not sides:
+        return ""
+    imgs = "".join(f'<figure style="display:inline-block;margin:0 1em 0 0"><img src="landmarks/{s}_landmarks.png" '
+                   f'width="384"><figcaption>{s}: landmarks/{s}_landmarks.json</figcaption></figure>' for s in sides)
+    return (f"<h2>Detected landmarks</h2><p>A character had no landmarks.json, so these were found on renders "
+            f"(MediaPipe FaceLandmarker; see the run's log for which side had one set aside). Fix a misplaced point "
+            f"in the JSON and pass it back as that character's landmarks.json.</p>{imgs}")
+
+
+def _backend_report_html(report: dict[str, Any]) -> str:
+    """The backend's own report: plain values in a table, and the pair miner's distance
+    histogram (``miner/histogram_counts`` over ``miner/histogram_edges``) as bars."""
+    if not report:
+        return ""
+    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{v:.4g}</td></tr>" if isinstance(v, float) else
+                   f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>"
+                   for k, v in report.items() if isinstance(v, (int, float, str, bool)))
+    bars = ""
+    counts, edges = report.get("miner/histogram_counts"), report.get("miner/histogram_edges")
+    if counts and edges and len(edges) == len(counts) + 1:
+        top = max(max(counts), 1)
+        bars = "<h3>Landmark distance of the mined pairs</h3><table>" + "".join(
+            f'<tr><td>{a:.3g} - {b:.3g}</td><td style="text-align:left"><span style="display:inline-block;'
+            f'background:#4a7;height:0.9em;width:{300 * c / top:.0f}px"></span> {c}</td></tr>'
+            for a, b, c in zip(edges[:-1], edges[1:], counts)) + "</table>"
+    return f"<h2>Backend report</h2><table>{rows}</table>{bars}"
 
 
 def run(cfg) -> dict[str, Any]:

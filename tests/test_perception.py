@@ -271,6 +271,8 @@ def test_cli_detects_missing_landmarks_and_writes_them_for_checking(demo, tmp_pa
     assert np.nanmean(e[lm.INNER_49]) < 0.12
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["landmarks_detected"] == ["source", "target"]
+    page = (tmp_path / "out" / "report.html").read_text()
+    assert 'src="landmarks/target_landmarks.png"' in page and 'src="landmarks/source_landmarks.png"' in page
     assert m["summary"]["all"]["rel_mean"] < 0.5        # measured 0.35 (0.275 with the shipped landmarks)
     # landmarks=fill keeps the source's own file and detects only the target's
     p = run_cli(*args, f"output_dir={tmp_path / 'out1'}", "landmarks=fill")
@@ -302,3 +304,6 @@ def test_emotion_landmark_run_logs_the_miner_report_to_mlflow(tmp_path):
     assert sum(h.value for h in hist) == m["miner/source_frames_comparable"]
     report = json.loads((tmp_path / "o" / "metrics.json").read_text())["report"]
     assert len(report["miner/emotion_top_class_counts_source"]) == 7
+    page = (tmp_path / "o" / "report.html").read_text()      # the histogram as bars, one per bin
+    assert "Landmark distance of the mined pairs" in page and page.count("background:#4a7") == 10
+    assert "landmarks/" not in page                           # nothing was detected
