@@ -93,9 +93,9 @@ def landmark_errors(found: np.ndarray, truth: np.ndarray, vertices: np.ndarray,
 def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5):
     """The 68 landmark vertices of a character's neutral, found on renders by MediaPipe.
 
-    Renders the neutral (the whole head, then a second time framed on the detected face),
-    detects MediaPipe's 478 points, maps them to the 68-point scheme, casts each back onto
-    the mesh and takes the nearest visible vertex.
+    Renders the neutral (the whole head, then ``views`` framings of the detected face),
+    detects MediaPipe's 478 points (averaged over the framings), maps them to the 68-point
+    scheme, casts each back onto the mesh and takes the nearest visible vertex.
 
     Args:
         character: a :class:`framework.character.Character` facing +Z, Y up.
@@ -137,10 +137,8 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     # points move a little with the framing, and the view is orthographic, so their mean in
     # mesh coordinates is steadier than any one of them
     lo, hi = np.nanmin(result.points[:, :2], 0), np.nanmax(result.points[:, :2], 0)
-    s = 2 * cam.half_extent / cam.size
-    c_px = (lo + hi) / 2
-    centre = np.array([cam.center[0] + (c_px[0] - size / 2) * s, cam.center[1] - (c_px[1] - size / 2) * s])
-    half = float((hi - lo).max() / 2 * s * 1.3)
+    centre = cam.unproject_xy(((lo + hi) / 2)[None])[0]
+    half = float((hi - lo).max() / 2 * (2 * cam.half_extent / cam.size) * 1.3)
     framings = [(1.0, 0.0, 0.0), (1.15, 0.03, 0.02), (0.9, -0.03, 0.02), (1.08, 0.0, -0.04), (0.95, 0.02, -0.02)]
     xy, used = [], 0
     for scale, dx, dy in framings[:max(1, views)]:
