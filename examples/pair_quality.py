@@ -74,8 +74,6 @@ def main() -> None:
 def pairs_picture(shown: dict, path: str, n: int = 6) -> None:
     """Rows: six source frames, then per miner the target frame it paired with each (and the
     pair's weight error)."""
-    from PIL import ImageDraw
-
     from framework.cache import Cache
     from framework.render import Camera, grid_image, render_frames
 
@@ -98,11 +96,8 @@ def pairs_picture(shown: dict, path: str, n: int = 6) -> None:
         errs.append(relative_weight_error(shown["Ws"][pick], shown["Wt"][j]))
     im = grid_image(cells, labels, [f"frame {i}" for i in pick],
                     title=f"{shown['case']}: source frames and the target frames each miner paired them with "
-                          f"(number: relative weight error of the pair)")
-    d = ImageDraw.Draw(im)
-    for r, e in enumerate(errs, start=1):
-        for c, v in enumerate(e):
-            d.text((110 + c * 160 + 6, 58 + r * 160 + 4), f"{v:.2f}", fill=(200, 0, 0))
+                          f"(number: relative weight error of the pair)",
+                    notes=[[None] * n] + [[f"{v:.2f}" for v in e] for e in errs])
     im.save(path)
     print(f"wrote {path}")
 

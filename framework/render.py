@@ -170,8 +170,9 @@ def error_colors(error: np.ndarray, vmax: float) -> np.ndarray:
 
 
 def grid_image(cells: list[list[np.ndarray | None]], row_labels: list[str], col_labels: list[str],
-               title: str = "") -> "PIL.Image.Image":  # noqa: F821
-    """Assemble rendered cells into a labelled grid (rows x columns); None cells stay blank."""
+               title: str = "", notes: list[list[str | None]] | None = None) -> "PIL.Image.Image":  # noqa: F821
+    """Assemble rendered cells into a labelled grid (rows x columns); None cells stay blank.
+    ``notes``, shaped like ``cells``, writes a short red text into a cell's top-left corner."""
     from PIL import Image, ImageDraw
 
     size = next(c.shape[0] for row in cells for c in row if c is not None)
@@ -190,6 +191,9 @@ def grid_image(cells: list[list[np.ndarray | None]], row_labels: list[str], col_
             c = cells[i][j]
             if c is not None:
                 im.paste(Image.fromarray(c), (left + j * size, top + i * size))
+            note = notes[i][j] if notes else None
+            if note:
+                d.text((left + j * size + 6, top + i * size + 4), note, fill=(200, 0, 0))
     return im
 
 

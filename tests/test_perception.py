@@ -57,6 +57,21 @@ def test_render_frames_renders_once_then_reads_the_cache(demo, tmp_path, monkeyp
         render_frames(frames[:2] * 1.01, s.triangles, cam, cache=cache)
 
 
+def test_grid_image_notes_write_only_into_their_cell():
+    from framework.render import grid_image
+
+    cells = [[np.full((40, 40, 3), 200, np.uint8)] * 3 for _ in range(2)]
+    plain = np.asarray(grid_image(cells, ["a", "b"], ["x", "y", "z"], title="t"))
+    noted = np.asarray(grid_image(cells, ["a", "b"], ["x", "y", "z"], title="t",
+                                  notes=[[None, None, None], [None, "0.42", None]]))
+    assert plain.shape == noted.shape
+    rows, cols = np.nonzero((plain != noted).any(2))
+    left, top = 110, 58                             # labels column; title and column labels
+    assert rows.size > 0 and rows.min() >= top + 40 and rows.max() < top + 80
+    assert cols.min() >= left + 40 and cols.max() < left + 80
+    assert (noted[rows, cols, 0] > noted[rows, cols, 2]).all()      # red text
+
+
 def test_jensen_shannon_known_values():
     P = np.array([[1, 0, 0], [0.5, 0.5, 0], [1 / 3, 1 / 3, 1 / 3]])
     J = jensen_shannon(P, P)
@@ -140,13 +155,18 @@ def test_automatic_landmarks_on_ict_ground_truth(ict_face_head):
     assert np.nanmax(e[lm.EYE_LEFT + lm.EYE_RIGHT]) < 0.2
 
 
-def test_landmark_detection_fails_clearly_on_something_that_is_not_a_face():
+def _ball():
+    """A unit sphere: a closed mesh with no face on it."""
     import trimesh
 
     from framework.character import Character
 
     sph = trimesh.creation.icosphere(subdivisions=3)
-    ch = Character(name="ball", neutral=np.asarray(sph.vertices, np.float32), polygons=np.asarray(sph.faces, np.int32))
+    return Character(name="ball", neutral=np.asarray(sph.vertices, np.float32), polygons=np.asarray(sph.faces, np.int32))
+
+
+def test_landmark_detection_fails_clearly_on_something_that_is_not_a_face():
+    ch = _ball()
     with pytest.raises(lm.LandmarkDetectionError, match="landmarks.json") as e:
         lm.detect_landmarks(ch)
     assert "multipie68" in str(e.value)            # it says how to supply them
@@ -157,14 +177,10 @@ def test_auto_landmarks_keep_a_stored_set_when_its_detection_fails(demo, capsys)
     fails keeps its landmarks.json instead of stopping the run, a missing side's failure stops it."""
     import copy
 
-    import trimesh
-
-    from framework.character import Character
     from framework.pipeline import fill_landmarks
 
     _, t, _ = demo
-    sph = trimesh.creation.icosphere(subdivisions=3)
-    ball = Character(name="ball", neutral=np.asarray(sph.vertices, np.float32), polygons=np.asarray(sph.faces, np.int32))
+    ball = _ball()
     stored = np.arange(68, dtype=np.int32)
     ball.landmarks = stored.copy()
     target = copy.copy(t)
