@@ -6,8 +6,17 @@ exactly as a user would::
 
     python run.py source.path=CASE/source target.path=CASE/target target.groundtruth=CASE/truth
 
-The target brings only its neutral, its landmarks and its own animation (made by its hidden
-rig); its ARKit shapes are never in ``target/``.
+The target brings only its neutral, its landmarks and its own rig or animation; its ARKit
+shapes are never in ``target/``. Rig kinds (``case.json``: ``rig``, ``given``):
+
+- ``full`` (``ict_anime``, ``mpfb_hm08``): an animation made by a hidden rig of 51 renamed,
+  rescaled ARKit-like controllers, the easy case that real characters never have;
+- ``vrchat`` / ``vroid`` (``ict_anime_vrchat``, ...): the rig real characters ship with
+  (:mod:`framework.rigs`: 15 visemes and blinks; VRoid's whole-face emotions, eye close both /
+  left / right, vowels ...), given as ``rig/<controller>.obj``; on the synthetic cases the truth
+  carries a style of its own first (:func:`framework.rigs.style_shapes`: a wider jaw, a higher
+  smile), which the rig carries and a plain transfer misses; MPFB keeps its artist's shapes;
+- ``vrchat_anim`` / ``vroid_anim``: only a performance made with that rig (``animation.npz``).
 """
 from __future__ import annotations
 
@@ -20,6 +29,7 @@ import numpy as np
 from .character import Character
 from .dataset import sample_rig
 from .io import load_character, save_character_folder, write_obj
+from .rigs import RIG_RECIPES, realistic_rig, style_shapes
 from .synth import apply_warp, arkit_weights, hidden_rig, load_ict, remesh, stylization_warp
 
 
@@ -61,9 +71,14 @@ def benchmark_source(ict_npz, edge: float = 0.95) -> Character:
     return src
 
 
+#: the realistic rig kinds of every case, besides the hidden full rig
+RIG_KINDS = tuple(RIG_RECIPES)
+
+
 def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frames: int = 1200,
-                  seed: int = 0) -> Path:
-    """Write one synthetic case (see the module docstring)."""
+                  seed: int = 0, rigs=RIG_KINDS) -> list[Path]:
+    """Write one synthetic identity's cases: the full hidden rig, and per realistic rig kind
+    the rig-given and the animation-only case (see the module docstring)."""
     ident = load_ict(ict_npz, identity=spec.identity)
     warp = stylization_warp(ident.neutral, ident.landmarks, spec.preset)
     styl = apply_warp(ident, warp, name=spec.name)
@@ -73,10 +88,32 @@ def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frame
     ds = sample_rig(rigged, n_frames, seed=seed + 1, shapes="rig")
     tgt = target.replace(blendshapes={}, rig={}, animation=ds.frames)
     info = {"kind": "synthetic", "identity": spec.identity, "preset": spec.preset,
-            "edge": spec.edge, "target_vertices": tgt.n_vertices, "frames": n_frames}
+            "edge": spec.edge, "target_vertices": tgt.n_vertices, "frames": n_frames,
+            "rig": "full", "given": "animation"}
     path = _write_case(out / spec.name, source, tgt, truth, info)
     _write_weights(path, ds, key)
-    return path
+    styled = style_shapes(target.neutral, truth, seed=seed + spec.identity)
+    info = dict(info, style="framework.rigs.style_shapes")
+    return [path] + _realistic_cases(out, spec.name, source, target, styled, info, rigs, n_frames,
+                                     seed + spec.identity)
+
+
+def _realistic_cases(out: Path, name: str, source: Character, target: Character,
+                     truth: dict[str, np.ndarray], info: dict, rigs, n_frames: int, seed: int) -> list[Path]:
+    """Per rig kind: ``<name>_<kind>`` (rig given) and ``<name>_<kind>_anim`` (a performance)."""
+    paths = []
+    for r, kind in enumerate(rigs):
+        rigged, key = realistic_rig(target, truth, kind, seed=seed + 17 * r)
+        rigged = rigged.replace(name=f"{name}_{kind}", animation=None)
+        paths.append(_write_case(out / f"{name}_{kind}", source, rigged, truth,
+                                 dict(info, rig=kind, given="rig", controllers=len(rigged.rig))))
+        ds = sample_rig(rigged, n_frames, seed=seed + 17 * r + 1, shapes="rig")
+        anim = rigged.replace(name=f"{name}_{kind}_anim", rig={}, animation=ds.frames)
+        p = _write_case(out / f"{name}_{kind}_anim", source, anim, truth,
+                        dict(info, rig=kind, given="animation"))
+        _write_weights(p, ds, key)
+        paths.append(p)
+    return paths
 
 
 def _write_weights(path: Path, ds, key: dict) -> None:
@@ -86,11 +123,13 @@ def _write_weights(path: Path, ds, key: dict) -> None:
     np.savez_compressed(path / "truth_weights.npz", names=np.array(names), weights=W)
 
 
-def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200, seed: int = 0) -> Path:
-    """Write the MPFB hm08 case: a real head scored against its own artist-made ARKit shapes.
+def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200, seed: int = 0,
+                   rigs=RIG_KINDS) -> list[Path]:
+    """Write the MPFB hm08 cases: a real head scored against its own artist-made ARKit shapes.
 
     Its animation is sampled from those shapes (its rig); its landmarks are the stored
     ``landmarks.json`` of the shared data (68 points placed once, automatically, checked by eye).
+    The realistic rigs are made from the artist's shapes as they are (no added style).
     """
     ch = load_character(mpfb_dir)
     truth = dict(ch.blendshapes)
@@ -98,14 +137,18 @@ def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200,
     ds = sample_rig(rigged, n_frames, seed=seed + 2, shapes="rig")
     tgt = ch.replace(name="mpfb_hm08", blendshapes={}, rig={}, animation=ds.frames, units="m")
     info = {"kind": "artist", "character": "MakeHuman hm08 (CC0)", "target_vertices": tgt.n_vertices,
-            "frames": n_frames}
+            "frames": n_frames, "rig": "full", "given": "animation"}
     path = _write_case(out / "mpfb_hm08", source, tgt, truth, info)
     _write_weights(path, ds, key)
-    return path
+    base = ch.replace(name="mpfb_hm08", blendshapes={}, rig={}, animation=None, units="m")
+    return [path] + _realistic_cases(out, "mpfb_hm08", source, base, truth, info, rigs, n_frames, seed + 99)
 
 
-def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True) -> list[Path]:
+def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True,
+                rigs=RIG_KINDS) -> list[Path]:
     """Build every case under ``out`` from ``shared_data`` (the folder holding ict-facekit/ ...).
+
+    ``rigs``: the realistic rig kinds to add to each identity (``()``: only the full-rig cases).
 
     Returns:
         The case folders.
@@ -115,7 +158,7 @@ def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: b
     if not ict.exists():
         raise FileNotFoundError(f"the benchmark is built from ICT FaceKit: {ict} is missing")
     source = benchmark_source(ict)
-    paths = [make_ict_case(ict, spec, out, source, n_frames) for spec in cases]
+    paths = [p for spec in cases for p in make_ict_case(ict, spec, out, source, n_frames, rigs=rigs)]
     if mpfb and (shared_data / "mpfb-hm08").exists():
-        paths.append(make_mpfb_case(shared_data / "mpfb-hm08", out, source, n_frames))
+        paths += make_mpfb_case(shared_data / "mpfb-hm08", out, source, n_frames, rigs=rigs)
     return paths

@@ -215,12 +215,17 @@ def hidden_rig(ch: Character, seed: int = 0, amplitude: tuple[float, float] = (0
 
 
 def arkit_weights(rig_names: list[str], weights: np.ndarray, key: dict) -> tuple[list[str], np.ndarray]:
-    """Rig controller weights (N, K) -> the ARKit weights they amount to (amplitudes applied)."""
-    names = sorted({key[c][0] for c in rig_names})
+    """Rig controller weights (N, K) -> the ARKit weights they amount to (amplitudes applied).
+
+    ``key`` maps a controller to ``(arkitName, amplitude)`` (:func:`hidden_rig`) or to
+    ``{arkitName: weight}`` (a controller mixing several motions, :mod:`framework.rigs`).
+    """
+    mixes = {c: ({key[c][0]: key[c][1]} if isinstance(key[c], tuple) else key[c]) for c in rig_names}
+    names = sorted({n for m in mixes.values() for n in m})
     W = np.zeros((len(weights), len(names)), np.float32)
     for k, c in enumerate(rig_names):
-        n, a = key[c]
-        W[:, names.index(n)] += a * weights[:, k]
+        for n, a in mixes[c].items():
+            W[:, names.index(n)] += a * weights[:, k]
     return names, W
 
 
