@@ -99,6 +99,14 @@ class RigDictionaryBackend(WrapBackend):
                      icp_iterations=self.icp_iterations, max_distance=self.max_distance)
         base = geo.transfer(source, target)
         self.report_.update(geo.report_)
+        result = self.refine(base, target)
+        self.fitted_for_, self.shapes_ = (id(source), id(target)), result
+        return result
+
+    def refine(self, base: dict[str, np.ndarray], target) -> dict[str, np.ndarray]:
+        """The geometric transfers ``base`` (name -> (V, 3) absolute) refined into the dictionary
+        of the target's frames (its animation, or frames sampled from its rig); ``base`` itself
+        when the target has neither."""
         names = list(base)
         N0 = target.neutral.astype(np.float64)
         D0 = np.stack([base[n] - N0 for n in names])                  # (K, V, 3)
@@ -138,10 +146,9 @@ class RigDictionaryBackend(WrapBackend):
             "dictionary/mean_change": float(np.linalg.norm(D - D0f) / np.linalg.norm(D0f)),
         })
         self.report_["dictionary/geometric_only"] = [n for n, u in zip(names, unused) if u]
+        self.report_["dictionary/used"] = True
         out = D.reshape(K, -1, 3)
-        result = {n: (N0 + out[k]).astype(np.float32) for k, n in enumerate(names)}
-        self.fitted_for_, self.shapes_ = (id(source), id(target)), result
-        return result
+        return {n: (N0 + out[k]).astype(np.float32) for k, n in enumerate(names)}
 
     def _transfer_expressions(self, source, target, expressions):
         """A pose = a non-negative mix of the source's shapes (least squares), then the same

@@ -1,0 +1,363 @@
+"""Backend ``rig_regions``: per ARKit shape, the target's own rig where it holds, the geometry where not.
+
+Real characters carry rigs that are not ARKit in disguise: visemes and blinks, VRoid's
+whole-face emotions and vowels, each controller mixing several ARKit motions, often on both
+sides, at the artist's own size. The backend first asks which case it is in, without ground
+truth: ``rig_dictionary``'s sparse dictionary of the target's frames is fitted, and when it uses
+most of its atoms (``dictionary_min_used``; an animation of ARKit-like controllers uses 70-80%,
+a viseme or VRoid rig 20-40%) its result is taken as it is. Otherwise the rig controllers are
+unmixed: each controller's ARKit recipe is estimated by non-negative least squares on the
+transfers, and the transfers are corrected (each only in its own region, at its own size) so
+that the recipes reproduce the rig. Then, for each ARKit shape:
+
+1. takes the geometric transfer g (deformation transfer by default) and its region: a soft
+   mask where g moves, widened by one ring;
+2. splits the rig across the face's mid-plane when g is one-sided (eyeBlinkLeft out of a
+   two-sided "Blink", as artists split shapes), with a smooth falloff across the middle;
+3. fits g inside the region as a non-negative mix of the (split) rig shapes, weighted by the
+   region, and measures how much of g the rig explains there: e = 1 - |g - mix|^2 / |g|^2;
+4. blends: inside the region the rig's mix (at the transfer's size: the rig fixes how the shape
+   moves, not how far), outside the transfer; the blend weight rises from 0 to 1 as e goes from
+   ``explained_low`` to ``explained_high``. Where the rig has nothing to offer (eyeLook* on a
+   viseme rig, cheekPuff) e is low and the transfer is kept.
+
+ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlinkLeft among its
+visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
+A target with an animation but no rig controllers uses its frames as the rig (a sample of the
+most different ones). ``report_["sources"]`` says where each shape came from, e.g.
+``eyeBlinkLeft: 0.96 from Fcl_EYE_Close_L (left half)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from framework.registry import create, load_plugins, register
+
+from .rig_dictionary import RigDictionaryBackend
+from .wrap import WrapBackend
+
+
+def region_masks(D: np.ndarray, triangles: np.ndarray, support: float, rings: int = 1) -> np.ndarray:
+    """(K, V) soft masks in [0, 1] where each offset field of D (K, V, 3) moves.
+
+    A vertex is fully in when it moves at least ``support`` of the field's largest motion; the
+    mask is then widened by ``rings`` rings of neighbours (the max with the ring mean).
+    """
+    import scipy.sparse as sp
+
+    mag = np.linalg.norm(D, axis=2)
+    m = np.clip(mag / np.maximum(mag.max(1, keepdims=True) * max(support, 1e-9), 1e-30), 0, 1)
+    n = D.shape[1]
+    T = np.asarray(triangles)
+    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
+    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    A = ((A + A.T) > 0).astype(np.float64) + sp.eye(n)
+    A = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
+    for _ in range(rings):
+        m = np.maximum(m, (A @ m.T).T)
+    return m
+
+
+def mid_plane(target) -> float:
+    """x of the face's mid-plane: the mean x of the nose, mouth-centre and chin landmarks when
+    known, else the median x of the mesh (heads face +Z with Y up)."""
+    lmk = target.landmarks
+    if lmk is not None:
+        ids = [i for i in (8, 27, 28, 29, 30, 33, 51, 57, 62, 66) if lmk[i] >= 0]
+        if len(ids) >= 3:
+            return float(target.neutral[lmk[ids], 0].mean())
+    return float(np.median(target.neutral[:, 0]))
+
+
+def half_weights(x: np.ndarray, x0: float, width: float) -> np.ndarray:
+    """(V,) weight of the +x half: a smooth step across x0 over ``width`` (the other half is 1 - it)."""
+    return 0.5 * (1.0 + np.tanh((np.asarray(x, np.float64) - x0) / max(width, 1e-12) * 2.0))
+
+
+def nonneg_fit(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
+    """argmin_{c >= 0} |A c - b|^2 + ridge |A|_F^2/K |c|^2 by NNLS. A (P, K), b (P,) -> (K,)."""
+    from scipy.optimize import nnls
+
+    K = A.shape[1]
+    if K == 0:
+        return np.zeros(0)
+    lam = np.sqrt(ridge * float((A ** 2).sum()) / K)
+    Aa = np.vstack([A, lam * np.eye(K)])
+    ba = np.concatenate([b, np.zeros(K)])
+    return nnls(Aa, ba, maxiter=50 * K)[0]
+
+
+def sparse_nonneg_fit(A: np.ndarray, b: np.ndarray, max_atoms: int, min_gain: float = 0.01) -> np.ndarray:
+    """Greedy forward selection: add the column of A (P, K) that most raises the share of b
+    explained, refit the chosen ones by NNLS, stop at ``max_atoms`` or when a column adds less
+    than ``min_gain``. Returns c (K,) >= 0 with at most ``max_atoms`` non-zeros."""
+    K = A.shape[1]
+    c = np.zeros(K)
+    if K == 0:
+        return c
+    bb = max(float(b @ b), 1e-30)
+    chosen: list[int] = []
+    best_e = 0.0
+    for _ in range(min(max_atoms, K)):
+        trial = None
+        for k in range(K):
+            if k in chosen:
+                continue
+            ids = chosen + [k]
+            ck = nonneg_fit(A[:, ids], b, ridge=0.0)
+            e = 1.0 - float(((A[:, ids] @ ck - b) ** 2).sum()) / bb
+            if trial is None or e > trial[0]:
+                trial = (e, ids, ck)
+        if trial is None or trial[0] - best_e < min_gain:
+            break
+        best_e, chosen, cc = trial
+        c[:] = 0
+        c[chosen] = cc
+    return c
+
+
+def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.01,
+              iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Correct shapes G so that non-negative mixes of them reproduce the rig shapes R.
+
+    Alternating: W = argmin_{W >= 0} |R - W T|^2 (one NNLS per rig shape), then
+    T = argmin |R - W T|^2 + mu |T - G|^2 (one K x K solve for every coordinate), each shape's
+    change kept only inside its mask; finally each shape takes G's size.
+
+    Args:
+        G: (K, V, 3) offsets of the geometric transfers.
+        R: (J, V, 3) offsets of the rig shapes.
+        masks: (K, V) soft regions of the shapes.
+        prior: mu relative to trace(W^T W) / K.
+        iterations: alternations.
+
+    Returns:
+        T (K, V, 3) and the recipes W (J, K).
+    """
+    from scipy.optimize import nnls
+
+    K = len(G)
+    Gf, Rf = G.reshape(K, -1), R.reshape(len(R), -1)
+    M = np.repeat(masks, 3, axis=1)
+    T = Gf.copy()
+    W = np.zeros((len(R), K))
+    for _ in range(iterations):
+        W = np.stack([nnls(T.T, r, maxiter=40 * K)[0] for r in Rf])
+        WtW = W.T @ W
+        mu = prior * float(np.trace(WtW)) / K + 1e-12
+        T = Gf + M * (np.linalg.solve(WtW + mu * np.eye(K), W.T @ Rf + mu * Gf) - Gf)
+    T *= (np.linalg.norm(Gf, axis=1) / np.maximum(np.linalg.norm(T, axis=1), 1e-30))[:, None]
+    return T.reshape(G.shape), W
+
+
+def distinct_frames(F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
+    """Ids of ``count`` frames (rows of F (N, P)) whose directions differ most (farthest-point
+    sampling on unit vectors, from the largest frame)."""
+    n = np.linalg.norm(F, axis=1)
+    keep = np.nonzero(n > 1e-9 * max(n.max(), 1e-30))[0]
+    if len(keep) <= count:
+        return keep
+    U = F[keep] / n[keep, None]
+    chosen = [int(np.argmax(n[keep]))]
+    dmin = 1.0 - U @ U[chosen[0]]
+    for _ in range(count - 1):
+        k = int(np.argmax(dmin))
+        chosen.append(k)
+        dmin = np.minimum(dmin, 1.0 - U @ U[k])
+    return keep[np.array(chosen)]
+
+
+@register("backend", "rig_regions")
+class RigRegionsBackend(WrapBackend):
+    """Per ARKit shape, the target's own rig where it explains the transfer, the transfer elsewhere.
+
+    Args:
+        landmarks: landmark set used for the registration: "all" (68), "inner49" or a list of ids.
+        stiffness: non-rigid ICP Laplacian weights, relaxed in this order.
+        icp_iterations: ICP iterations at each stiffness.
+        max_distance: ICP rejects closest points farther than this (share of the target diagonal).
+        init: the geometric backend giving each shape's transfer ("deformation_transfer" or "wrap").
+        support: a vertex is in a shape's region when its transfer moves more than this share of
+            the shape's largest motion (smoothly below, widened by one ring).
+        one_sided: a transfer with more than this share of its motion on one side of the
+            mid-plane is one-sided: the rig is split and only that side's half is used.
+        split_width: width of the falloff across the mid-plane, a share of the distance between
+            the outer eye corners (or of the mesh's width without landmarks).
+        explained_low: at or below this share of the transfer explained, the transfer is kept.
+        explained_high: at or above it, the rig's mix is taken in the region.
+        dictionary_min_used: take ``rig_dictionary``'s result when its dictionary uses at least
+            this share of its atoms (the target's motions are ARKit-like); 1.1 never, 0 always.
+        unmix_prior: pull of the unmixed shapes towards their transfers (0: no unmixing).
+        rescale: give the rig's mix the transfer's size in the region (the rig says how a shape
+            moves; its controllers' sizes are the artist's, not this shape's).
+        max_atoms: at most this many rig shapes make one ARKit shape (few controllers that
+            explain a shape are evidence; a dense mix of many explains anything a little).
+        max_frames: a target with only an animation uses at most this many of its most
+            different frames as its rig.
+        n_frames: frames sampled from the rig for the animation-only path (unused with a rig).
+        seed: seed of any sampling.
+    """
+
+    def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
+                 icp_iterations: int = 3, max_distance: float = 0.05,
+                 init: str = "deformation_transfer", support: float = 0.1, one_sided: float = 0.7,
+                 split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
+                 dictionary_min_used: float = 0.5, unmix_prior: float = 0.01,
+                 rescale: bool = True, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0):
+        super().__init__(landmarks, stiffness, icp_iterations, max_distance)
+        self.init = init
+        self.support = support
+        self.one_sided = one_sided
+        self.split_width = split_width
+        self.explained_low = explained_low
+        self.explained_high = explained_high
+        self.dictionary_min_used = dictionary_min_used
+        self.unmix_prior = unmix_prior
+        self.rescale = rescale
+        self.max_atoms = max_atoms
+        self.max_frames = max_frames
+        self.n_frames = n_frames
+        self.seed = seed
+
+    # -- the target's rig shapes ------------------------------------------------------------
+    def rig_atoms(self, target) -> tuple[list[str], np.ndarray]:
+        """(names, (K, V, 3) offsets): the rig controllers and the target's own ARKit shapes;
+        with neither, the most different frames of its animation."""
+        N0 = target.neutral.astype(np.float64)
+        names, shapes = [], []
+        for n, s in list(target.rig.items()) + list(target.blendshapes.items()):
+            names.append(n)
+            shapes.append(s.astype(np.float64) - N0)
+        if not names and target.animation is not None and len(target.animation):
+            F = (np.asarray(target.animation, np.float64) - N0[None]).reshape(len(target.animation), -1)
+            ids = distinct_frames(F, self.max_frames, self.seed)
+            return [f"frame {i}" for i in ids], F[ids].reshape(len(ids), -1, 3)
+        if not names:
+            return [], np.zeros((0, target.n_vertices, 3))
+        D = np.stack(shapes)
+        big = np.linalg.norm(D.reshape(len(D), -1), axis=1) > 1e-9 * target.diagonal
+        return [n for n, b in zip(names, big) if b], D[big]
+
+    def _transfer(self, source, target):
+        load_plugins()
+        geo = create("backend", self.init, landmarks=self.landmarks, stiffness=self.stiffness,
+                     icp_iterations=self.icp_iterations, max_distance=self.max_distance)
+        base = geo.transfer(source, target)
+        self.report_.update(geo.report_)
+        return self.refine(base, target)
+
+    def refine(self, base: dict[str, np.ndarray], target) -> dict[str, np.ndarray]:
+        """Each geometric transfer in ``base`` (name -> (V, 3) absolute) refined by the rig."""
+        names = list(base)
+        N0 = target.neutral.astype(np.float64)
+        sources: dict[str, str] = {}
+        explained: dict[str, float] = {}
+        out: dict[str, np.ndarray] = {}
+        dictionary = self._dictionary(base, target)
+        if dictionary is not None:
+            shapes, geometric = dictionary
+            for n in names:
+                if n in target.blendshapes:
+                    out[n] = target.blendshapes[n].astype(np.float32)
+                    sources[n] = f"the target's own {n} (kept as the artist made it)"
+                else:
+                    out[n] = shapes[n]
+                    sources[n] = ("geometric transfer (the animation does not use it)" if n in geometric
+                                  else "dictionary of the target's frames")
+            self.report_["sources"] = sources
+            return out
+        G0 = np.stack([base[n].astype(np.float64) - N0 for n in names])         # (K, V, 3)
+        atom_names, A = self.rig_atoms(target)
+        masks = region_masks(G0, target.triangles, self.support)
+        G, unmixed = G0, np.zeros(len(names))
+        if self.unmix_prior > 0 and len(A):
+            G, _ = unmix_rig(G0, A, masks, self.unmix_prior)
+            unmixed = np.linalg.norm((G - G0).reshape(len(G), -1), axis=1) / \
+                np.maximum(np.linalg.norm(G0.reshape(len(G0), -1), axis=1), 1e-30)
+            self.report_["rig/unmix_mean_change"] = float(unmixed.mean())
+        x0 = mid_plane(target)
+        lmk = target.landmarks
+        if lmk is not None and lmk[36] >= 0 and lmk[45] >= 0:
+            scale = float(np.linalg.norm(target.neutral[lmk[36]] - target.neutral[lmk[45]]))
+        else:
+            scale = float(np.ptp(target.neutral[:, 0])) / 2
+        hp = half_weights(target.neutral[:, 0], x0, self.split_width * scale)   # +x half
+        halves = {"+x": hp, "-x": 1.0 - hp}
+        for k, n in enumerate(names):
+            if n in target.blendshapes:
+                out[n] = target.blendshapes[n].astype(np.float32)
+                sources[n] = f"the target's own {n} (kept as the artist made it)"
+                explained[n] = 1.0
+                continue
+            g = G[k]
+            if not len(A):
+                out[n] = base[n]
+                sources[n] = "geometric transfer (the target has no rig)"
+                continue
+            how_g = (f"geometric transfer, unmixed from the rig (changed {unmixed[k]:.0%})"
+                     if unmixed[k] > 0.01 else "geometric transfer")
+            m = masks[k]
+            e_side = (np.linalg.norm(g, axis=1) ** 2)
+            share = float((e_side * hp).sum() / max(e_side.sum(), 1e-30))
+            side = "+x" if share > self.one_sided else "-x" if share < 1 - self.one_sided else None
+            atoms = A if side is None else A * halves[side][None, :, None]
+            w = np.sqrt(m)[:, None]
+            P = (atoms * w[None]).reshape(len(atoms), -1).T                    # (3V, K)
+            b = (g * w).ravel()
+            c = sparse_nonneg_fit(P, b, self.max_atoms) if self.max_atoms else nonneg_fit(P, b)
+            mix = np.tensordot(c, atoms, 1)                                     # (V, 3)
+            gb = float(b @ b)
+            res = float(((P @ c - b) ** 2).sum())
+            e = 1.0 - res / max(gb, 1e-30)
+            explained[n] = e
+            if self.rescale:
+                nm = float(np.linalg.norm(mix * w))
+                if nm > 1e-30:
+                    mix = mix * (np.sqrt(gb) / nm)
+            beta = float(np.clip((e - self.explained_low) /
+                                 max(self.explained_high - self.explained_low, 1e-9), 0, 1))
+            d = g + beta * m[:, None] * (mix - g)
+            out[n] = (N0 + d).astype(np.float32)
+            sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
+        self.report_.update({
+            "rig/atoms": len(A), "rig/kind": "controllers" if (target.rig or target.blendshapes) else
+            ("animation frames" if len(A) else "none"),
+            "rig/shapes_from_rig": int(sum(1 for n in names if explained.get(n, 0) >= self.explained_high)),
+            "rig/shapes_blended": int(sum(1 for n in names if self.explained_low < explained.get(n, 0)
+                                          < self.explained_high)),
+            "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= self.explained_low)),
+            "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
+            "sources": sources,
+        })
+        return out
+
+    def _dictionary(self, base, target):
+        """``rig_dictionary``'s refinement and its unused atoms when its premise holds (it uses
+        at least ``dictionary_min_used`` of its atoms), else None. Reported either way."""
+        if self.dictionary_min_used > 1 or not (target.rig or target.blendshapes or
+                                               (target.animation is not None and len(target.animation))):
+            return None
+        rd = RigDictionaryBackend(n_frames=self.n_frames, seed=self.seed)
+        rd.report_ = {}
+        shapes = rd.refine(base, target)
+        if not rd.report_.get("dictionary/used"):
+            return None
+        geometric = rd.report_.get("dictionary/geometric_only", [])
+        used = 1.0 - len(geometric) / max(len(base), 1)
+        take = used >= self.dictionary_min_used
+        self.report_.update({"dictionary/atoms_used": used, "dictionary/taken": take,
+                             "dictionary/fit_residual": rd.report_.get("dictionary/fit_residual")})
+        return (shapes, set(geometric)) if take else None
+
+    def _describe(self, e: float, beta: float, c, atoms, w, atom_names, side, how_g: str) -> str:
+        """``0.96 from Fcl_EYE_Close_L (left half)``, or why the transfer was kept."""
+        if beta <= 0:
+            return f"{how_g} ({e:.2f} explained by the rig)"
+        energy = np.array([float(np.linalg.norm(ci * a * w)) for ci, a in zip(c, atoms)])
+        order = [i for i in np.argsort(-energy) if energy[i] > 0.1 * energy.max()][:3]
+        # heads face +Z with Y up: the character's left is +x
+        half = "" if side is None else f" ({'left' if side == '+x' else 'right'} half)"
+        parts = " + ".join(f"{atom_names[i]}" for i in order)
+        how = "from" if beta >= 1 else f"{beta:.0%} from"
+        return f"{e:.2f} {how} {parts}{half}" + ("" if beta >= 1 else f", rest {how_g}")

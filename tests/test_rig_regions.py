@@ -1,0 +1,138 @@
+"""The target's own rig used where it holds (backend rig_regions) and the realistic benchmark rigs."""
+import numpy as np
+import pytest
+
+from framework.evaluation import evaluate
+from framework.registry import create, load_plugins
+from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
+from framework.synth import arkit_weights
+from plugins.backends.rig_regions import half_weights, nonneg_fit, sparse_nonneg_fit, unmix_rig
+
+load_plugins()
+
+
+def test_half_weights_split_smoothly_across_the_mid_plane():
+    x = np.linspace(-1, 1, 201)
+    h = half_weights(x, 0.0, 0.2)
+    assert h[100] == pytest.approx(0.5)
+    assert np.all(np.diff(h) >= 0)
+    assert h[0] < 1e-3 and h[-1] > 1 - 1e-3
+    np.testing.assert_allclose(h + half_weights(-x, 0.0, 0.2), 1.0, atol=1e-12)  # mirror symmetric
+
+
+def test_sparse_fit_recovers_a_two_column_mix_and_nnls_stays_nonnegative():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(300, 12))
+    b = 0.7 * A[:, 3] + 1.4 * A[:, 8]
+    c = sparse_nonneg_fit(A, b, max_atoms=2)
+    assert np.count_nonzero(c) == 2
+    np.testing.assert_allclose(c[[3, 8]], [0.7, 1.4], atol=1e-8)
+    c2 = nonneg_fit(A, -A[:, 0])  # the opposite of a column: no non-negative mix makes it
+    assert np.all(c2 >= 0)
+
+
+def test_unmixing_recovers_shapes_from_a_rig_of_their_mixes():
+    """Rig shapes R = W T; starting from T plus an error in its own region, unmixing moves
+    the shapes towards T (the rig holds the truth)."""
+    rng = np.random.default_rng(1)
+    V = 60
+    masks = np.zeros((4, V))
+    for k in range(4):
+        masks[k, 15 * k:15 * k + 15] = 1
+    T = rng.normal(size=(4, V, 3)) * masks[..., None]
+    W = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0.5, 0, 1, 0], [0, 0.3, 0, 1], [0, 0, 0.6, 0.6]], float)
+    R = np.tensordot(W, T, 1)
+    G = T + 0.3 * rng.normal(size=T.shape) * masks[..., None]
+    out, Wfit = unmix_rig(G, R, masks, prior=1e-3, iterations=5)
+    err = lambda X: np.linalg.norm(X - T) / np.linalg.norm(T)  # noqa: E731
+    assert err(out) < 0.5 * err(G)
+    assert Wfit.shape == (5, 4) and np.all(Wfit >= 0)
+
+
+@pytest.fixture(scope="module")
+def demo_vroid(demo):
+    """The demo pair with the target's truth styled and a VRoid rig made from it (no jitter)."""
+    s, t, gt = demo
+    styled = style_shapes(t.neutral, gt, seed=3)
+    rigged, key = realistic_rig(t, styled, "vroid", seed=0, jitter=0.0)
+    return s, rigged.replace(animation=None), styled, key
+
+
+def test_realistic_rig_controllers_are_their_recipes(demo_vroid):
+    s, t, truth, key = demo_vroid
+    assert set(t.rig) <= set(RIG_RECIPES["vroid"]) and len(t.rig) >= 30
+    close = t.rig["Fcl_EYE_Close"] - t.neutral
+    want = (truth["eyeBlinkLeft"] - t.neutral) + (truth["eyeBlinkRight"] - t.neutral)
+    np.testing.assert_allclose(close, want, atol=1e-5)
+    assert key["Fcl_MTH_A"] == pytest.approx({n: v for n, v in RIG_RECIPES["vroid"]["Fcl_MTH_A"].items()})
+    names, W = arkit_weights(["Fcl_MTH_A"], np.array([[0.5]]), key)
+    assert dict(zip(names, W[0])) == pytest.approx({"jawOpen": 0.35, "mouthLowerDownLeft": 0.15,
+                                                     "mouthLowerDownRight": 0.15})
+
+
+def test_style_keeps_blinks_and_curls_smiles_up(demo):
+    _, t, gt = demo
+    st = style_shapes(t.neutral, gt, seed=0)
+    np.testing.assert_allclose(st["eyeBlinkLeft"], gt["eyeBlinkLeft"], atol=1e-6)
+    up = lambda x: float((x - t.neutral)[:, 1].sum())  # noqa: E731
+    assert up(st["mouthSmileLeft"]) > up(gt["mouthSmileLeft"])
+    d0 = np.linalg.norm(gt["jawOpen"] - t.neutral)
+    assert np.linalg.norm(st["jawOpen"] - t.neutral) == pytest.approx(1.25 * d0, rel=1e-5)
+
+
+@pytest.fixture(scope="module")
+def demo_vroid_result(demo_vroid):
+    s, t, truth, _ = demo_vroid
+    dt = create("backend", "deformation_transfer").transfer(s, t)
+    rr = create("backend", "rig_regions")
+    return dt, rr, rr.transfer(s, t)
+
+
+def test_one_sided_shapes_split_from_two_sided_rig_and_beat_the_transfer(demo_vroid, demo_vroid_result):
+    s, t, truth, _ = demo_vroid
+    dt, rr, out = demo_vroid_result
+    e_dt, e_rr = evaluate(dt, truth, t)["per_shape"], evaluate(out, truth, t)["per_shape"]
+    for n in ("eyeBlinkLeft", "eyeBlinkRight", "browDownLeft"):
+        assert e_rr[n]["rel"] < 0.9 * e_dt[n]["rel"], (n, e_dt[n]["rel"], e_rr[n]["rel"])
+    src = rr.report_["sources"]
+    assert "left half" in src["eyeBlinkLeft"] and "Fcl_EYE_Close" in src["eyeBlinkLeft"]
+    assert "right half" in src["eyeBlinkRight"]
+    # the left blink moves the left eye only: the right eye stays where the neutral has it
+    right = t.neutral[:, 0] < np.median(t.neutral[:, 0]) - 0.1 * np.ptp(t.neutral[:, 0])
+    moved = np.linalg.norm(out["eyeBlinkLeft"] - t.neutral, axis=1)
+    assert moved[right].max() < 0.05 * moved.max()
+    a_dt, a_rr = evaluate(dt, truth, t)["summary"]["all"], evaluate(out, truth, t)["summary"]["all"]
+    assert a_rr["rel_mean"] < a_dt["rel_mean"] and a_rr["cos_mean"] > a_dt["cos_mean"]
+    assert rr.report_["dictionary/taken"] is False  # a VRoid rig is not ARKit in disguise
+
+
+def test_what_the_rig_cannot_make_stays_geometric(demo_vroid, demo_vroid_result):
+    """A VRoid rig has no eye turns: eyeLook* keep the (unmixed) geometric transfer."""
+    dt, rr, out = demo_vroid_result
+    for n in ("eyeLookInLeft", "eyeLookOutRight"):
+        assert rr.report_["sources"][n].startswith("geometric transfer"), rr.report_["sources"][n]
+
+
+def test_the_targets_own_arkit_shapes_are_kept_exactly(demo_vroid):
+    s, t, truth, _ = demo_vroid
+    t2 = t.replace(blendshapes={"eyeBlinkLeft": truth["eyeBlinkLeft"] + 0.0})
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, t2)
+    np.testing.assert_array_equal(out["eyeBlinkLeft"], truth["eyeBlinkLeft"].astype(np.float32))
+    assert "kept as the artist made it" in rr.report_["sources"]["eyeBlinkLeft"]
+
+
+def test_no_rig_means_the_geometric_transfer_and_an_arkit_like_animation_the_dictionary(demo):
+    s, t, gt = demo
+    bare = t.replace(rig={}, animation=None)
+    dt = create("backend", "deformation_transfer").transfer(s, bare)
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, bare)
+    for n in dt:
+        np.testing.assert_array_equal(out[n], dt[n])
+    # the demo target's rig is 51 ARKit-like controllers: the dictionary's premise holds
+    out = rr.transfer(s, t)
+    assert rr.report_["dictionary/taken"] is True and rr.report_["dictionary/atoms_used"] >= 0.5
+    rd = create("backend", "rig_dictionary").transfer(s, t)
+    for n in rd:
+        np.testing.assert_array_equal(out[n], rd[n])
