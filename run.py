@@ -1,8 +1,10 @@
 """blendforge: python run.py [source.path=DIR target.path=DIR output_dir=DIR backend=NAME ...]"""
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
-from framework.pipeline import output_dir_for_job, run
+from framework.pipeline import latent_parts_mean_latent, output_dir_for_job, run
 from framework.registry import load_plugins
 
 load_plugins()  # registers every plugin's config before Hydra composes
@@ -15,4 +17,5 @@ def main(cfg: DictConfig):
 
 
 if __name__ == "__main__":
+    sys.argv[1:] = latent_parts_mean_latent(sys.argv[1:])  # extractor=vae converter=mlp: the seed's pipeline
     main()

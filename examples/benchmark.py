@@ -5,7 +5,10 @@
                                  [--frames 1200] [--set experiment=paper ...]
 
 Cases (framework/benchmark.py) are built once from ../shared/data into --cases: four stylized ICT
-identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artist-made shapes).
+identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artist-made shapes),
+each with the hidden full rig and with VRChat / VRoid rigs (rig given, or only an animation).
+The tables give per case the mean per-shape relative error, the global one (all shapes' motion
+together) and the mean cosine side by side, then means per rig kind.
 Each run goes through the same pipeline as ``python run.py`` with scoring on; its run folder
 lands in --out/<case>/<backend>/.
 """
@@ -32,6 +35,7 @@ VARIANTS = {
     "wrap": ["backend=wrap"],
     "deformation_transfer": ["backend=deformation_transfer"],
     "rig_dictionary": ["backend=rig_dictionary"],
+    "rig_regions": ["backend=rig_regions"],
     "latent vae+mlp": ["backend=latent", "extractor=vae", "converter=mlp"],
     "latent vae+rbf": ["backend=latent", "extractor=vae", "converter=rbf"],
     "latent pca+mlp": ["backend=latent", "extractor=pca", "converter=mlp"],
@@ -49,6 +53,45 @@ def _config(overrides: list[str], case: Path, out: Path, extra: list[str]):
             f"target.groundtruth={case / 'truth'}", f"output_dir={out}", "tracking=none"])
 
 
+def _kind(cases_dir: Path, case: str) -> str:
+    info = json.loads((cases_dir / case / "case.json").read_text())
+    rig = info.get("rig", "full")
+    return rig + ("" if rig == "full" else " (animation only)" if info.get("given") == "animation" else " (rig given)")
+
+
+def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
+    """Markdown: per case mean / global relative error and mean cosine per backend, means per rig
+    kind (synthetic and artist apart), and seconds per run."""
+    f = lambda m: f"{m['rel_mean']:.3f} / {m['rel_global']:.3f} / {m['cos_mean']:.3f}"  # noqa: E731
+    head = "| case | rig | " + " | ".join(backends) + " |\n|---|---|" + "---|" * len(backends)
+    lines = [head]
+    for case, row in results.items():
+        lines.append(f"| {case} | {_kind(cases_dir, case)} | " +
+                     " | ".join(f(row[b]["summary"]["all"]) for b in backends) + " |")
+    groups: dict[str, list[str]] = {}
+    for case in results:
+        info = json.loads((cases_dir / case / "case.json").read_text())
+        groups.setdefault(f"{_kind(cases_dir, case)}, {info['kind']}", []).append(case)
+        if info.get("rig", "full") != "full":
+            groups.setdefault("all realistic rigs (VRChat, VRoid)", []).append(case)
+    means = [head.replace("| case | rig |", "| mean over | cases |")]
+    for label, group in sorted(groups.items()):
+        cells = []
+        for b in backends:
+            a = [results[c][b]["summary"]["all"] for c in group]
+            cells.append(" / ".join(f"{np.mean([m[k] for m in a]):.3f}" for k in ("rel_mean", "rel_global", "cos_mean")))
+        means.append(f"| {label} | {len(group)} | " + " | ".join(cells) + " |")
+    worse = ["", "Cases where a backend's mean error is above deformation_transfer's: " + ", ".join(
+        f"{b} {sum(1 for c in results if results[c][b]['summary']['all']['rel_mean'] > results[c]['deformation_transfer']['summary']['all']['rel_mean'])}"
+        f"/{len(results)}" for b in backends if b != "deformation_transfer")] if "deformation_transfer" in backends else []
+    secs = ["| case | " + " | ".join(f"{b} s" for b in backends) + " |", "|---|" + "---|" * len(backends)]
+    for case, row in results.items():
+        secs.append(f"| {case} | " + " | ".join(f"{row[b]['seconds']:.1f}" for b in backends) + " |")
+    return ("Relative error |R-G|/|G-N| per shape, mean / global (all shapes' motion together) / mean "
+            "cosine (lower, lower, higher is better; 1 = the neutral).\n\n" + "\n".join(lines) + "\n\n" +
+            "\n".join(means) + "\n" + "\n".join(worse) + "\n\nSeconds per run (2-core CPU):\n\n" + "\n".join(secs) + "\n")
+
+
 def main() -> None:
     load_plugins()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -63,7 +106,7 @@ def main() -> None:
     args = ap.parse_args()
     cases_dir, out = Path(args.cases), Path(args.out)
     cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
-    if not cases:
+    if not cases or not any(json.loads((c / "case.json").read_text()).get("rig", "full") != "full" for c in cases):
         print(f"building benchmark cases into {cases_dir} ...")
         cases = build_cases(args.shared, cases_dir, n_frames=args.frames)
     if args.only:
@@ -80,24 +123,7 @@ def main() -> None:
             m = run(_config(variants[b], case, out / case.name / b.replace(" ", "_").replace("+", "-"), args.set))
             m["seconds"] = time.perf_counter() - t
             results.setdefault(case.name, {})[b] = m
-    lines = ["| case | " + " | ".join(backends) + " |", "|---|" + "---|" * len(backends)]
-    for case, row in results.items():
-        lines.append(f"| {case} | " + " | ".join(
-            f"{row[b]['summary']['all']['rel_mean']:.3f}" for b in backends) + " |")
-    synth = [c for c in results if json.loads((cases_dir / c / "case.json").read_text())["kind"] == "synthetic"]
-    for label, group in (("mean over stylized (synthetic)", synth),
-                         ("mean over all cases", list(results))):
-        if group:
-            lines.append(f"| **{label}** | " + " | ".join(
-                f"**{np.mean([results[c][b]['summary']['all']['rel_mean'] for c in group]):.3f}**"
-                for b in backends) + " |")
-    lines.append("")
-    lines.append("| case | " + " | ".join(f"{b} s" for b in backends) + " |")
-    lines.append("|---|" + "---|" * len(backends))
-    for case, row in results.items():
-        lines.append(f"| {case} | " + " | ".join(f"{row[b]['seconds']:.1f}" for b in backends) + " |")
-    table = ("Mean relative error |R-G|/|G-N| over each case's shapes (lower is better; 1 = the "
-             "neutral).\n\n" + "\n".join(lines) + "\n")
+    table = tables(results, backends, cases_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.md").write_text(table)
     (out / "benchmark.json").write_text(json.dumps(

@@ -144,9 +144,13 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> None:
     """A small HTML page: the grid picture, the summary and the per-shape table."""
     rows = []
     per = metrics.get("per_shape", {})
+    sources = metrics.get("report", {}).get("sources") or {}
+    src = lambda n: f"<td style='text-align:left'>{html.escape(str(sources.get(n, '')))}</td>" if sources else ""  # noqa: E731
     for n, m in sorted(per.items(), key=lambda kv: -kv[1]["rel"]):
         rows.append(f"<tr><td>{html.escape(n)}</td><td>{m['rel']:.3f}</td><td>{m['cos']:.3f}</td>"
-                    f"<td>{m['mean_dist']:.4g}</td></tr>")
+                    f"<td>{m['mean_dist']:.4g}</td>{src(n)}</tr>")
+    if not per:  # no ground truth: still say where each shape came from
+        rows = [f"<tr><td>{html.escape(n)}</td><td>-</td><td>-</td><td>-</td>{src(n)}</tr>" for n in sources]
     summ = "".join(f"<tr><td>{k}</td>" + "".join(f"<td>{v:.4g}</td>" if isinstance(v, float) else f"<td>{v}</td>"
                                                  for v in s.values()) + "</tr>"
                    for k, s in metrics.get("summary", {}).items())
@@ -157,7 +161,7 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> None:
 <p>{len(metrics['shapes'])} ARKit shapes generated. Relative error |R-G|/|G-N| (1 = no better than the neutral).</p>
 <img src="grid.png" style="max-width:100%">
 <h2>Summary</h2><table><tr><th>subset</th>{head}</tr>{summ or '<tr><td>no ground truth given</td></tr>'}</table>
-<h2>Per shape (worst first)</h2><table><tr><th>shape</th><th>rel</th><th>cos</th><th>mean dist</th></tr>{''.join(rows)}</table>
+<h2>Per shape (worst first)</h2><table><tr><th>shape</th><th>rel</th><th>cos</th><th>mean dist</th>{"<th>made from</th>" if sources else ""}</tr>{''.join(rows)}</table>
 {_landmarks_html(metrics)}{_backend_report_html(metrics.get("report", {}))}
 <h2>Timings (s)</h2><pre>{html.escape(json.dumps(metrics['timings'], indent=1))}</pre></body></html>"""
     (folder / "report.html").write_text(page)
@@ -266,6 +270,8 @@ def run(cfg) -> dict[str, Any]:
                              title=f"{bname}: {source.name} -> {target.name}").save(tmp / "grid.png")
             metrics["timings"] = timer.seconds
             (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1))
+            if metrics["report"].get("sources"):  # where each shape came from (also an MLflow artifact)
+                (tmp / "shape_sources.json").write_text(json.dumps(metrics["report"]["sources"], indent=1))
             write_report(tmp, metrics)
             trk.log_metrics({f"time/{k}": v for k, v in timer.seconds.items()})
             trk.log_metrics({k: v for k, v in metrics["report"].items()
@@ -306,6 +312,13 @@ def _print_summary(m: dict[str, Any]) -> None:
     for sub, s in m.get("summary", {}).items():
         print(f"  {sub:7s} rel_mean {s['rel_mean']:.3f}  rel_median {s['rel_median']:.3f}  "
               f"rel_global {s['rel_global']:.3f}  cos_mean {s['cos_mean']:.3f}  ({s['n_shapes']} shapes)")
+    rep = m.get("report", {})
+    if "rig/shapes_from_rig" in rep:
+        print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
+              f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")
+    elif rep.get("dictionary/taken"):
+        print(f"  the target's animation uses {rep['dictionary/atoms_used']:.0%} of the ARKit shapes: "
+              f"shapes refined by its dictionary (per shape: shape_sources.json)")
     missing = [n for n in arkit.ARKIT_NAMES if n not in m["shapes"]]
     if missing:
         shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
@@ -324,6 +337,31 @@ def sweep_table(results: list[dict[str, Any]], overrides: list[str]) -> str:
                      f"{f(a.get('rel_median'))} | {f(a.get('rel_global'))} | {f(a.get('cos_mean'))} | "
                      f"{f(s.get('seed20', {}).get('rel_mean'))} | {f(s.get('seed7', {}).get('rel_mean'))} |")
     return "\n".join(lines)
+
+
+#: config groups that are parts of the seed's latent pipeline: choosing one means that pipeline
+LATENT_PARTS = ("extractor", "converter", "miner", "features")
+
+
+def latent_parts_mean_latent(argv: list[str]) -> list[str]:
+    """Command-line overrides with ``backend=latent`` added when they choose a part of the
+    latent pipeline (``extractor=vae converter=mlp``, the design card's command) or the seed's
+    ``experiment=paper`` without choosing a backend; the default backend is ``rig_regions``.
+    """
+    keys = [a.split("=", 1)[0].lstrip("+~") for a in argv if "=" in a and not a.startswith("-")]
+    if "backend" in keys:
+        return list(argv)
+    latent = any(k in LATENT_PARTS for k in keys) or any(
+        a.split("=", 1)[1].split(",")[0] == "paper" for a in argv if a.lstrip("+").startswith("experiment="))
+    if latent:
+        import sys
+
+        print("blendforge: extractor/converter/miner/features or experiment=paper chosen without backend=: "
+              "running the latent pipeline (backend=latent)", file=sys.stderr)
+        # beside the other overrides: Hydra's parser takes them as one run of positionals
+        first = next(i for i, a in enumerate(argv) if "=" in a and not a.startswith("-"))
+        return list(argv[:first]) + ["backend=latent"] + list(argv[first:])
+    return list(argv)
 
 
 def output_dir_for_job(cfg) -> str:

@@ -154,16 +154,18 @@ def test_experiments_set_their_budgets_and_the_command_line_wins():
 
     load_plugins()
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        paper = compose("config", overrides=["experiment=paper"])
+        # run.py adds backend=latent to experiment=paper (test_latent_parts_on_the_command_line_...)
+        paper = compose("config", overrides=["experiment=paper", "backend=latent"])
         assert (paper.backend.n_frames, paper.extractor.epochs, paper.extractor.lr) == (4800, 80, 1e-4)
         assert (paper.extractor.lr_step, paper.extractor.lr_gamma, paper.extractor.batch_size) == (10, 0.5, 30)
         assert list(paper.extractor.conv_channels) == [128, 64, 64, 64, 1]
         assert (paper.converter.epochs, paper.converter.lr, paper.converter.lr_gamma) == (50, 1e-4, 0.6)
         assert paper.miner.n_pairs == 900
-        fast = compose("config")
+        assert compose("config").backend._name_ == "rig_regions"  # the default: most accurate measured
+        fast = compose("config", overrides=["backend=latent"])
         assert fast.backend._name_ == "latent" and fast.extractor._name_ == "vae"
         assert fast.backend.n_frames < 4800 and fast.extractor.epochs < 80
-        mine = compose("config", overrides=["extractor.epochs=3", "experiment=paper"])
+        mine = compose("config", overrides=["extractor.epochs=3", "experiment=paper", "backend=latent"])
         assert mine.extractor.epochs == 3
         pca = compose("config", overrides=["extractor=pca", "converter=rbf"])
         assert "epochs" not in pca.extractor and pca.converter.kernel == "thin_plate_spline"
@@ -178,3 +180,22 @@ def test_ablation_sweep_runs_the_four_combinations(tmp_path):
     for r in rows:
         rel = float(r.split("|")[3])
         assert 0 < rel < 5
+
+
+def test_latent_parts_on_the_command_line_choose_the_latent_pipeline():
+    """``python run.py extractor=vae converter=mlp`` (the design card's command) runs the seed's
+    pipeline although the default backend is rig_regions; an explicit backend= always wins."""
+    from framework.pipeline import latent_parts_mean_latent as f
+
+    assert f([]) == []
+    assert "backend=latent" in f(["extractor=vae", "converter=mlp"])
+    assert f(["-m", "extractor=vae,pca", "converter=mlp,rbf"]) == ["-m", "backend=latent", "extractor=vae,pca",
+                                                                  "converter=mlp,rbf"]
+    assert "backend=latent" in f(["experiment=paper", "device=cuda"])
+    assert f(["experiment=fast"]) == ["experiment=fast"]
+    assert f(["backend=rig_dictionary", "miner=landmark"]) == ["backend=rig_dictionary", "miner=landmark"]
+    assert f(["backend.support=0.2"]) == ["backend.support=0.2"]
+    for args, want in ((["extractor=pca", "converter=rbf"], "latent"), ([], "rig_regions")):
+        p = run_cli(*args, "--cfg", "job")
+        cfg = __import__("yaml").safe_load(p.stdout)
+        assert cfg["backend"]["_name_"] == want, (args, p.stdout[:300])
