@@ -103,6 +103,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=1200, help="frames of each target's animation")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run")
     ap.add_argument("--set", nargs="*", default=[], help="extra overrides for every run, e.g. experiment=paper")
+    ap.add_argument("--collect", action="store_true",
+                    help="run nothing: make the tables from the run folders already in --out "
+                         "(e.g. after runs split over several processes with --only)")
     args = ap.parse_args()
     cases_dir, out = Path(args.cases), Path(args.out)
     cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
@@ -118,11 +121,20 @@ def main() -> None:
     backends = list(variants)
     results: dict[str, dict[str, dict]] = {}
     for case in cases:
+        if args.collect:
+            runs = {b: out / case.name / b.replace(" ", "_").replace("+", "-") / "metrics.json" for b in backends}
+            if all(f.exists() for f in runs.values()):
+                for b, f in runs.items():
+                    m = json.loads(f.read_text())
+                    m["seconds"] = sum(m["timings"].values())  # the stages (the wall time was not stored)
+                    results.setdefault(case.name, {})[b] = m
+            continue
         for b in backends:
             t = time.perf_counter()
             m = run(_config(variants[b], case, out / case.name / b.replace(" ", "_").replace("+", "-"), args.set))
             m["seconds"] = time.perf_counter() - t
             results.setdefault(case.name, {})[b] = m
+            (out / case.name / b.replace(" ", "_").replace("+", "-") / "seconds.txt").write_text(f"{m['seconds']:.2f}\n")
     table = tables(results, backends, cases_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.md").write_text(table)
