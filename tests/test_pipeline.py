@@ -175,7 +175,8 @@ def test_experiments_set_their_budgets_and_the_command_line_wins():
 def test_ablation_sweep_runs_the_four_combinations(tmp_path):
     p = run_cli("-m", "extractor=vae,pca", "converter=mlp,rbf", "experiment=smoke",
                 f"output_dir={tmp_path / 'abl'}", "tracking=none")
-    rows = [l for l in p.stdout.splitlines() if l.startswith("| extractor=")]
+    # run.py adds backend=latent: extractor= and converter= are the latent pipeline's parts
+    rows = [l for l in p.stdout.splitlines() if l.startswith("| backend=latent extractor=")]
     assert len(rows) == 4, p.stdout[-2000:]
     for r in rows:
         rel = float(r.split("|")[3])

@@ -42,6 +42,28 @@ def nonneg_sparse_codes(F: np.ndarray, D: np.ndarray, alpha: float, iters: int =
     return W
 
 
+def region_masks(D: np.ndarray, triangles: np.ndarray, support: float, rings: int = 1) -> np.ndarray:
+    """(K, V) soft masks in [0, 1] where each offset field of D (K, V, 3) moves.
+
+    A vertex is fully in when it moves at least ``support`` of the field's largest motion; the
+    mask is then widened by ``rings`` rings of neighbours (the max with the ring mean).
+    """
+    import scipy.sparse as sp
+
+    mag = np.linalg.norm(D, axis=2)
+    m = np.clip(mag / np.maximum(mag.max(1, keepdims=True) * max(support, 1e-9), 1e-30), 0, 1)
+    n = D.shape[1]
+    T = np.asarray(triangles)
+    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
+    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    A = ((A + A.T) > 0).astype(np.float64) + sp.eye(n)
+    A = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
+    for _ in range(rings):
+        m = np.maximum(m, (A @ m.T).T)
+    return m
+
+
 @register("backend", "rig_dictionary")
 class RigDictionaryBackend(WrapBackend):
     """Geometric transfer refined into a sparse dictionary of the target's own frames.
@@ -79,19 +101,7 @@ class RigDictionaryBackend(WrapBackend):
 
     def _support_masks(self, D0: np.ndarray, target) -> np.ndarray:
         """(K, V) soft masks where each geometric atom moves, widened by one ring."""
-        import scipy.sparse as sp
-
-        mag = np.linalg.norm(D0, axis=2)                              # (K, V)
-        rel = mag / np.maximum(mag.max(1, keepdims=True), 1e-30)
-        m = np.clip(rel / max(self.support, 1e-9), 0, 1)
-        T = target.triangles
-        n = target.n_vertices
-        i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
-        j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
-        A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-        A = ((A + A.T) > 0).astype(np.float64) + sp.eye(n)
-        A = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
-        return np.maximum(m, (A @ m.T).T)
+        return region_masks(D0, target.triangles, self.support)
 
     def _transfer(self, source, target):
         load_plugins()

@@ -33,30 +33,8 @@ import numpy as np
 
 from framework.registry import create, load_plugins, register
 
-from .rig_dictionary import RigDictionaryBackend
+from .rig_dictionary import RigDictionaryBackend, region_masks
 from .wrap import WrapBackend
-
-
-def region_masks(D: np.ndarray, triangles: np.ndarray, support: float, rings: int = 1) -> np.ndarray:
-    """(K, V) soft masks in [0, 1] where each offset field of D (K, V, 3) moves.
-
-    A vertex is fully in when it moves at least ``support`` of the field's largest motion; the
-    mask is then widened by ``rings`` rings of neighbours (the max with the ring mean).
-    """
-    import scipy.sparse as sp
-
-    mag = np.linalg.norm(D, axis=2)
-    m = np.clip(mag / np.maximum(mag.max(1, keepdims=True) * max(support, 1e-9), 1e-30), 0, 1)
-    n = D.shape[1]
-    T = np.asarray(triangles)
-    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
-    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    A = ((A + A.T) > 0).astype(np.float64) + sp.eye(n)
-    A = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
-    for _ in range(rings):
-        m = np.maximum(m, (A @ m.T).T)
-    return m
 
 
 def mid_plane(target) -> float:
