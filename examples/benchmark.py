@@ -53,8 +53,7 @@ def _config(overrides: list[str], case: Path, out: Path, extra: list[str]):
             f"target.groundtruth={case / 'truth'}", f"output_dir={out}", "tracking=none"])
 
 
-def _kind(cases_dir: Path, case: str) -> str:
-    info = json.loads((cases_dir / case / "case.json").read_text())
+def _kind(info: dict) -> str:
     rig = info.get("rig", "full")
     return rig + ("" if rig == "full" else " (animation only)" if info.get("given") == "animation" else " (rig given)")
 
@@ -62,16 +61,16 @@ def _kind(cases_dir: Path, case: str) -> str:
 def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
     """Markdown: per case mean / global relative error and mean cosine per backend, means per rig
     kind (synthetic and artist apart), and seconds per run."""
+    infos = {c: json.loads((cases_dir / c / "case.json").read_text()) for c in results}
     f = lambda m: f"{m['rel_mean']:.3f} / {m['rel_global']:.3f} / {m['cos_mean']:.3f}"  # noqa: E731
     head = "| case | rig | " + " | ".join(backends) + " |\n|---|---|" + "---|" * len(backends)
     lines = [head]
     for case, row in results.items():
-        lines.append(f"| {case} | {_kind(cases_dir, case)} | " +
+        lines.append(f"| {case} | {_kind(infos[case])} | " +
                      " | ".join(f(row[b]["summary"]["all"]) for b in backends) + " |")
     groups: dict[str, list[str]] = {}
-    for case in results:
-        info = json.loads((cases_dir / case / "case.json").read_text())
-        groups.setdefault(f"{_kind(cases_dir, case)}, {info['kind']}", []).append(case)
+    for case, info in infos.items():
+        groups.setdefault(f"{_kind(info)}, {info['kind']}", []).append(case)
         if info.get("rig", "full") != "full":
             groups.setdefault("all realistic rigs (VRChat, VRoid)", []).append(case)
     means = [head.replace("| case | rig |", "| mean over | cases |")]
@@ -121,20 +120,22 @@ def main() -> None:
     backends = list(variants)
     results: dict[str, dict[str, dict]] = {}
     for case in cases:
+        folders = {b: out / case.name / b.replace(" ", "_").replace("+", "-") for b in backends}
         if args.collect:
-            runs = {b: out / case.name / b.replace(" ", "_").replace("+", "-") / "metrics.json" for b in backends}
-            if all(f.exists() for f in runs.values()):
-                for b, f in runs.items():
-                    m = json.loads(f.read_text())
-                    m["seconds"] = sum(m["timings"].values())  # the stages (the wall time was not stored)
+            if all((d / "metrics.json").exists() for d in folders.values()):
+                for b, d in folders.items():
+                    m = json.loads((d / "metrics.json").read_text())
+                    # the run's wall time when this script wrote it, else the sum of its stages
+                    secs = d / "seconds.txt"
+                    m["seconds"] = float(secs.read_text()) if secs.exists() else sum(m["timings"].values())
                     results.setdefault(case.name, {})[b] = m
             continue
-        for b in backends:
+        for b, d in folders.items():
             t = time.perf_counter()
-            m = run(_config(variants[b], case, out / case.name / b.replace(" ", "_").replace("+", "-"), args.set))
+            m = run(_config(variants[b], case, d, args.set))
             m["seconds"] = time.perf_counter() - t
             results.setdefault(case.name, {})[b] = m
-            (out / case.name / b.replace(" ", "_").replace("+", "-") / "seconds.txt").write_text(f"{m['seconds']:.2f}\n")
+            (d / "seconds.txt").write_text(f"{m['seconds']:.2f}\n")
     table = tables(results, backends, cases_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.md").write_text(table)

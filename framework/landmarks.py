@@ -53,6 +53,8 @@ MEDIAPIPE_TO_68: list[tuple[int, ...]] = [
 ]
 #: the two outer eye corners: the unit of landmark errors
 EYE_CORNERS = (36, 45)
+#: points on the face's mid-line: chin, nose bridge and tip, lip centres (upper, lower, inner)
+MIDLINE = (8, 27, 28, 29, 30, 33, 51, 57, 62, 66)
 #: detected landmarks are refused when the nose tip (30) is less than this many eye-corner
 #: distances in front of the outer eye corners
 MIN_NOSE_RELIEF = 0.2

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import html
 import json
+import sys
 import time
 from contextlib import contextmanager
 from importlib.resources import files
@@ -354,8 +355,6 @@ def latent_parts_mean_latent(argv: list[str]) -> list[str]:
     latent = any(k in LATENT_PARTS for k in keys) or any(
         a.split("=", 1)[1].split(",")[0] == "paper" for a in argv if a.lstrip("+").startswith("experiment="))
     if latent:
-        import sys
-
         print("blendforge: extractor/converter/miner/features or experiment=paper chosen without backend=: "
               "running the latent pipeline (backend=latent)", file=sys.stderr)
         # beside the other overrides: Hydra's parser takes them as one run of positionals

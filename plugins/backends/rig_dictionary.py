@@ -64,6 +64,17 @@ def region_masks(D: np.ndarray, triangles: np.ndarray, support: float, rings: in
     return m
 
 
+def geometric_transfer(backend, source, target) -> dict[str, np.ndarray]:
+    """The shapes of ``backend.init`` (a geometric backend) with ``backend``'s registration
+    settings; its report goes into ``backend.report_``. The start of the backends that refine."""
+    load_plugins()
+    geo = create("backend", backend.init, landmarks=backend.landmarks, stiffness=backend.stiffness,
+                 icp_iterations=backend.icp_iterations, max_distance=backend.max_distance)
+    base = geo.transfer(source, target)
+    backend.report_.update(geo.report_)
+    return base
+
+
 @register("backend", "rig_dictionary")
 class RigDictionaryBackend(WrapBackend):
     """Geometric transfer refined into a sparse dictionary of the target's own frames.
@@ -104,12 +115,7 @@ class RigDictionaryBackend(WrapBackend):
         return region_masks(D0, target.triangles, self.support)
 
     def _transfer(self, source, target):
-        load_plugins()
-        geo = create("backend", self.init, landmarks=self.landmarks, stiffness=self.stiffness,
-                     icp_iterations=self.icp_iterations, max_distance=self.max_distance)
-        base = geo.transfer(source, target)
-        self.report_.update(geo.report_)
-        result = self.refine(base, target)
+        result = self.refine(geometric_transfer(self, source, target), target)
         self.fitted_for_, self.shapes_ = (id(source), id(target)), result
         return result
 

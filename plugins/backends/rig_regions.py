@@ -31,21 +31,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from framework.registry import create, load_plugins, register
+from framework import landmarks as lm
+from framework.registry import register
 
-from .rig_dictionary import RigDictionaryBackend, region_masks
+from .rig_dictionary import RigDictionaryBackend, geometric_transfer, region_masks
 from .wrap import WrapBackend
 
 
-def mid_plane(target) -> float:
-    """x of the face's mid-plane: the mean x of the nose, mouth-centre and chin landmarks when
-    known, else the median x of the mesh (heads face +Z with Y up)."""
-    lmk = target.landmarks
+def mid_plane(target) -> tuple[float, float]:
+    """x of the face's mid-plane and the face's width unit (heads face +Z with Y up).
+
+    The mid-plane is the mean x of the mid-line landmarks (:data:`framework.landmarks.MIDLINE`)
+    when at least three are known, else the median x of the mesh; the unit is the distance
+    between the outer eye corners, else half the mesh's width.
+    """
+    V, lmk = target.neutral, target.landmarks
+    x0 = float(np.median(V[:, 0]))
+    unit = float(np.ptp(V[:, 0])) / 2
     if lmk is not None:
-        ids = [i for i in (8, 27, 28, 29, 30, 33, 51, 57, 62, 66) if lmk[i] >= 0]
+        ids = [i for i in lm.MIDLINE if lmk[i] >= 0]
         if len(ids) >= 3:
-            return float(target.neutral[lmk[ids], 0].mean())
-    return float(np.median(target.neutral[:, 0]))
+            x0 = float(V[lmk[ids], 0].mean())
+        a, b = (lmk[i] for i in lm.EYE_CORNERS)
+        if a >= 0 and b >= 0:
+            unit = float(np.linalg.norm(V[a] - V[b]))
+    return x0, unit
 
 
 def half_weights(x: np.ndarray, x0: float, width: float) -> np.ndarray:
@@ -60,10 +70,10 @@ def nonneg_fit(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
     K = A.shape[1]
     if K == 0:
         return np.zeros(0)
-    lam = np.sqrt(ridge * float((A ** 2).sum()) / K)
-    Aa = np.vstack([A, lam * np.eye(K)])
-    ba = np.concatenate([b, np.zeros(K)])
-    return nnls(Aa, ba, maxiter=50 * K)[0]
+    if ridge > 0:
+        lam = np.sqrt(ridge * float((A ** 2).sum()) / K)
+        A, b = np.vstack([A, lam * np.eye(K)]), np.concatenate([b, np.zeros(K)])
+    return nnls(A, b, maxiter=50 * K)[0]
 
 
 def sparse_nonneg_fit(A: np.ndarray, b: np.ndarray, max_atoms: int, min_gain: float = 0.01) -> np.ndarray:
@@ -170,7 +180,8 @@ class RigRegionsBackend(WrapBackend):
         rescale: give the rig's mix the transfer's size in the region (the rig says how a shape
             moves; its controllers' sizes are the artist's, not this shape's).
         max_atoms: at most this many rig shapes make one ARKit shape (few controllers that
-            explain a shape are evidence; a dense mix of many explains anything a little).
+            explain a shape are evidence; a dense mix of many explains anything a little);
+            0: any number (one NNLS mix of all).
         max_frames: a target with only an animation uses at most this many of its most
             different frames as its rig.
         n_frames: frames sampled from the rig for the animation-only path (unused with a rig).
@@ -218,12 +229,7 @@ class RigRegionsBackend(WrapBackend):
         return [n for n, b in zip(names, big) if b], D[big]
 
     def _transfer(self, source, target):
-        load_plugins()
-        geo = create("backend", self.init, landmarks=self.landmarks, stiffness=self.stiffness,
-                     icp_iterations=self.icp_iterations, max_distance=self.max_distance)
-        base = geo.transfer(source, target)
-        self.report_.update(geo.report_)
-        return self.refine(base, target)
+        return self.refine(geometric_transfer(self, source, target), target)
 
     def refine(self, base: dict[str, np.ndarray], target) -> dict[str, np.ndarray]:
         """Each geometric transfer in ``base`` (name -> (V, 3) absolute) refined by the rig."""
@@ -232,14 +238,16 @@ class RigRegionsBackend(WrapBackend):
         sources: dict[str, str] = {}
         explained: dict[str, float] = {}
         out: dict[str, np.ndarray] = {}
+        kept = [n for n in names if n in target.blendshapes]
+        for n in kept:
+            out[n] = target.blendshapes[n].astype(np.float32)
+            sources[n] = f"the target's own {n} (kept as the artist made it)"
+            explained[n] = 1.0
         dictionary = self._dictionary(base, target)
         if dictionary is not None:
             shapes, geometric = dictionary
             for n in names:
-                if n in target.blendshapes:
-                    out[n] = target.blendshapes[n].astype(np.float32)
-                    sources[n] = f"the target's own {n} (kept as the artist made it)"
-                else:
+                if n not in out:
                     out[n] = shapes[n]
                     sources[n] = ("geometric transfer (the animation does not use it)" if n in geometric
                                   else "dictionary of the target's frames")
@@ -254,19 +262,11 @@ class RigRegionsBackend(WrapBackend):
             unmixed = np.linalg.norm((G - G0).reshape(len(G), -1), axis=1) / \
                 np.maximum(np.linalg.norm(G0.reshape(len(G0), -1), axis=1), 1e-30)
             self.report_["rig/unmix_mean_change"] = float(unmixed.mean())
-        x0 = mid_plane(target)
-        lmk = target.landmarks
-        if lmk is not None and lmk[36] >= 0 and lmk[45] >= 0:
-            scale = float(np.linalg.norm(target.neutral[lmk[36]] - target.neutral[lmk[45]]))
-        else:
-            scale = float(np.ptp(target.neutral[:, 0])) / 2
-        hp = half_weights(target.neutral[:, 0], x0, self.split_width * scale)   # +x half
+        x0, unit = mid_plane(target)
+        hp = half_weights(target.neutral[:, 0], x0, self.split_width * unit)    # +x half
         halves = {"+x": hp, "-x": 1.0 - hp}
         for k, n in enumerate(names):
-            if n in target.blendshapes:
-                out[n] = target.blendshapes[n].astype(np.float32)
-                sources[n] = f"the target's own {n} (kept as the artist made it)"
-                explained[n] = 1.0
+            if n in out:
                 continue
             g = G[k]
             if not len(A):
@@ -313,13 +313,12 @@ class RigRegionsBackend(WrapBackend):
     def _dictionary(self, base, target):
         """``rig_dictionary``'s refinement and its unused atoms when its premise holds (it uses
         at least ``dictionary_min_used`` of its atoms), else None. Reported either way."""
-        if self.dictionary_min_used > 1 or not (target.rig or target.blendshapes or
-                                               (target.animation is not None and len(target.animation))):
+        if self.dictionary_min_used > 1:
             return None
         rd = RigDictionaryBackend(n_frames=self.n_frames, seed=self.seed)
         rd.report_ = {}
         shapes = rd.refine(base, target)
-        if not rd.report_.get("dictionary/used"):
+        if not rd.report_.get("dictionary/used"):  # no animation and no rig
             return None
         geometric = rd.report_.get("dictionary/geometric_only", [])
         used = 1.0 - len(geometric) / max(len(base), 1)
