@@ -136,3 +136,22 @@ def test_no_rig_means_the_geometric_transfer_and_an_arkit_like_animation_the_dic
     rd = create("backend", "rig_dictionary").transfer(s, t)
     for n in rd:
         np.testing.assert_array_equal(out[n], rd[n])
+
+
+def test_poses_are_mixes_of_the_refined_shapes(demo, demo_vroid):
+    """expressions=: a pose made of source shapes becomes the same mix of the generated shapes
+    (a pose run through the refinement alone would be refined as a one-shape rig)."""
+    s, t, _, _ = demo_vroid
+    rr = create("backend", "rig_regions")
+    shapes = rr.transfer(s, t)
+    pose = s.neutral + 0.6 * (s.blendshapes["jawOpen"] - s.neutral) + (s.blendshapes["eyeBlinkLeft"] - s.neutral)
+    out = rr.transfer_expressions(s, t, {"mix": pose})["mix"]
+    want = t.neutral + 0.6 * (shapes["jawOpen"] - t.neutral) + (shapes["eyeBlinkLeft"] - t.neutral)
+    np.testing.assert_allclose(out, want, atol=1e-4 * t.diagonal)
+    assert rr.report_["expressions/unexplained_mean"] < 1e-3
+    # where rig_regions takes the dictionary's shapes, its poses are the dictionary's too
+    s0, t0, _ = demo
+    emo = {"surprised": s0.neutral + 0.8 * (s0.blendshapes["browInnerUp"] - s0.neutral)}
+    a = create("backend", "rig_regions").transfer_expressions(s0, t0, emo)["surprised"]
+    b = create("backend", "rig_dictionary").transfer_expressions(s0, t0, emo)["surprised"]
+    np.testing.assert_allclose(a, b, atol=1e-5 * t0.diagonal)

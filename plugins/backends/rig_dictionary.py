@@ -75,8 +75,38 @@ def geometric_transfer(backend, source, target) -> dict[str, np.ndarray]:
     return base
 
 
+class MixedExpressions:
+    """For backends that refine the shapes together rather than one source shape at a time
+    (a pose run through the refinement alone would be refined as if it were a shape set):
+    ``_transfer`` stores its result with :meth:`_keep`, and a pose is transferred as the
+    non-negative mix of the source's shapes that makes it, applied to those refined shapes."""
+
+    def _keep(self, source, target, shapes: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        self.fitted_for_, self.shapes_ = (id(source), id(target)), shapes
+        return shapes
+
+    def _transfer_expressions(self, source, target, expressions):
+        """A pose = a non-negative mix of the source's shapes (least squares), then the same
+        mix of the refined target shapes; the part of the pose outside the mix is reported."""
+        from scipy.optimize import nnls
+
+        if getattr(self, "fitted_for_", None) != (id(source), id(target)):
+            self._transfer(source, target)
+        names = list(self.shapes_)
+        B = np.stack([source.blendshapes[n] - source.neutral for n in names]).reshape(len(names), -1)
+        T = np.stack([self.shapes_[n] - target.neutral for n in names])
+        out, residuals = {}, []
+        for e, pose in expressions.items():
+            d = (pose - source.neutral).ravel().astype(np.float64)
+            w, r = nnls(B.T.astype(np.float64), d)
+            residuals.append(r / max(np.linalg.norm(d), 1e-12))
+            out[e] = target.neutral + np.tensordot(w, T, 1)
+        self.report_["expressions/unexplained_mean"] = float(np.mean(residuals)) if residuals else 0.0
+        return out
+
+
 @register("backend", "rig_dictionary")
-class RigDictionaryBackend(WrapBackend):
+class RigDictionaryBackend(MixedExpressions, WrapBackend):
     """Geometric transfer refined into a sparse dictionary of the target's own frames.
 
     Args:
@@ -115,9 +145,7 @@ class RigDictionaryBackend(WrapBackend):
         return region_masks(D0, target.triangles, self.support)
 
     def _transfer(self, source, target):
-        result = self.refine(geometric_transfer(self, source, target), target)
-        self.fitted_for_, self.shapes_ = (id(source), id(target)), result
-        return result
+        return self._keep(source, target, self.refine(geometric_transfer(self, source, target), target))
 
     def refine(self, base: dict[str, np.ndarray], target) -> dict[str, np.ndarray]:
         """The geometric transfers ``base`` (name -> (V, 3) absolute) refined into the dictionary
@@ -165,22 +193,3 @@ class RigDictionaryBackend(WrapBackend):
         self.report_["dictionary/used"] = True
         out = D.reshape(K, -1, 3)
         return {n: (N0 + out[k]).astype(np.float32) for k, n in enumerate(names)}
-
-    def _transfer_expressions(self, source, target, expressions):
-        """A pose = a non-negative mix of the source's shapes (least squares), then the same
-        mix of the refined target shapes; the part of the pose outside the mix is reported."""
-        from scipy.optimize import nnls
-
-        if getattr(self, "fitted_for_", None) != (id(source), id(target)):
-            self._transfer(source, target)
-        names = list(self.shapes_)
-        B = np.stack([source.blendshapes[n] - source.neutral for n in names]).reshape(len(names), -1)
-        T = np.stack([self.shapes_[n] - target.neutral for n in names])
-        out, residuals = {}, []
-        for e, pose in expressions.items():
-            d = (pose - source.neutral).ravel().astype(np.float64)
-            w, r = nnls(B.T.astype(np.float64), d)
-            residuals.append(r / max(np.linalg.norm(d), 1e-12))
-            out[e] = target.neutral + np.tensordot(w, T, 1)
-        self.report_["expressions/unexplained_mean"] = float(np.mean(residuals)) if residuals else 0.0
-        return out

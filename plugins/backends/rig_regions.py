@@ -34,7 +34,7 @@ import numpy as np
 from framework import landmarks as lm
 from framework.registry import register
 
-from .rig_dictionary import RigDictionaryBackend, geometric_transfer, region_masks
+from .rig_dictionary import MixedExpressions, RigDictionaryBackend, geometric_transfer, region_masks
 from .wrap import WrapBackend
 
 
@@ -157,7 +157,7 @@ def distinct_frames(F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
 
 
 @register("backend", "rig_regions")
-class RigRegionsBackend(WrapBackend):
+class RigRegionsBackend(MixedExpressions, WrapBackend):
     """Per ARKit shape, the target's own rig where it explains the transfer, the transfer elsewhere.
 
     Args:
@@ -229,7 +229,7 @@ class RigRegionsBackend(WrapBackend):
         return [n for n, b in zip(names, big) if b], D[big]
 
     def _transfer(self, source, target):
-        return self.refine(geometric_transfer(self, source, target), target)
+        return self._keep(source, target, self.refine(geometric_transfer(self, source, target), target))
 
     def refine(self, base: dict[str, np.ndarray], target) -> dict[str, np.ndarray]:
         """Each geometric transfer in ``base`` (name -> (V, 3) absolute) refined by the rig."""
