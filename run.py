@@ -4,7 +4,7 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from framework.pipeline import latent_parts_mean_latent, output_dir_for_job, run
+from framework.pipeline import cli_job, latent_parts_mean_latent
 from framework.registry import load_plugins
 
 load_plugins()  # registers every plugin's config before Hydra composes
@@ -12,8 +12,7 @@ load_plugins()  # registers every plugin's config before Hydra composes
 
 @hydra.main(version_base="1.3", config_path="configs", config_name="config")
 def main(cfg: DictConfig):
-    cfg.output_dir = output_dir_for_job(cfg)
-    return run(cfg)
+    return cli_job(cfg)  # an input error: one line on stderr, exit status 2
 
 
 if __name__ == "__main__":

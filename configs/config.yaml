@@ -29,6 +29,7 @@ viewer: false        # true: serve the preview page of the run on 127.0.0.1 when
 viewer_port: 8765
 output_dir: outputs/${backend._name_}
 seed: 0
+debug: false         # true: a bad input shows the full traceback (as HYDRA_FULL_ERROR=1 does)
 device: null        # cpu | cuda: sets the device of every chosen plugin that trains (null = each plugin's own)
 
 hydra:

@@ -363,18 +363,45 @@ def latent_parts_mean_latent(argv: list[str]) -> list[str]:
     return list(argv)
 
 
-def output_dir_for_job(cfg) -> str:
-    """In a Hydra multirun, each job writes to ``output_dir/<its overrides>``."""
+def cli_job(cfg) -> dict[str, Any]:
+    """run.py's job: :func:`run` with the multirun's output folder, and an input error (a file
+    or folder that cannot be used) ended as one line on stderr and exit status 2, no traceback.
+
+    ``debug=true`` or ``HYDRA_FULL_ERROR=1`` show the traceback; in a multirun the error goes to
+    Hydra so that the sweep goes on and its summary row says why the job failed.
+    """
+    import os
+
+    from .errors import InputError
+
+    cfg.output_dir = output_dir_for_job(cfg)
+    try:
+        return run(cfg)
+    except InputError as e:
+        if cfg.get("debug") or os.environ.get("HYDRA_FULL_ERROR") == "1" or _in_multirun():
+            raise
+        print(f"blendforge: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _in_multirun() -> bool:
     try:
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
 
-        hc = HydraConfig.get()
-        if hc.mode == RunMode.MULTIRUN:
-            sub = hc.job.override_dirname or f"job{hc.job.num}"
-            return str(Path(cfg.output_dir) / sub.replace("/", "_"))
+        return HydraConfig.get().mode == RunMode.MULTIRUN
     except (ImportError, ValueError):
-        pass
+        return False
+
+
+def output_dir_for_job(cfg) -> str:
+    """In a Hydra multirun, each job writes to ``output_dir/<its overrides>``."""
+    if _in_multirun():
+        from hydra.core.hydra_config import HydraConfig
+
+        job = HydraConfig.get().job
+        sub = job.override_dirname or f"job{job.num}"
+        return str(Path(cfg.output_dir) / sub.replace("/", "_"))
     return str(cfg.output_dir)
 
 

@@ -99,6 +99,17 @@ def test_bad_input_fails_clearly_and_writes_nothing(pair_folders, tmp_path):
     assert p.returncode != 0
     assert "jawOpen.obj: has" in p.stderr and "vertices but the neutral has" in p.stderr
     assert not out.exists() and not list(tmp_path.glob(".out.*"))
+    # one line naming the file and the problem, exit status 2, no traceback
+    assert p.returncode == 2 and "Traceback" not in p.stderr and "HYDRA_FULL_ERROR" not in p.stderr
+    assert [l for l in p.stderr.splitlines() if "jawOpen.obj" in l] == [l for l in p.stderr.splitlines()
+                                                                        if l.startswith("blendforge: error:")]
+    p = run_cli(f"target.path={tmp_path / 'nowhere'}", f"output_dir={out}", "tracking=none", check=False)
+    assert p.returncode == 2 and p.stderr.strip().splitlines()[-1] == \
+        f"blendforge: error: {tmp_path / 'nowhere'}: no such file or folder"
+    assert "Traceback" not in p.stderr and not out.exists()
+    p = run_cli(f"target.path={tmp_path / 'nowhere'}", f"output_dir={out}", "tracking=none", "debug=true",
+                check=False)
+    assert p.returncode != 0 and "Traceback" in p.stderr      # asked for
     p = run_cli("backend=wrp", f"output_dir={out}", "tracking=none", check=False)
     assert p.returncode != 0 and "wrap" in p.stderr
 
