@@ -9,6 +9,8 @@ from __future__ import annotations
 import re
 import warnings
 
+from .errors import InputError
+
 #: The 52 ARKit ``ARFaceAnchor.BlendShapeLocation`` names, in Apple's documentation order.
 ARKIT_NAMES: tuple[str, ...] = (
     "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
@@ -142,7 +144,7 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
         raw name -> ARKit name, for the names that are ARKit shapes (or split halves).
 
     Raises:
-        ValueError: two raw names mean the same shape.
+        InputError (a ValueError): two raw names mean the same shape.
     """
     out: dict[str, str] = {}
     seen: dict[str, str] = {}
@@ -153,8 +155,7 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
             unknown.append(raw)
             continue
         if n in seen:
-            raise ValueError(
-                f"{where}: blendshapes '{seen[n]}' and '{raw}' both mean '{n}'; keep one of them")
+            raise InputError(where, f"blendshapes '{seen[n]}' and '{raw}' both mean '{n}'; keep one of them")
         seen[n] = raw
         out[raw] = n
     if unknown:

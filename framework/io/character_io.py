@@ -41,24 +41,81 @@ def split_named_shapes(neutral: np.ndarray, named_deltas: dict[str, np.ndarray],
     return {n: blend[n] for n in arkit.sort_arkit(blend)}, rig
 
 
+def read_json(path):
+    """The value in a JSON file, or an InputError saying why it cannot be read."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_bytes().decode("utf-8-sig"))
+    except OSError as e:
+        raise InputError(path, f"cannot read: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise InputError(path, f"not UTF-8 text (byte {e.start}); save it as UTF-8 JSON") from None
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"not a readable JSON file ({e})") from None
+    except RecursionError:
+        raise InputError(path, "nested too deeply to be read") from None
+
+
 def read_landmarks(path) -> np.ndarray:
     """Read a ``landmarks.json`` (multipie68 scheme) -> (68,) int32, -1 where unknown."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise InputError(path, f"not a readable JSON file ({e})") from None
+    data = read_json(path)
     if isinstance(data, list):
         data = {"scheme": LANDMARK_SCHEME, "vertices": data}
+    if not isinstance(data, dict):
+        raise InputError(path, f'expected {{"scheme": "{LANDMARK_SCHEME}", "vertices": [{N_LANDMARKS} '
+                               f'vertex ids]}} or a list of {N_LANDMARKS} ids, got {type(data).__name__}')
     if data.get("scheme", LANDMARK_SCHEME) != LANDMARK_SCHEME:
         raise InputError(path, f"scheme '{data.get('scheme')}' is not supported; use '{LANDMARK_SCHEME}'")
     v = data.get("vertices")
     if not isinstance(v, list) or len(v) != N_LANDMARKS:
         raise InputError(path, f"'vertices' must list {N_LANDMARKS} vertex ids (-1 where unknown)")
+    if not all(isinstance(x, int) and not isinstance(x, bool) and -1 <= x < 2**31 for x in v):
+        raise InputError(path, "'vertices' must hold vertex ids: integers from 0, or -1 where unknown")
+    return np.array(v, dtype=np.int32)
+
+
+def read_units(path) -> str:
+    """``units`` of a ``character.json`` ("m", "cm", ...; "unknown" when it says none)."""
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise InputError(path, f'expected {{"units": "m"}}, got {type(data).__name__}')
+    units = data.get("units", "unknown")
+    if not isinstance(units, str):
+        raise InputError(path, f"'units' must be a string such as \"m\" or \"cm\", got {units!r:.40}")
+    return units
+
+
+def read_npz(path) -> dict[str, np.ndarray]:
+    """Every array of an .npz file (no pickled objects), or an InputError saying why not."""
+    import zipfile
+    import zlib
+
+    path = Path(path)
     try:
-        return np.array([int(x) for x in v], dtype=np.int32)
-    except (TypeError, ValueError):
-        raise InputError(path, "'vertices' must hold integers") from None
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as e:
+        raise InputError(path, f"cannot read: {e.strerror or e}") from None
+    if magic[:2] != b"PK":
+        raise InputError(path, "not an .npz file (a zip of .npy arrays, as numpy.savez writes)"
+                               + (": the file is empty" if not magic else ""))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except MemoryError:
+        raise InputError(path, "an array declares more memory than this machine has") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zipfile.LargeZipFile,
+            NotImplementedError, RuntimeError, zlib.error) as e:
+        why = "holds pickled Python objects, which are not read" if "pickle" in str(e) else str(e)
+        raise InputError(path, f"not a readable .npz ({type(e).__name__}: {why})") from None
+
+
+def _numeric(a: np.ndarray, path, key: str, dtype=np.float32) -> np.ndarray:
+    """``a`` as a real-valued array of ``dtype``, or an InputError naming the array."""
+    if a.dtype.kind not in "biuf":
+        raise InputError(path, f"array '{key}' holds {a.dtype} values, not numbers")
+    return a.astype(dtype)
 
 
 def write_landmarks(path, landmarks) -> None:
@@ -90,19 +147,16 @@ def read_character_folder(path) -> Character:
         rig.setdefault(k, v)
     anim = None
     if (path / "animation.npz").exists():
-        try:
-            with np.load(path / "animation.npz") as z:
-                if "frames" not in z.files:
-                    raise InputError(path / "animation.npz", f"has no array 'frames' (found {z.files})")
-                anim = z["frames"]
-        except (OSError, ValueError) as e:
-            raise InputError(path / "animation.npz", f"not a readable .npz ({e})") from None
+        z = read_npz(path / "animation.npz")
+        if "frames" not in z:
+            raise InputError(path / "animation.npz", f"has no array 'frames' (found {sorted(z)})")
+        anim = _numeric(z["frames"], path / "animation.npz", "frames")
         if anim.ndim != 3 or anim.shape[1:] != (len(N), 3):
             raise InputError(path / "animation.npz", f"frames must be (N, {len(N)}, 3), got {anim.shape}")
     lm = read_landmarks(path / "landmarks.json") if (path / "landmarks.json").exists() else None
     units = "unknown"
     if (path / "character.json").exists():
-        units = json.loads((path / "character.json").read_text()).get("units", "unknown")
+        units = read_units(path / "character.json")
     return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig,
                      animation=anim, landmarks=lm, units=units, texcoords=obj.texcoords,
                      face_texcoords=obj.face_texcoords, source=str(path)).validate()
@@ -116,7 +170,9 @@ def read_facekit_folder(path) -> Character:
     names = None
     lm = None
     if (path / "vertex_indices.json").exists():
-        meta = json.loads((path / "vertex_indices.json").read_text())
+        meta = read_json(path / "vertex_indices.json")
+        if not isinstance(meta, dict):
+            raise InputError(path / "vertex_indices.json", "expected a JSON object")
         names = meta.get("expressions")
         if meta.get("idx_to_landmark_verts") and len(meta["idx_to_landmark_verts"]) == N_LANDMARKS:
             lm = np.array(meta["idx_to_landmark_verts"], dtype=np.int32)
@@ -159,38 +215,57 @@ def read_npz_character(path) -> Character:
     A ``landmarks.json`` beside the file is used when the file has no landmarks.
     """
     path = Path(path)
-    try:
-        z = dict(np.load(path, allow_pickle=False))
-    except Exception as e:
-        raise InputError(path, f"not a readable .npz ({e})") from None
+    z = read_npz(path)
     if "neutral" not in z:
         raise InputError(path, f"has no array 'neutral' (found {sorted(z)})")
-    N = z["neutral"].astype(np.float32)
-    P = next((z[k] for k in ("polygons", "faces", "triangles") if k in z), None)
-    if P is None:
+    N = _numeric(z["neutral"], path, "neutral")
+    if N.ndim != 2 or N.shape[1:] != (3,) or len(N) == 0:
+        raise InputError(path, f"array 'neutral' must be (V, 3) with V > 0, got {N.shape}")
+    key = next((k for k in ("polygons", "faces", "triangles") if k in z), None)
+    if key is None:
         raise InputError(path, "has no 'polygons', 'faces' or 'triangles' array")
+    P = z[key]
+    if P.dtype.kind not in "iu" or P.ndim != 2:
+        raise InputError(path, f"array '{key}' must be (F, K) integers, got {P.shape} {P.dtype}")
+
+    def names(k):
+        a = z[k]
+        if a.dtype.kind not in "US" or a.ndim != 1:
+            raise InputError(path, f"array '{k}' must list names (1-d strings), got {a.shape} {a.dtype}")
+        out = [str(n) for n in a]
+        if len(set(out)) != len(out):
+            raise InputError(path, f"'{k}' holds duplicate names")
+        return out
+
+    def deltas(nk, dk):
+        ns = names(nk)
+        d = _numeric(z[dk], path, dk)
+        if d.ndim != 3 or len(d) != len(ns):
+            raise InputError(path, f"'{nk}' has {len(ns)} names for {len(d) if d.ndim else 0} shapes in '{dk}'")
+        if d.shape[1:] != N.shape:
+            raise InputError(path, f"'{dk}' shapes have {d.shape[1]} vertices but the neutral has {len(N)}")
+        return dict(zip(ns, d))
+
     named: dict[str, np.ndarray] = {}
     for nk, dk in (("expression_names", "expression_deltas"), ("names", "deltas"),
                    ("blendshape_names", "blendshape_deltas")):
         if nk in z and dk in z:
-            if len(z[nk]) != len(z[dk]):
-                raise InputError(path, f"'{nk}' has {len(z[nk])} names for {len(z[dk])} shapes")
-            if len(set(z[nk].tolist())) != len(z[nk]):
-                raise InputError(path, f"'{nk}' holds duplicate names")
-            named.update({str(n): d.astype(np.float32) for n, d in zip(z[nk], z[dk])})
-    for d in named.values():
-        if d.shape != N.shape:
-            raise InputError(path, f"a shape has {d.shape[0]} vertices but the neutral has {len(N)}")
+            named.update(deltas(nk, dk))
     bs, rig = split_named_shapes(N, named, str(path))
-    if "rig_names" in z:
-        rig.update({str(n): N + d.astype(np.float32) for n, d in zip(z["rig_names"], z["rig_deltas"])})
-    lm = next((z[k] for k in ("landmarks", "landmarks_multipie68") if k in z), None)
-    if lm is None and path.with_name("landmarks.json").exists():
+    if "rig_names" in z and "rig_deltas" in z:
+        rig.update({n: N + d for n, d in deltas("rig_names", "rig_deltas").items()})
+    lm_key = next((k for k in ("landmarks", "landmarks_multipie68") if k in z), None)
+    lm = None
+    if lm_key is not None:
+        if z[lm_key].dtype.kind not in "iu":
+            raise InputError(path, f"array '{lm_key}' must hold vertex ids (integers), got {z[lm_key].dtype}")
+        lm = z[lm_key]
+    elif path.with_name("landmarks.json").exists():
         lm = read_landmarks(path.with_name("landmarks.json"))
     units = str(z["units"]) if "units" in z else ("cm" if "expression_deltas" in z else "unknown")
-    anim = z["animation"].astype(np.float32) if "animation" in z else None
-    name = str(z["name"]) if "name" in z else path.stem
-    return Character(name=name, neutral=N, polygons=P.astype(np.int32), blendshapes=bs, rig=rig,
+    anim = _numeric(z["animation"], path, "animation") if "animation" in z else None
+    name = str(z["name"]) if "name" in z and z["name"].ndim == 0 else path.stem
+    return Character(name=name or path.stem, neutral=N, polygons=P.astype(np.int32), blendshapes=bs, rig=rig,
                      animation=anim, landmarks=lm, units=units, source=str(path)).validate()
 
 

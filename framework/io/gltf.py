@@ -12,6 +12,8 @@ from ..errors import InputError
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,
               5126: np.float32}
+#: the most elements one accessor may declare (a broken count fails before memory is taken)
+MAX_ELEMENTS = 50_000_000
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
 
@@ -47,18 +49,36 @@ class _Reader:
                 data = self.gltf.binary_blob()
                 if data is None:
                     raise InputError(self.path, f"buffer {i} has no uri and the file has no binary chunk")
+            elif not isinstance(buf.uri, str):
+                raise InputError(self.path, f"buffer {i} has uri {buf.uri!r}, not a string")
             elif buf.uri.startswith("data:"):
-                data = base64.b64decode(buf.uri.split(",", 1)[1])
+                try:
+                    data = base64.b64decode(buf.uri.split(",", 1)[1], validate=False)
+                except (IndexError, ValueError) as e:
+                    raise InputError(self.path, f"buffer {i}: its data: URI is not base64 ({e})") from None
             else:
                 f = self.path.parent / buf.uri
-                if not f.exists():
-                    raise InputError(self.path, f"buffer {i} refers to '{buf.uri}', which is missing")
-                data = f.read_bytes()
+                try:
+                    data = f.read_bytes()
+                except OSError:
+                    raise InputError(self.path, f"buffer {i} refers to '{buf.uri:.80}', which is missing "
+                                                f"or unreadable") from None
             self._buffers[i] = bytes(data)
         return self._buffers[i]
 
     def _view(self, view_index, byte_offset, count, dtype, ncomp):
-        view = self.gltf.bufferViews[view_index]
+        views = self.gltf.bufferViews or []
+        if not isinstance(view_index, int) or not 0 <= view_index < len(views):
+            raise InputError(self.path, f"bufferView {view_index!r} does not exist (the file has {len(views)})")
+        view = views[view_index]
+        if not isinstance(view.buffer, int) or not 0 <= view.buffer < len(self.gltf.buffers or []):
+            raise InputError(self.path, f"bufferView {view_index} refers to buffer {view.buffer!r}, which does not exist")
+        for what, v in (("byteOffset", view.byteOffset), ("byteStride", view.byteStride),
+                        ("accessor byteOffset", byte_offset), ("byteLength", view.byteLength)):
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
+                raise InputError(self.path, f"bufferView {view_index}: {what} {v!r} is not a byte count")
+        if not isinstance(count, int) or count < 0:
+            raise InputError(self.path, f"bufferView {view_index}: count {count!r} is not a count")
         data = self.buffer(view.buffer)
         start = (view.byteOffset or 0) + (byte_offset or 0)
         item = np.dtype(dtype).itemsize * ncomp
@@ -66,20 +86,32 @@ class _Reader:
         if count == 0:
             return np.zeros((0, ncomp), dtype)
         need = start + stride * (count - 1) + item
+        end = (view.byteOffset or 0) + (view.byteLength if view.byteLength is not None else len(data))
         if need > len(data):
-            raise InputError(self.path, f"an accessor reads past the end of buffer {view.buffer}")
+            raise InputError(self.path, f"an accessor reads past the end of buffer {view.buffer} "
+                                        f"({need:,} bytes needed, {len(data):,} there)")
+        if need > end:
+            raise InputError(self.path, f"an accessor reads past the end of bufferView {view_index}")
         raw = np.frombuffer(data, dtype=np.uint8, count=need - start, offset=start)
         if stride == item:
             return raw.view(dtype).reshape(count, ncomp).copy()
         rows = np.lib.stride_tricks.as_strided(raw, shape=(count, item), strides=(stride, 1))
         return rows.copy().view(dtype).reshape(count, ncomp)
 
-    def accessor(self, index: int) -> np.ndarray:
-        acc = self.gltf.accessors[index]
+    def accessor(self, index: int, type_: str | None = None) -> np.ndarray:
+        accessors = self.gltf.accessors or []
+        if not isinstance(index, int) or not 0 <= index < len(accessors):
+            raise InputError(self.path, f"accessor {index!r} does not exist (the file has {len(accessors)})")
+        acc = accessors[index]
         dtype = _COMPONENT.get(acc.componentType)
         if dtype is None:
             raise InputError(self.path, f"accessor {index} has unknown componentType {acc.componentType}")
+        if acc.type not in _NCOMP or (type_ is not None and acc.type != type_):
+            raise InputError(self.path, f"accessor {index} has type {acc.type!r}, expected {type_ or 'a glTF type'}")
         ncomp = _NCOMP[acc.type]
+        if not isinstance(acc.count, int) or not 0 <= acc.count <= MAX_ELEMENTS:
+            raise InputError(self.path, f"accessor {index} declares {acc.count!r} elements "
+                                        f"(at most {MAX_ELEMENTS:,} are read)")
         if acc.bufferView is None:
             out = np.zeros((acc.count, ncomp), dtype)
         else:
@@ -91,8 +123,12 @@ class _Reader:
             idx = self._view(sp.indices.bufferView, sp.indices.byteOffset, sp.count,
                              _COMPONENT[sp.indices.componentType], 1)[:, 0]
             vals = self._view(sp.values.bufferView, sp.values.byteOffset, sp.count, dtype, ncomp)
+            idx = idx.astype(np.int64)
+            if len(idx) and (idx.min() < 0 or idx.max() >= len(out)):
+                raise InputError(self.path, f"accessor {index}: a sparse index ({int(idx.max())}) lies "
+                                            f"past its {len(out)} elements")
             out = out.copy()
-            out[idx.astype(np.int64)] = vals
+            out[idx] = vals
         return out
 
 
@@ -122,9 +158,12 @@ def _mesh_world_matrix(gltf, mesh_index: int) -> np.ndarray:
     for i, n in enumerate(gltf.nodes):
         if n.mesh == mesh_index:
             M = _node_matrix(n)
-            j = i
+            j, seen = i, {i}
             while j in parent:
                 j = parent[j]
+                if j in seen:
+                    raise ValueError(f"node {j} is its own ancestor (a cycle in 'children')")
+                seen.add(j)
                 M = _node_matrix(gltf.nodes[j]) @ M
             return M
     return np.eye(4)
@@ -153,6 +192,16 @@ def read_gltf(path) -> GltfMesh:
         raise InputError(path, f"not a readable glTF/GLB file ({type(e).__name__}: {e})") from None
     if gltf is None or not gltf.meshes:
         raise InputError(path, "the file holds no mesh")
+    try:
+        return _read_mesh(gltf, path)
+    except InputError:
+        raise
+    except (TypeError, ValueError, IndexError, KeyError, AttributeError, OverflowError) as e:
+        # a field of the wrong kind somewhere the checks above do not look: still the file's fault
+        raise InputError(path, f"malformed glTF ({type(e).__name__}: {e})") from None
+
+
+def _read_mesh(gltf, path: Path) -> GltfMesh:
     with_targets = [i for i, m in enumerate(gltf.meshes) if any(p.targets for p in m.primitives)]
     if len(with_targets) > 1:
         raise InputError(path, f"{len(with_targets)} meshes have morph targets; blendforge reads one "
@@ -174,12 +223,17 @@ def read_gltf(path) -> GltfMesh:
             raise InputError(path, f"primitive {pi} has mode {prim.mode}; only triangles (4) are read")
         if prim.attributes.POSITION is None:
             raise InputError(path, f"primitive {pi} has no POSITION")
-        P = rd.accessor(prim.attributes.POSITION).astype(np.float32)
-        idx = (rd.accessor(prim.indices)[:, 0].astype(np.int64) if prim.indices is not None
-               else np.arange(len(P)))
+        P = rd.accessor(prim.attributes.POSITION, "VEC3").astype(np.float32)
+        if prim.indices is not None:
+            I = rd.accessor(prim.indices, "SCALAR")
+            if I.dtype.kind not in "iu":
+                raise InputError(path, f"primitive {pi}: indices are {I.dtype}, not integers")
+            idx = I[:, 0].astype(np.int64)
+        else:
+            idx = np.arange(len(P))
         if len(idx) % 3:
             raise InputError(path, f"primitive {pi} has {len(idx)} indices, not a multiple of 3")
-        if len(idx) and idx.max() >= len(P):
+        if len(idx) and (idx.max() >= len(P) or idx.min() < 0):
             raise InputError(path, f"primitive {pi}: index {int(idx.max())} but {len(P)} vertices")
         targets = prim.targets or []
         if n_targets is None:
@@ -191,7 +245,11 @@ def read_gltf(path) -> GltfMesh:
         for k, t in enumerate(targets):
             a = t.get("POSITION") if isinstance(t, dict) else getattr(t, "POSITION", None)
             if a is not None:
-                D[k] = rd.accessor(a)
+                T = rd.accessor(a, "VEC3")
+                if len(T) != len(P):
+                    raise InputError(path, f"primitive {pi}: morph target {k} has {len(T)} offsets for "
+                                           f"{len(P)} vertices")
+                D[k] = T
         verts.append(P)
         tris.append(idx.reshape(-1, 3) + offset)
         deltas.append(D)

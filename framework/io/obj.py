@@ -72,7 +72,7 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
         elif tag == "f" and not vertices_only:
             corners = rest.split()
             if len(corners) < 3:
-                raise InputError(path, f"line {lineno}: a face needs 3 corners, got '{line.strip()}'")
+                raise InputError(path, f"line {lineno}: a face needs 3 corners, got '{line.strip()[:80]}'")
             try:
                 fv, ft = [], []
                 for c in corners:
@@ -83,7 +83,9 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
                         j = int(parts[1])
                         ft.append(j - 1 if j > 0 else len(vts) + j)
             except ValueError:
-                raise InputError(path, f"line {lineno}: cannot parse face '{line.strip()}'") from None
+                raise InputError(path, f"line {lineno}: cannot parse face '{line.strip()[:80]}'") from None
+            if max(map(abs, fv)) >= 2**31 - 1 or (ft and max(map(abs, ft)) >= 2**31 - 1):
+                raise InputError(path, f"line {lineno}: a face index is out of range ('{line.strip()[:80]}')")
             faces.append(fv)
             if len(ft) == len(fv):
                 ftex.append(ft)
