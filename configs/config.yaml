@@ -46,4 +46,4 @@ hydra:
         exclude_keys: [output_dir, source.path, target.path, target.groundtruth, tracking, tracking.uri]
   callbacks:
     sweep_summary:
-      _target_: framework.pipeline.SweepSummary
+      _target_: framework.sweep.SweepSummary

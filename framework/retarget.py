@@ -223,8 +223,10 @@ def main(argv=None) -> None:
     a = ap.parse_args(argv)
     run = Path(a.run_dir)
     glbs = [p for p in run.glob("*.glb") if not p.stem.endswith("_performance")]
+    if not run.is_dir():
+        raise InputError(run, "no such run folder (one that python run.py wrote)")
     if len(glbs) != 1:
-        raise SystemExit(f"{run}: expected one <target>.glb from python run.py, found {len(glbs)}")
+        raise InputError(run, f"expected one <target>.glb from python run.py, found {len(glbs)}")
     perf = read_performance(a.performance, a.fps)
     out = Path(a.out) if a.out else run / f"{glbs[0].stem}_performance.glb"
     names = write_performance_glb(out, glbs[0], perf)

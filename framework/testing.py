@@ -33,7 +33,7 @@ def _raises(exc, fn, what: str) -> None:
 def demo_pair(max_shapes: int | None = None) -> tuple[Character, Character]:
     """The shipped demo source and target (optionally only the first ``max_shapes`` shapes)."""
     from .io import load_character
-    from .pipeline import DEMO_SOURCE, DEMO_TARGET
+    from .demo import DEMO_SOURCE, DEMO_TARGET
 
     s, t = load_character(DEMO_SOURCE), load_character(DEMO_TARGET)
     if max_shapes:

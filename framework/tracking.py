@@ -73,8 +73,12 @@ class MLflowTracker(NullTracker):
 
     @contextmanager
     def start(self, run_name: str, params: dict[str, Any]):
+        """One MLflow run: FINISHED when the block ends, KILLED on Ctrl-C or SIGTERM, FAILED on an
+        error. Runs this host left RUNNING when killed outright (SIGKILL) are marked KILLED first."""
         mlflow = self._mlflow()
         import logging
+        import os
+        import socket
 
         logging.getLogger("alembic").setLevel(logging.WARNING)
         mlflow.set_tracking_uri(self.uri)
@@ -83,14 +87,42 @@ class MLflowTracker(NullTracker):
             if "://" not in loc:
                 loc = Path(loc).resolve().as_uri()
             mlflow.create_experiment(self.experiment, artifact_location=loc)
-        mlflow.set_experiment(self.experiment)
-        with mlflow.start_run(run_name=run_name) as run:
+        exp = mlflow.set_experiment(self.experiment)
+        host = socket.gethostname()
+        self._end_orphans(mlflow, exp.experiment_id, host)
+        run = mlflow.start_run(run_name=run_name, tags={"blendforge.host": host,
+                                                        "blendforge.pid": str(os.getpid())})
+        try:
             self.run_id = run.info.run_id
             flat = {k: (str(v)[:500] if v is not None else "null") for k, v in flatten(params).items()}
             items = list(flat.items())
             for i in range(0, len(items), 100):
                 mlflow.log_params(dict(items[i:i + 100]))
             yield self
+        except KeyboardInterrupt:
+            mlflow.end_run("KILLED")
+            raise
+        except BaseException:
+            mlflow.end_run("FAILED")
+            raise
+        mlflow.end_run("FINISHED")
+
+    @staticmethod
+    def _end_orphans(mlflow, experiment_id: str, host: str) -> None:
+        """Mark KILLED the RUNNING runs of dead blendforge processes on this host."""
+        import os
+
+        client = mlflow.tracking.MlflowClient()
+        for r in client.search_runs([experiment_id], "attributes.status = 'RUNNING'", max_results=200):
+            tags = r.data.tags
+            if tags.get("blendforge.host") != host or not tags.get("blendforge.pid", "").isdigit():
+                continue
+            try:
+                os.kill(int(tags["blendforge.pid"]), 0)
+            except ProcessLookupError:
+                client.set_terminated(r.info.run_id, "KILLED")
+            except PermissionError:  # alive, another user's
+                pass
 
     def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
         clean = {k: float(v) for k, v in metrics.items()
@@ -103,6 +135,23 @@ class MLflowTracker(NullTracker):
 
     def log_artifacts(self, folder: Path) -> None:
         self._mlflow().log_artifacts(str(folder))
+
+
+def log_run(trk: NullTracker, metrics: dict[str, Any], folder: Path) -> None:
+    """Everything a finished run tracks: timings, the backend's numbers and histograms, the
+    per-shape errors and cosines, the summaries, and the run folder as artifacts."""
+    trk.log_metrics({f"time/{k}": v for k, v in metrics.get("timings", {}).items()})
+    report = metrics.get("report", {})
+    trk.log_metrics({k: v for k, v in report.items() if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    for k, v in report.items():  # histograms (lists of counts): one step per bin
+        if k.endswith(("histogram_counts", "histogram")) and isinstance(v, list):
+            for b, c in enumerate(v):
+                trk.log_metric(k, float(c), step=b)
+    per = metrics.get("per_shape", {})
+    trk.log_metrics({f"bs_err/{n}": m["rel"] for n, m in per.items()})
+    trk.log_metrics({f"bs_cos/{n}": m["cos"] for n, m in per.items()})
+    trk.log_metrics({f"{sub}/{k}": v for sub, s in metrics.get("summary", {}).items() for k, v in s.items()})
+    trk.log_artifacts(folder)
 
 
 def make_tracker(cfg: dict[str, Any] | None) -> NullTracker:

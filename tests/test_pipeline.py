@@ -189,9 +189,11 @@ def test_ablation_sweep_runs_the_four_combinations(tmp_path):
     # run.py adds backend=latent: extractor= and converter= are the latent pipeline's parts
     rows = [l for l in p.stdout.splitlines() if l.startswith("| backend=latent extractor=")]
     assert len(rows) == 4, p.stdout[-2000:]
+    header = next(l for l in p.stdout.splitlines() if l.startswith("| run |"))
+    col = [c.strip() for c in header.split("|")].index("rel_mean")
     for r in rows:
-        rel = float(r.split("|")[3])
-        assert 0 < rel < 5
+        rel = float(r.split("|")[col])
+        assert 0 < rel < 5 and "| ok |" in r
 
 
 def test_latent_parts_on_the_command_line_choose_the_latent_pipeline():

@@ -21,7 +21,7 @@ ARTIFACTS = Path(__file__).resolve().parent.parent / "outputs" / "test_artifacts
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory, demo):
-    from framework.pipeline import write_outputs
+    from framework.run_folder import write_outputs
 
     s, t, gt = demo
     d = tmp_path_factory.mktemp("run")

@@ -10,6 +10,7 @@ A character folder (DESIGN.md)::
 """
 from __future__ import annotations
 
+import glob
 import json
 import os
 import shutil
@@ -326,6 +327,16 @@ def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
     return {n: like.neutral + (s - ch.neutral) for n, s in ch.blendshapes.items()}
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 class atomic_folder:
     """Context manager: write into a temporary sibling folder, rename on success, delete on error.
 
@@ -337,13 +348,28 @@ class atomic_folder:
         self.path = Path(path)
 
     def __enter__(self) -> Path:
+        missing = [p for p in [self.path.parent, *self.path.parent.parents] if not p.exists()]
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
+        self.made = missing  # folders made here, removed again if the block fails
+        self._remove_orphans()
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.{os.getpid()}.", dir=self.path.parent))
         return self.tmp
+
+    def _remove_orphans(self) -> None:
+        """Temporary folders of runs killed outright (SIGKILL, power loss) for this ``path``."""
+        for d in self.path.parent.glob(f".{glob.escape(self.path.name)}.*.*"):
+            pid = d.name[len(self.path.name) + 2:].split(".", 1)[0]
+            if d.is_dir() and pid.isdigit() and not _alive(int(pid)):
+                shutil.rmtree(d, ignore_errors=True)
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
+            for p in self.made:  # innermost first; only if still empty
+                try:
+                    p.rmdir()
+                except OSError:
+                    break
             return False
         if self.path.exists():
             old = self.path.with_name(self.path.name + ".old")

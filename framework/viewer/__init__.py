@@ -22,7 +22,7 @@ THREE = HERE / "node_modules" / "three"
 def _source_glb(run_dir: Path) -> bytes | None:
     """The run's source character as a GLB (from its config.yaml; the demo source by default)."""
     from ..io import load_character, write_character_glb
-    from ..pipeline import DEMO_SOURCE
+    from ..demo import DEMO_SOURCE
 
     src = None
     cfg = run_dir / "config.yaml"
@@ -123,5 +123,10 @@ def main(argv=None) -> None:
     ap.add_argument("run_dir")
     ap.add_argument("--port", type=int, default=8765)
     a = ap.parse_args(argv)
-    ViewerServer(a.run_dir, a.port).serve_forever()
+    run = Path(a.run_dir)
+    if not run.is_dir() or not any(run.glob("*.glb")):
+        from ..errors import InputError
+
+        raise InputError(run, "is not a run folder of python run.py (no <target>.glb in it)")
+    ViewerServer(run, a.port).serve_forever()
 

@@ -1,0 +1,154 @@
+"""The run folder: everything one run writes, in one place, written atomically.
+
+    blendshapes/<arkitName>.obj   target vertex order and polygons, one per generated shape
+    <target>.glb, <target>.usdc   the neutral with the shapes as named morph targets / blend shapes
+    arkit_mapping.json            shape -> GLB morph target, OBJ, USD path, Live Link Face column
+    metrics.json                  per-shape and summary metrics (when ground truth is known) and the
+                                  backend's report: the same for the same inputs, config and seed
+    timings.json                  seconds per stage (apart, so that metrics.json repeats exactly)
+    shape_sources.json            where each shape came from (backends that say)
+    config.yaml                   the resolved config
+    grid.png, report.html         source / result / ground truth at a glance
+    landmarks/, expressions/      detected landmarks, transferred expressions (when there are)
+
+A failed or interrupted run leaves no folder (and an earlier good one where it was).
+"""
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import arkit
+from .character import Character
+from .io import atomic_folder, write_character_glb, write_obj
+
+
+def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, target: Character,
+                     shapes: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None,
+                     metrics: dict[str, Any], landmarks: dict[str, tuple[Character, dict]],
+                     expressions: tuple[dict, dict] | None, timer) -> None:
+    """Write the run folder of one run (see the module docstring); ``metrics`` gains the
+    lists of detected landmarks and expressions and the timings, as written."""
+    title = f"{metrics['backend']}: {source.name} -> {target.name}"
+    with atomic_folder(out_dir) as tmp:
+        with timer("write"):
+            write_outputs(tmp, target, shapes)
+            from omegaconf import OmegaConf
+
+            (tmp / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(cfg)))
+        for side, (ch, rep) in landmarks.items():
+            from .io import write_landmarks
+            from .landmarks import landmark_picture
+
+            (tmp / "landmarks").mkdir(exist_ok=True)
+            write_landmarks(tmp / "landmarks" / f"{side}_landmarks.json", ch.landmarks)
+            landmark_picture(ch, ch.landmarks, rep).save(tmp / "landmarks" / f"{side}_landmarks.png")
+        metrics["landmarks_detected"] = sorted(landmarks)
+        if expressions:
+            from .expressions import expressions_picture
+
+            (tmp / "expressions").mkdir()
+            for n, x in expressions[1].items():
+                write_obj(tmp / "expressions" / f"{n}.obj", x, target.polygons, target.texcoords,
+                          target.face_texcoords, header=f"blendforge: expression {n} of {target.name}")
+            expressions_picture(source, target, *expressions,
+                                title=f"{metrics['backend']}: expression transfer").save(tmp / "expressions.png")
+            metrics["expressions"] = list(expressions[1])
+        with timer("picture"):
+            from .evaluation import grid_picture
+
+            grid_picture(source, target, shapes, truth, title=title).save(tmp / "grid.png")
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        if metrics["report"].get("sources"):  # where each shape came from (also an MLflow artifact)
+            (tmp / "shape_sources.json").write_text(json.dumps(metrics["report"]["sources"], indent=1))
+        metrics["timings"] = timer.seconds
+        (tmp / "timings.json").write_text(json.dumps(timer.seconds, indent=1))
+        write_report(tmp, metrics)
+
+
+UNITS_IN_METRES = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
+
+
+def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]) -> None:
+    """``blendshapes/<arkitName>.obj``, ``<target>.glb``, ``<target>.usdc`` and
+    ``arkit_mapping.json``, all in the target's vertex order."""
+    from .io.usd import write_usd
+
+    (folder / "blendshapes").mkdir()
+    for n, s in shapes.items():
+        write_obj(folder / "blendshapes" / f"{n}.obj", s, target.polygons, target.texcoords,
+                  target.face_texcoords, header=f"blendforge: ARKit blendshape {n} of {target.name}")
+    write_character_glb(folder / f"{target.name}.glb", target, shapes)
+    offsets = {n: s - target.neutral for n, s in shapes.items()}
+    write_usd(folder / f"{target.name}.usdc", target.neutral, target.polygons, offsets,
+              meters_per_unit=UNITS_IN_METRES.get(target.units))
+    mapping = {"target": target.name, "vertices": target.n_vertices, "units": target.units,
+               "shapes": [{"arkit": n, "glb_morph_target": k, "obj": f"blendshapes/{n}.obj",
+                           "usd_blend_shape": f"/Root/Head/{n}",
+                           "live_link_column": n[0].upper() + n[1:], "mirror": arkit.MIRROR[n]}
+                          for k, n in enumerate(shapes)],
+               "missing": [n for n in arkit.ARKIT_NAMES if n not in shapes]}
+    (folder / "arkit_mapping.json").write_text(json.dumps(mapping, indent=1))
+
+
+def write_report(folder: Path, metrics: dict[str, Any]) -> None:
+    """A small HTML page: the grid picture, the summary and the per-shape table."""
+    rows = []
+    per = metrics.get("per_shape", {})
+    sources = metrics.get("report", {}).get("sources") or {}
+    src = lambda n: f"<td style='text-align:left'>{html.escape(str(sources.get(n, '')))}</td>" if sources else ""  # noqa: E731
+    for n, m in sorted(per.items(), key=lambda kv: -kv[1]["rel"]):
+        rows.append(f"<tr><td>{html.escape(n)}</td><td>{m['rel']:.3f}</td><td>{m['cos']:.3f}</td>"
+                    f"<td>{m['mean_dist']:.4g}</td>{src(n)}</tr>")
+    if not per:  # no ground truth: still say where each shape came from
+        rows = [f"<tr><td>{html.escape(n)}</td><td>-</td><td>-</td><td>-</td>{src(n)}</tr>" for n in sources]
+    summ = "".join(f"<tr><td>{k}</td>" + "".join(f"<td>{v:.4g}</td>" if isinstance(v, float) else f"<td>{v}</td>"
+                                                 for v in s.values()) + "</tr>"
+                   for k, s in metrics.get("summary", {}).items())
+    head = "".join(f"<th>{k}</th>" for k in next(iter(metrics.get("summary", {}).values()), {}))
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>blendforge: {html.escape(metrics['target'])}</title>
+<style>body{{font-family:sans-serif;margin:2em}}td,th{{padding:2px 8px;text-align:right}}td:first-child{{text-align:left}}</style></head>
+<body><h1>{html.escape(metrics['backend'])}: {html.escape(metrics['source'])} &rarr; {html.escape(metrics['target'])}</h1>
+<p>{len(metrics['shapes'])} ARKit shapes generated. Relative error |R-G|/|G-N| (1 = no better than the neutral).</p>
+<img src="grid.png" style="max-width:100%">
+<h2>Summary</h2><table><tr><th>subset</th>{head}</tr>{summ or '<tr><td>no ground truth given</td></tr>'}</table>
+<h2>Per shape (worst first)</h2><table><tr><th>shape</th><th>rel</th><th>cos</th><th>mean dist</th>{"<th>made from</th>" if sources else ""}</tr>{''.join(rows)}</table>
+{_landmarks_html(metrics)}{_backend_report_html(metrics.get("report", {}))}
+<h2>Timings (s)</h2><pre>{html.escape(json.dumps(metrics['timings'], indent=1))}</pre></body></html>"""
+    (folder / "report.html").write_text(page)
+
+
+def _landmarks_html(metrics: dict[str, Any]) -> str:
+    sides = metrics.get("landmarks_detected") or []
+    if not sides:
+        return ""
+    imgs = "".join(f'<figure style="display:inline-block;margin:0 1em 0 0"><img src="landmarks/{s}_landmarks.png" '
+                   f'width="384"><figcaption>{s}: landmarks/{s}_landmarks.json</figcaption></figure>' for s in sides)
+    return (f"<h2>Detected landmarks</h2><p>A character had no landmarks.json, so these were found on renders "
+            f"(MediaPipe FaceLandmarker; see the run's log for which side had one set aside). Fix a misplaced point "
+            f"in the JSON and pass it back as that character's landmarks.json.</p>{imgs}")
+
+
+def _backend_report_html(report: dict[str, Any]) -> str:
+    """The backend's own report: plain values in a table, and the pair miner's distance
+    histogram (``miner/histogram_counts`` over ``miner/histogram_edges``) as bars."""
+    if not report:
+        return ""
+    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{v:.4g}</td></tr>" if isinstance(v, float) else
+                   f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v))}</td></tr>"
+                   for k, v in report.items() if isinstance(v, (int, float, str, bool)))
+    bars = ""
+    counts, edges = report.get("miner/histogram_counts"), report.get("miner/histogram_edges")
+    if counts and edges and len(edges) == len(counts) + 1:
+        top = max(max(counts), 1)
+        bars = "<h3>Landmark distance of the mined pairs</h3><table>" + "".join(
+            f'<tr><td>{a:.3g} - {b:.3g}</td><td style="text-align:left"><span style="display:inline-block;'
+            f'background:#4a7;height:0.9em;width:{300 * c / top:.0f}px"></span> {c}</td></tr>'
+            for a, b, c in zip(edges[:-1], edges[1:], counts)) + "</table>"
+    return f"<h2>Backend report</h2><table>{rows}</table>{bars}"
+
+
