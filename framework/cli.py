@@ -1,6 +1,8 @@
 """``blendforge`` command: the tools around the main job.
 
     blendforge batch DIR --output OUT [overrides]       # every character in DIR, one sweep of run.py
+    blendforge blender TARGET --output F.blend [overrides]  # the Blender add-on's job, headless
+    blendforge blender-addon --zip FILE.zip             # the add-on, to install in Blender
     blendforge view OUT_DIR [--port 8765]               # preview page on 127.0.0.1
     blendforge retarget OUT_DIR take.csv [--out x.glb]  # Live Link Face CSV -> animated GLB + GIF
 
@@ -13,7 +15,8 @@ from __future__ import annotations
 import os
 import sys
 
-COMMANDS = {"batch": "framework.batch", "view": "framework.viewer", "retarget": "framework.retarget"}
+COMMANDS = {"batch": "framework.batch", "view": "framework.viewer", "retarget": "framework.retarget",
+            "blender": "framework.blender:main", "blender-addon": "framework.blender:main_addon"}
 
 
 def main(argv=None) -> None:
@@ -25,11 +28,12 @@ def main(argv=None) -> None:
         raise SystemExit(0 if argv and argv[0] in ("-h", "--help") else 2)
     import importlib
 
-    from .errors import InputError
+    from .errors import BlendforgeError
 
+    module, _, func = COMMANDS[argv[0]].partition(":")
     try:
-        status = importlib.import_module(COMMANDS[argv[0]]).main(argv[1:])
-    except InputError as e:
+        status = getattr(importlib.import_module(module), func or "main")(argv[1:])
+    except BlendforgeError as e:
         if debug:
             raise
         print(f"blendforge: error: {e}", file=sys.stderr)
