@@ -28,7 +28,8 @@ expressions: null    # emotions | folder of source-pose OBJs | .obj | .json of A
 viewer: false        # true: serve the preview page of the run on 127.0.0.1 when it is done
 viewer_port: 8765
 output_dir: outputs/${backend._name_}
-seed: 0
+seed: null           # an int: the seed of every chosen plugin that samples or trains (backend.seed, extractor.seed, ...);
+                     # null = each plugin's own (0). metrics.json 'seeded' lists the ones it reached (none: nothing in the run is random)
 debug: false         # true: a bad input shows the full traceback (as HYDRA_FULL_ERROR=1 does)
 device: null        # cpu | cuda: sets the device of every chosen plugin that trains (null = each plugin's own)
 

@@ -127,7 +127,9 @@ def main() -> None:
                     m = json.loads((d / "metrics.json").read_text())
                     # the run's wall time when this script wrote it, else the sum of its stages
                     secs = d / "seconds.txt"
-                    m["seconds"] = float(secs.read_text()) if secs.exists() else sum(m["timings"].values())
+                    stages = m.get("timings") or json.loads((d / "timings.json").read_text())
+                    m["seconds"] = float(secs.read_text()) if secs.exists() else \
+                        sum(v for k, v in stages.items() if "/" not in k)  # 'transfer/...' lie inside 'transfer'
                     results.setdefault(case.name, {})[b] = m
             continue
         for b, d in folders.items():

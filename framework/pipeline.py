@@ -5,6 +5,7 @@ a run :mod:`framework.tracking`, sweeps (``python run.py -m``) :mod:`framework.s
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from contextlib import contextmanager
@@ -38,17 +39,43 @@ def _to_dict(cfg) -> dict[str, Any]:
     return dict(cfg)
 
 
+def rss_bytes() -> int:
+    """This process's resident memory now (Linux /proc; 0 where it cannot be read)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
 class Timer:
-    """Seconds per stage."""
+    """Seconds and peak resident memory (sampled every 20 ms) per stage."""
 
     def __init__(self):
         self.seconds: dict[str, float] = {}
+        self.peak_mb: dict[str, float] = {}
 
     @contextmanager
     def __call__(self, stage: str):
+        import threading
+
+        peak, done = [rss_bytes()], threading.Event()
+
+        def sample():
+            while not done.wait(0.02):
+                peak[0] = max(peak[0], rss_bytes())
+
+        th = threading.Thread(target=sample, daemon=True)
+        th.start()
         t = time.perf_counter()
-        yield
-        self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - t
+        try:
+            yield
+        finally:
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - t
+            done.set()
+            th.join()
+            peak[0] = max(peak[0], rss_bytes())
+            self.peak_mb[stage] = round(max(self.peak_mb.get(stage, 0.0), peak[0] / 2**20), 1)
 
 
 def resolve_inputs(cfg: dict[str, Any]) -> tuple[Character, Character, dict[str, np.ndarray] | None]:
@@ -110,17 +137,28 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
 
 def make_backend(cfg: dict[str, Any]):
     """The configured backend with its components (extractor, converter, ... for ``latent``);
-    the top-level ``device`` and ``cache_dir`` go to every chosen plugin that takes them."""
-    for key in ("device", "cache_dir"):
+    the top-level ``device``, ``cache_dir`` and ``seed`` go to every chosen plugin that takes
+    them (``cfg["seeded"]`` lists the ones the seed reached)."""
+    used = backend_parts(cfg)
+    cfg["seeded"] = [f"{k}.seed" for k in used if "seed" in cfg[k]]
+    for key in ("device", "cache_dir", "seed"):
         if cfg.get(key) is not None:
-            for kind in ("backend", "features", "extractor", "converter", "miner"):
-                if isinstance(cfg.get(kind), dict) and key in cfg[kind]:
+            for kind in used:
+                if key in cfg[kind]:
                     cfg[kind][key] = cfg[key]
     backend = create_from_config("backend", cfg["backend"])
     if backend.components:
         backend.use_components({k: create_from_config(k, cfg.get(k) or {"_name_": default})
                                 for k, default in backend.components.items()})
     return backend
+
+
+def backend_parts(cfg: dict[str, Any]) -> list[str]:
+    """The config groups this run's backend uses: ``backend`` and, for ``latent``, its parts."""
+    from .registry import get
+
+    comps = getattr(get("backend", cfg["backend"]["_name_"]), "components", None) or {}
+    return [k for k in ("backend", *comps) if isinstance(cfg.get(k), dict)]
 
 
 def transfer_expressions(cfg: dict[str, Any], backend, source: Character, target: Character):
@@ -144,15 +182,19 @@ def run(cfg) -> dict[str, Any]:
         found_landmarks = fill_landmarks(cfg, {"source": source, "target": target})
     backend, bname = make_backend(cfg), cfg["backend"]["_name_"]
     out_dir = Path(cfg.get("output_dir") or "outputs/run")
-    print(f"blendforge: {bname}: {source.name} ({source.n_vertices} vertices, "
-          f"{len(source.blendshapes)} ARKit shapes) -> {target.name} ({target.n_vertices} vertices)")
     with make_tracker(cfg.get("tracking")).start(f"{bname}:{source.name}->{target.name}", cfg) as trk:
+        print(f"blendforge: {bname}: {source.name} ({source.n_vertices} vertices, {len(source.blendshapes)} "
+              f"ARKit shapes) -> {target.name} ({target.n_vertices} vertices)", flush=True)
         backend.log = trk.log_metric
-        np.random.seed(int(cfg.get("seed", 0)))
+        np.random.seed(int(cfg.get("seed") or 0))
         with timer("transfer"):
             shapes = backend.transfer(source, target)
+        report = _jsonable(backend.report_)
+        for k in [k for k in report if k.startswith("time/")]:  # seconds go to timings.json
+            timer.seconds["transfer/" + k[5:]] = report.pop(k)
         metrics: dict[str, Any] = {"backend": bname, "source": source.name, "target": target.name,
-                                   "shapes": list(shapes), "report": _jsonable(backend.report_)}
+                                   "shapes": list(shapes), "seed": cfg.get("seed"), "seeded": cfg["seeded"],
+                                   "report": report}
         with timer("evaluate"):
             metrics.update(evaluate(shapes, truth, target) if truth else {})
         with timer("expressions"):

@@ -5,7 +5,8 @@
     arkit_mapping.json            shape -> GLB morph target, OBJ, USD path, Live Link Face column
     metrics.json                  per-shape and summary metrics (when ground truth is known) and the
                                   backend's report: the same for the same inputs, config and seed
-    timings.json                  seconds per stage (apart, so that metrics.json repeats exactly)
+    timings.json, memory.json     seconds and peak resident memory (MB) per stage (apart, so that
+                                  metrics.json repeats exactly)
     shape_sources.json            where each shape came from (backends that say)
     config.yaml                   the resolved config
     grid.png, report.html         source / result / ground truth at a glance
@@ -67,6 +68,7 @@ def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, targ
             (tmp / "shape_sources.json").write_text(json.dumps(metrics["report"]["sources"], indent=1))
         metrics["timings"] = timer.seconds
         (tmp / "timings.json").write_text(json.dumps(timer.seconds, indent=1))
+        (tmp / "memory.json").write_text(json.dumps({"peak_resident_mb": timer.peak_mb}, indent=1))
         write_report(tmp, metrics)
 
 

@@ -73,14 +73,18 @@ def character_names(paths: list[str]) -> dict[str, str]:
         return [q.stem if q.suffix.lower() in (".glb", ".gltf", ".npz", ".obj") else q.name] + \
             [a.name for a in q.parents if a.name]
 
-    split = {p: parts(p) for p in paths}
-    depth = 1
+    split = {p: parts(p) for p in dict.fromkeys(paths)}
+    depth = dict.fromkeys(split, 1)
     while True:
-        names = {p: "_".join(reversed(s[:depth])) for p, s in split.items()}
-        clash = len(set(names.values())) < len(set(split)) and depth < max(len(s) for s in split.values())
-        if not clash:
+        names = {p: "_".join(reversed(s[:depth[p]])) for p, s in split.items()}
+        groups: dict[str, list[str]] = {}
+        for p, n in names.items():
+            groups.setdefault(n, []).append(p)
+        grow = [p for g in groups.values() if len(g) > 1 for p in g if depth[p] < len(split[p])]
+        if not grow:
             return {p: _safe(n) for p, n in names.items()}
-        depth += 1
+        for p in grow:
+            depth[p] += 1
 
 
 def job_output_dir(cfg) -> str:

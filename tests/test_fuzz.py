@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 from framework.character import Character
 from framework.errors import InputError
 from framework.io import load_character, load_shapes, save_character_folder, write_character_glb
-from tests.conftest import tetra_character
+from conftest import tetra_character
 
 #: examples per property: 8 properties x 400 inputs (about 3,200, ~30 s) plus 8 CSV files in the
 #: suite; BLENDFORGE_FUZZ_EXAMPLES=5000 BLENDFORGE_FUZZ_RANDOM=1 searches wider (new inputs each run)

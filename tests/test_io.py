@@ -168,11 +168,11 @@ def test_folder_errors(tmp_path):
         load_character(d)
     write_obj(d / "blendshapes" / "jawOpen.obj", ch.neutral, ch.polygons)
     write_obj(d / "blendshapes" / "JawOpen.obj", ch.neutral, ch.polygons)
-    with pytest.raises(ValueError, match="both mean 'jawOpen'"):
+    with pytest.raises(InputError, match="blendshapes: blendshapes .JawOpen. and .jawOpen. both mean .jawOpen."):
         load_character(d)
     (d / "blendshapes" / "JawOpen.obj").unlink()
     (d / "landmarks.json").write_text(json.dumps({"scheme": "multipie68", "vertices": [99] * 68}))
-    with pytest.raises(InputError, match="landmark vertex 99 is out of range"):
+    with pytest.raises(InputError, match=r"landmarks.json: landmark 0 is vertex 99, but the mesh has 6 vertices"):
         load_character(d)
     (d / "landmarks.json").unlink()
     np.savez(d / "animation.npz", frames=np.zeros((2, 5, 3), np.float32))

@@ -57,8 +57,9 @@ def read_json(path):
         raise InputError(path, "nested too deeply to be read") from None
 
 
-def read_landmarks(path) -> np.ndarray:
-    """Read a ``landmarks.json`` (multipie68 scheme) -> (68,) int32, -1 where unknown."""
+def read_landmarks(path, n_vertices: int | None = None) -> np.ndarray:
+    """Read a ``landmarks.json`` (multipie68 scheme) -> (68,) int32, -1 where unknown; with
+    ``n_vertices``, an id past the mesh's last vertex is an error naming this file."""
     path = Path(path)
     data = read_json(path)
     if isinstance(data, list):
@@ -73,6 +74,9 @@ def read_landmarks(path) -> np.ndarray:
         raise InputError(path, f"'vertices' must list {N_LANDMARKS} vertex ids (-1 where unknown)")
     if not all(isinstance(x, int) and not isinstance(x, bool) and -1 <= x < 2**31 for x in v):
         raise InputError(path, "'vertices' must hold vertex ids: integers from 0, or -1 where unknown")
+    if n_vertices is not None and max(v) >= n_vertices:
+        raise InputError(path, f"landmark {int(np.argmax(v))} is vertex {max(v)}, but the mesh has "
+                               f"{n_vertices} vertices (ids count from 0)")
     return np.array(v, dtype=np.int32)
 
 
@@ -154,7 +158,7 @@ def read_character_folder(path) -> Character:
         anim = _numeric(z["frames"], path / "animation.npz", "frames")
         if anim.ndim != 3 or anim.shape[1:] != (len(N), 3):
             raise InputError(path / "animation.npz", f"frames must be (N, {len(N)}, 3), got {anim.shape}")
-    lm = read_landmarks(path / "landmarks.json") if (path / "landmarks.json").exists() else None
+    lm = read_landmarks(path / "landmarks.json", len(N)) if (path / "landmarks.json").exists() else None
     units = "unknown"
     if (path / "character.json").exists():
         units = read_units(path / "character.json")
@@ -201,7 +205,7 @@ def read_gltf_character(path) -> Character:
     if g.weights is not None and len(g.target_names):
         anim = g.vertices[None] + np.einsum("nk,kvc->nvc", g.weights, g.target_deltas)
     lm_file = path.with_name("landmarks.json")
-    lm = read_landmarks(lm_file) if lm_file.exists() else None
+    lm = read_landmarks(lm_file, len(g.vertices)) if lm_file.exists() else None
     return Character(name=path.stem, neutral=g.vertices, polygons=g.triangles, blendshapes=bs,
                      rig=rig, animation=anim, landmarks=lm, source=str(path)).validate()
 
@@ -262,7 +266,7 @@ def read_npz_character(path) -> Character:
             raise InputError(path, f"array '{lm_key}' must hold vertex ids (integers), got {z[lm_key].dtype}")
         lm = z[lm_key]
     elif path.with_name("landmarks.json").exists():
-        lm = read_landmarks(path.with_name("landmarks.json"))
+        lm = read_landmarks(path.with_name("landmarks.json"), len(N))
     units = str(z["units"]) if "units" in z else ("cm" if "expression_deltas" in z else "unknown")
     anim = _numeric(z["animation"], path, "animation") if "animation" in z else None
     name = str(z["name"]) if "name" in z and z["name"].ndim == 0 else path.stem
