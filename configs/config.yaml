@@ -30,6 +30,7 @@ viewer_port: 8765
 output_dir: outputs/${backend._name_}
 seed: null           # an int: the seed of every chosen plugin that samples or trains (backend.seed, extractor.seed, ...);
                      # null = each plugin's own (0). metrics.json 'seeded' lists the ones it reached (none: nothing in the run is random)
+objective: null      # e.g. all.rel_mean: a job returns this summary number instead of its metrics (hydra/sweeper=optuna minimises it; needs target.groundtruth)
 debug: false         # true: a bad input shows the full traceback (as HYDRA_FULL_ERROR=1 does)
 device: null        # cpu | cuda: sets the device of every chosen plugin that trains (null = each plugin's own)
 

@@ -2,6 +2,7 @@
 skin, mouth socket, teeth, eyes, lashes ...) whose only rig is a performance of 4,800 frames.
 
     python examples/bench_scale.py [--frames 4800] [--backends wrap deformation_transfer rig_dictionary rig_regions]
+    python examples/bench_scale.py --big --backends rig_regions     # 106k vertices: runs, or says why not
 
 Each backend runs ``run.py`` in its own process (the source is ICT's 11,248-vertex face and head
 with its shapes); the table has each stage's peak resident memory (from the run's memory.json),
@@ -46,17 +47,40 @@ def make_pair(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path]:
     return s, t
 
 
+def make_big(folder: Path) -> Path:
+    """ICT's full head subdivided once (each triangle into four): 100k+ vertices, no rig; the
+    original vertices come first, so ICT's landmark ids still hold."""
+    import trimesh.remesh
+
+    from framework.character import Character
+    from framework.io import save_character_npz
+    from framework.synth import load_ict
+
+    ch = load_ict(ICT, identity=3, face_head_only=False)
+    V, F = trimesh.remesh.subdivide(ch.neutral.astype(np.float64), ch.triangles)
+    big = Character(name="ict_full_head_x4", neutral=V.astype(np.float32), polygons=F.astype(np.int32),
+                    landmarks=ch.landmarks, units=ch.units).validate(check_mesh=False)
+    p = folder / "big.npz"
+    save_character_npz(big, p)
+    return p
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=4800)
     ap.add_argument("--backends", nargs="+", default=["wrap", "deformation_transfer", "rig_dictionary", "rig_regions"])
+    ap.add_argument("--big", action="store_true", help="instead: a 100k+-vertex target without rig or animation")
     ap.add_argument("overrides", nargs="*")
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-scale-"))
     t = time.perf_counter()
-    s, tg = make_pair(work, a.frames)
-    print(f"pair made in {time.perf_counter() - t:.0f} s: target 26,719 vertices x {a.frames} frames "
-          f"({tg.stat().st_size / 2**30:.2f} GiB on disk)", flush=True)
+    s, tg = make_pair(work, a.frames if not a.big else 1)
+    if a.big:
+        tg = make_big(work)
+        print(f"target made in {time.perf_counter() - t:.0f} s: ICT full head subdivided, no rig", flush=True)
+    else:
+        print(f"pair made in {time.perf_counter() - t:.0f} s: target 26,719 vertices x {a.frames} frames "
+              f"({tg.stat().st_size / 2**30:.2f} GiB on disk)", flush=True)
     rows = []
     for b in a.backends:
         out = work / b

@@ -280,14 +280,20 @@ def cli_job(cfg) -> dict[str, Any]:
     debug = bool(cfg.get("debug")) or os.environ.get("HYDRA_FULL_ERROR") == "1"
     try:
         with _sigterm_as_interrupt():
+            if cfg.get("objective") and (cfg.get("target") or {}).get("path") and \
+                    not (cfg.get("target") or {}).get("groundtruth"):
+                raise InputError(f"objective={cfg.objective}", "needs ground truth to score against: "
+                                                               "give target.groundtruth=")
             result = run(cfg)
+            value = objective(cfg, result)
     except InputError as e:
         if debug:
             raise
         print(f"blendforge: error: {e}", file=sys.stderr)
         if not multirun:
             raise SystemExit(2) from None
-        return record_job(cfg, base, error=str(e), kind="input", seconds=time.perf_counter() - t0)
+        row = record_job(cfg, base, error=str(e), kind="input", seconds=time.perf_counter() - t0)
+        return objective(cfg, None) if cfg.get("objective") else row
     except KeyboardInterrupt:
         print(f"blendforge: interrupted: nothing written to {cfg.output_dir}", file=sys.stderr)
         if multirun:
@@ -300,11 +306,30 @@ def cli_job(cfg) -> dict[str, Any]:
         import traceback
 
         traceback.print_exc()
-        return record_job(cfg, base, error=f"{type(e).__name__}: {e}", kind="error",
-                          seconds=time.perf_counter() - t0)
+        row = record_job(cfg, base, error=f"{type(e).__name__}: {e}", kind="error",
+                         seconds=time.perf_counter() - t0)
+        return objective(cfg, None) if cfg.get("objective") else row
     if multirun:
         record_job(cfg, base, result=result, seconds=time.perf_counter() - t0)
-    return result
+    return value
+
+
+def objective(cfg, result: dict[str, Any] | None):
+    """With ``objective=SUBSET.METRIC`` (``all.rel_mean``), the number a sweeper such as
+    ``hydra/sweeper=optuna`` minimises; NaN for a failed job (the sweeper marks its trial failed)."""
+    key = cfg.get("objective")
+    if not key:
+        return result
+    sub, _, metric = str(key).partition(".")
+    summary = (result or {}).get("summary")
+    if result is not None and not summary:
+        raise InputError(f"objective={key}", "needs ground truth to score against: give target.groundtruth=")
+    if result is None or sub not in summary or metric not in summary[sub]:
+        if result is not None:
+            raise InputError(f"objective={key}", f"no such summary number; choose from "
+                                       f"{', '.join(f'{a}.{b}' for a in summary for b in summary[a])}")
+        return float("nan")
+    return float(summary[sub][metric])
 
 
 @contextmanager

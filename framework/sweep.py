@@ -154,11 +154,14 @@ class SweepSummary(_HydraCallback):
         swept, targets = [], []
         for o in overrides:
             key = o.get_key_element().lstrip("+~")
-            values = list(o.sweep_string_iterator()) if o.is_sweep_override() else [o.get_value_element_as_str()]
+            try:
+                values = list(o.sweep_string_iterator()) if o.is_sweep_override() else [o.get_value_element_as_str()]
+            except Exception:  # interval(...) and other sweeper-made values: not enumerable, but swept
+                values = [None, None]
             if o.is_sweep_override() and len(values) > 1:
                 swept.append(key)
             if key == "target.path":
-                targets += values
+                targets += [v for v in values if v is not None]
         self.records = tempfile.mkdtemp(prefix="blendforge-sweep-")
         os.environ[SWEEP_ENV] = json.dumps({"records": self.records, "swept": swept,
                                             "names": character_names(targets) if targets else {}})

@@ -213,3 +213,21 @@ def test_latent_parts_on_the_command_line_choose_the_latent_pipeline():
         p = run_cli(*args, "--cfg", "job")
         cfg = __import__("yaml").safe_load(p.stdout)
         assert cfg["backend"]["_name_"] == want, (args, p.stdout[:300])
+
+
+@pytest.mark.slow
+def test_optuna_tunes_a_backend_against_the_truth(tmp_path):
+    """``objective=all.rel_mean`` makes each job return that number; Optuna minimises it."""
+    import yaml
+
+    out = tmp_path / "tune"
+    run_cli("-m", "hydra/sweeper=optuna", "hydra.sweeper.n_trials=2", "hydra.sweeper.direction=minimize",
+            "backend=wrap", "backend.max_distance=interval(0.02,0.08)", "objective=all.rel_mean",
+            f"output_dir={out}", "tracking=none")
+    best = yaml.safe_load((out / "optimization_results.yaml").read_text())
+    rows = json.loads((out / "sweep_summary.json").read_text())
+    assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+    assert best["best_value"] == pytest.approx(min(r["summary"]["all"]["rel_mean"] for r in rows))
+    assert 0.02 <= best["best_params"]["backend.max_distance"] <= 0.08
+    p = run_cli("objective=all.nope", "backend=wrap", f"output_dir={tmp_path / 'x'}", "tracking=none", check=False)
+    assert p.returncode == 2 and "objective=all.nope: no such summary number" in p.stderr

@@ -30,7 +30,7 @@ def nonneg_sparse_codes(F: np.ndarray, D: np.ndarray, alpha: float, iters: int =
                         W0: np.ndarray | None = None) -> np.ndarray:
     """argmin_{W >= 0} 1/2 |F - W D|^2 + alpha sum W by FISTA. F (N, P), D (K, P) -> W (N, K)."""
     G = D @ D.T
-    B = F @ D.T
+    B = (F @ D.T.astype(F.dtype)).astype(np.float64)  # F may be float32 (big animations): no float64 copy of it
     L = float(np.linalg.eigvalsh(G).max()) + 1e-12
     W = np.zeros((len(F), len(D))) if W0 is None else W0.copy()
     Y, t = W.copy(), 1.0
@@ -40,6 +40,23 @@ def nonneg_sparse_codes(F: np.ndarray, D: np.ndarray, alpha: float, iters: int =
         Y = Wn + ((t - 1) / tn) * (Wn - W)
         W, t = Wn, tn
     return W
+
+
+#: offsets of the frames are held in float64 up to this size, in float32 above it (a 26,719-vertex
+#: head with 4,800 frames: 1.5 GB instead of 3 GB, and no float64 temporaries of that size)
+FRAMES_FLOAT64_BYTES = 2**30
+
+
+def frame_offsets(frames: np.ndarray, neutral: np.ndarray) -> np.ndarray:
+    """(N, 3V) offsets of ``frames`` (N, V, 3) from ``neutral``, built in blocks (no full-size
+    temporaries); float64 while that fits :data:`FRAMES_FLOAT64_BYTES`, float32 above it."""
+    n = len(frames)
+    dtype = np.float64 if 8 * frames[0].size * n <= FRAMES_FLOAT64_BYTES else np.float32
+    out = np.empty((n, frames[0].size), dtype)
+    N0 = np.asarray(neutral, np.float64).ravel()
+    for i in range(0, n, 256):
+        out[i:i + 256] = np.asarray(frames[i:i + 256], np.float64).reshape(len(frames[i:i + 256]), -1) - N0
+    return out
 
 
 def region_masks(D: np.ndarray, triangles: np.ndarray, support: float, rings: int = 1) -> np.ndarray:
@@ -159,8 +176,17 @@ class RigDictionaryBackend(MixedExpressions, WrapBackend):
         else:
             self.report_["dictionary/used"] = False
             return base
-        F = (frames.astype(np.float64) - N0[None]).reshape(len(frames), -1)
-        F = F[np.linalg.norm(F, axis=1) > 1e-9 * target.diagonal]      # the neutral frame says nothing
+        F = frame_offsets(frames, N0)
+        del frames
+        moving = np.linalg.norm(F, axis=1) > 1e-9 * target.diagonal    # the neutral frame says nothing
+        if not moving.all():
+            F = F[moving]
+        F_norm2 = float(np.einsum("ij,ij->", F, F, dtype=np.float64))
+
+        def residual(W, D):  # |F - W D| / |F| from small matrices: no (N, 3V) temporary
+            FD = (F @ D.T.astype(F.dtype)).astype(np.float64)
+            r2 = F_norm2 - 2 * float((W * FD).sum()) + float(((W.T @ W) * (D @ D.T)).sum())
+            return float(np.sqrt(max(r2, 0.0) / max(F_norm2, 1e-300)))
         K = len(names)
         D0f = D0.reshape(K, -1)
         masks = np.repeat(self._support_masks(D0, target), 3, axis=1)  # (K, V*3)
@@ -173,9 +199,10 @@ class RigDictionaryBackend(MixedExpressions, WrapBackend):
             W = nonneg_sparse_codes(F, D, alpha, W0=W)
             WtW = W.T @ W
             mu = self.prior * float(np.trace(WtW)) / K + 1e-12
-            D_new = np.linalg.solve(WtW + mu * np.eye(K), W.T @ F + mu * D0f)
+            WtF = (W.T.astype(F.dtype) @ F).astype(np.float64)
+            D_new = np.linalg.solve(WtW + mu * np.eye(K), WtF + mu * D0f)
             D = D0f + masks * (D_new - D0f)
-            history.append(float(np.linalg.norm(F - W @ D) / np.linalg.norm(F)))
+            history.append(residual(W, D))
         # frames fix an atom's shape but not its size (W D = (W/a)(a D)): keep the geometric
         # transfer's size, the animation's shape
         D *= (np.linalg.norm(D0f, axis=1) / np.maximum(np.linalg.norm(D, axis=1), 1e-30))[:, None]
@@ -184,8 +211,7 @@ class RigDictionaryBackend(MixedExpressions, WrapBackend):
         D[unused] = D0f[unused]
         self.report_.update({
             "dictionary/frames": int(len(F)), "dictionary/fit_residual": history[-1],
-            "dictionary/fit_residual_start": float(np.linalg.norm(
-                F - nonneg_sparse_codes(F, D0f, alpha) @ D0f) / np.linalg.norm(F)),
+            "dictionary/fit_residual_start": residual(nonneg_sparse_codes(F, D0f, alpha), D0f),
             "dictionary/atoms_kept_geometric": int(unused.sum()),
             "dictionary/mean_change": float(np.linalg.norm(D - D0f) / np.linalg.norm(D0f)),
         })

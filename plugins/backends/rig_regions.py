@@ -34,7 +34,8 @@ import numpy as np
 from framework import landmarks as lm
 from framework.registry import register
 
-from .rig_dictionary import MixedExpressions, RigDictionaryBackend, geometric_transfer, region_masks
+from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_transfer,
+                             region_masks)
 from .wrap import WrapBackend
 
 
@@ -219,9 +220,10 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             names.append(n)
             shapes.append(s.astype(np.float64) - N0)
         if not names and target.animation is not None and len(target.animation):
-            F = (np.asarray(target.animation, np.float64) - N0[None]).reshape(len(target.animation), -1)
+            F = frame_offsets(target.animation, N0)
             ids = distinct_frames(F, self.max_frames, self.seed)
-            return [f"frame {i}" for i in ids], F[ids].reshape(len(ids), -1, 3)
+            del F
+            return [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0
         if not names:
             return [], np.zeros((0, target.n_vertices, 3))
         D = np.stack(shapes)
