@@ -2,7 +2,7 @@
 skin, mouth socket, teeth, eyes, lashes ...) whose only rig is a performance of 4,800 frames.
 
     python examples/bench_scale.py [--frames 4800] [--backends wrap deformation_transfer rig_dictionary rig_regions]
-    python examples/bench_scale.py --big --backends rig_regions     # 106k vertices: runs, or says why not
+    python examples/bench_scale.py --big --backends rig_regions     # 105,569 vertices: runs, or says why not
 
 Each backend runs ``run.py`` in its own process (the source is ICT's 11,248-vertex face and head
 with its shapes); the table has each stage's peak resident memory (from the run's memory.json),
