@@ -189,7 +189,9 @@ def read_gltf(path) -> GltfMesh:
     try:
         gltf = pygltflib.GLTF2().load(str(path))
     except Exception as e:  # pygltflib raises many kinds on a broken file
-        raise InputError(path, f"not a readable glTF/GLB file ({type(e).__name__}: {e})") from None
+        why = f"{type(e).__name__}: {e}" if isinstance(e, (ValueError, OSError)) else \
+            "its GLB header or JSON chunk is damaged"
+        raise InputError(path, f"not a readable glTF/GLB file ({why})") from None
     if gltf is None or not gltf.meshes:
         raise InputError(path, "the file holds no mesh")
     try:
