@@ -117,3 +117,22 @@ def test_ict_expressions_roundtrip_within_1e4th_of_the_diagonal(ict_face_head):
     # the seed's solve alone is not exact: this is why inverse refines
     seed_only = np.linalg.norm(dr.inverse(dr.forward(X[1:4]), refine=0) - X[1:4], axis=2) / ch.diagonal
     assert seed_only.max() > err.max()
+
+
+def test_a_mesh_of_several_pieces_inverts():
+    """Skin, eyes and teeth are separate pieces: each gets a pinned vertex (else the solve is
+    singular, as it was on ICT FaceKit's full head); a piece's deformation about it comes back."""
+    from conftest import tetra_character
+    from framework.geometry.dr import DeformationRepresentation, piece_anchors
+
+    a = tetra_character()
+    V = np.concatenate([a.neutral, a.neutral + [3.0, 0, 0]]).astype(np.float64)
+    F = np.concatenate([a.polygons, a.polygons + len(a.neutral)])
+    anchors = piece_anchors(V, F, 0)
+    assert anchors[0] == 0 and len(anchors) == 2 and anchors[1] >= len(a.neutral)
+    dr = DeformationRepresentation(V, F, anchor=0)
+    frame = V.copy()
+    b = np.arange(len(a.neutral), len(V))
+    frame[b] = V[anchors[1]] + 1.2 * (V[b] - V[anchors[1]])   # the second piece grows about its pin
+    back = dr.inverse(dr.forward(frame[None]), refine=3)[0]
+    np.testing.assert_allclose(back, frame, atol=1e-4)

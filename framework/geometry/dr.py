@@ -139,14 +139,17 @@ class DeformationRepresentation:
         triangles: (T, 3) vertex ids.
         anchor: vertex pinned to its rest position by ``inverse`` (fixes the translation, which DR
             does not encode); pick one that the expressions do not move, see :func:`choose_anchor`.
+            A mesh of several pieces (skin, eyes, teeth) needs one per piece: pass a list, or the
+            piece without one gets its least-z vertex pinned (else its solve would be singular).
         chunk: frames per batch (bounds memory: about chunk * V * 300 bytes).
     """
 
-    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, anchor: int = 0, chunk: int = 64):
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, anchor=0, chunk: int = 64):
         V0 = np.asarray(vertices, dtype=np.float64)
         self.n_vertices = len(V0)
         self.rest = V0
-        self.anchor = int(anchor)
+        self.anchors = piece_anchors(V0, triangles, anchor)
+        self.anchor = int(self.anchors[0])
         self.chunk = int(chunk)
         C = cotangent_weights(V0, triangles).tocoo()
         i, j, c = C.row, C.col, C.data
@@ -185,12 +188,12 @@ class DeformationRepresentation:
         self._hvec = h
         self._Ck = [sp.csr_matrix((c * e[:, k], (i, j)), shape=(n, n)) for k in range(3)]
         L = (sp.diags(np.asarray(self.C.sum(1)).ravel()) - self.C).tocsc()
-        free = np.setdiff1d(np.arange(n), [self.anchor])
+        free = np.setdiff1d(np.arange(n), self.anchors)
         self._free = free
-        self._L_fa = L[free][:, [self.anchor]]
+        self._L_fa = L[free][:, self.anchors]
         self._solve = spla.factorized(L[free][:, free].tocsc())
         M = M.tocsc()
-        self._M_fa = M[free][:, [self.anchor]]
+        self._M_fa = M[free][:, self.anchors]
         self._solve_M = spla.factorized(M[free][:, free].tocsc())
 
     def _normals(self, P: np.ndarray) -> np.ndarray:
@@ -300,11 +303,11 @@ class DeformationRepresentation:
                 b += (self._Ck[k] @ Tv[:, :, :, k].reshape(n, n_f * 3)).reshape(n, n_f, 3).transpose(1, 0, 2)
             b *= 0.5
             rhs = b.transpose(1, 0, 2).reshape(n, n_f * 3)          # (V, N*3)
-            anchor_pos = np.tile(self.rest[self.anchor], n_f)[None]  # (1, N*3)
+            anchor_pos = np.tile(self.rest[self.anchors], (1, n_f))  # (A, N*3)
             rhs_f = rhs[self._free] - self._L_fa @ anchor_pos
             sol = np.empty((n, n_f * 3))
             sol[self._free] = self._solve(rhs_f)
-            sol[self.anchor] = anchor_pos[0]
+            sol[self.anchors] = anchor_pos
             P = sol.reshape(n, n_f, 3).transpose(1, 0, 2)
             if refine:
                 TB = np.matmul(T, self._B[None])                      # (N, V, 3, 3): A target
@@ -318,6 +321,27 @@ class DeformationRepresentation:
                 P = sol.reshape(n, n_f, 3).transpose(1, 0, 2)
             out[s:s + n_f] = P
         return out
+
+
+def piece_anchors(vertices: np.ndarray, triangles: np.ndarray, anchor=0) -> np.ndarray:
+    """The anchors given, plus the least-z vertex of every connected piece (isolated vertices
+    included) that has none: one pinned vertex per piece keeps every solve non-singular."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(vertices)
+    given = np.unique(np.atleast_1d(np.asarray(anchor, dtype=np.int64)))
+    T = np.asarray(triangles, dtype=np.int64)
+    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
+    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
+    _, label = connected_components(sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)
+    have = set(label[given].tolist())
+    extra = []
+    z = np.asarray(vertices)[:, 2]
+    for piece in np.setdiff1d(np.unique(label), list(have)):
+        ids = np.nonzero(label == piece)[0]
+        extra.append(int(ids[np.argmin(z[ids])]))
+    return np.concatenate([given, np.array(extra, dtype=np.int64)])
 
 
 def choose_anchor(neutral: np.ndarray, frames: np.ndarray | None = None) -> int:
