@@ -271,8 +271,6 @@ def cli_job(cfg) -> dict[str, Any]:
     - in a multirun, a failed job is one line (an input error) or its traceback (anything else) on
       stderr and a row of the sweep summary that says why; the other jobs go on.
     """
-    import os
-
     from .sweep import in_multirun, job_output_dir, record_job
 
     base, cfg.output_dir = str(cfg.output_dir), job_output_dir(cfg)
@@ -282,8 +280,7 @@ def cli_job(cfg) -> dict[str, Any]:
         with _sigterm_as_interrupt():
             if cfg.get("objective") and (cfg.get("target") or {}).get("path") and \
                     not (cfg.get("target") or {}).get("groundtruth"):
-                raise InputError(f"objective={cfg.objective}", "needs ground truth to score against: "
-                                                               "give target.groundtruth=")
+                raise _no_truth(cfg.objective)  # before the run, not after minutes of it
             result = run(cfg)
             value = objective(cfg, result)
     except InputError as e:
@@ -320,16 +317,20 @@ def objective(cfg, result: dict[str, Any] | None):
     key = cfg.get("objective")
     if not key:
         return result
-    sub, _, metric = str(key).partition(".")
-    summary = (result or {}).get("summary")
-    if result is not None and not summary:
-        raise InputError(f"objective={key}", "needs ground truth to score against: give target.groundtruth=")
-    if result is None or sub not in summary or metric not in summary[sub]:
-        if result is not None:
-            raise InputError(f"objective={key}", f"no such summary number; choose from "
-                                       f"{', '.join(f'{a}.{b}' for a in summary for b in summary[a])}")
+    if result is None:
         return float("nan")
+    summary = result.get("summary")
+    if not summary:
+        raise _no_truth(key)
+    sub, _, metric = str(key).partition(".")
+    if metric not in summary.get(sub, {}):
+        raise InputError(f"objective={key}", f"no such summary number; choose from "
+                                             f"{', '.join(f'{a}.{b}' for a in summary for b in summary[a])}")
     return float(summary[sub][metric])
+
+
+def _no_truth(key) -> InputError:
+    return InputError(f"objective={key}", "needs ground truth to score against: give target.groundtruth=")
 
 
 @contextmanager

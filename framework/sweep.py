@@ -94,13 +94,13 @@ def job_output_dir(cfg) -> str:
         return str(cfg.output_dir)
     from hydra.core.hydra_config import HydraConfig
 
-    info, ov = _sweep_info(), dict(_job_overrides())
+    info, overrides = _sweep_info(), _job_overrides()
     parts = []
-    if "target.path" in ov:
+    if "target.path" in dict(overrides):
         tp = str(cfg.target.path)
         parts.append(info.get("names", {}).get(tp) or character_names([tp])[tp])
     if "swept" in info:
-        sub = ",".join(f"{k}={v}" for k, v in _job_overrides() if k in info["swept"] and not _is_place(k))
+        sub = ",".join(f"{k}={v}" for k, v in overrides if k in info["swept"] and not _is_place(k))
     else:  # a job started without the sweep's callback (a remote worker): Hydra's own name
         sub = HydraConfig.get().job.override_dirname
     if sub:
@@ -112,12 +112,12 @@ def job_output_dir(cfg) -> str:
 
 def record_job(cfg, base: str, result: dict[str, Any] | None = None, error: str | None = None,
                kind: str = "ok", seconds: float = 0.0) -> dict[str, Any]:
-    """Write this job's row for the sweep summary; returns what the job returns to Hydra."""
+    """Write this job's row for the sweep summary (and return it)."""
     from hydra.core.hydra_config import HydraConfig
 
     hc = HydraConfig.get()
     shown = " ".join(f"{k}={v}" for k, v in _job_overrides() if not _is_place(k))
-    tp = cfg.get("target", {}).get("path") if hasattr(cfg, "get") else None
+    tp = (cfg.get("target") or {}).get("path")
     row = {"job": int(hc.job.num), "run": shown, "target": str(tp) if tp else "(demo target)",
            "backend": str(cfg.backend._name_), "status": "ok" if error is None else kind,
            "error": error, "output_dir": None if error else str(cfg.output_dir), "base": base,
@@ -125,7 +125,7 @@ def record_job(cfg, base: str, result: dict[str, Any] | None = None, error: str 
     records = _sweep_info().get("records")
     if records and Path(records).is_dir():
         (Path(records) / f"job{row['job']:05d}.json").write_text(json.dumps(row))
-    return row if error else dict(result, sweep_row=row)
+    return row
 
 
 def sweep_table(rows: list[dict[str, Any]]) -> str:

@@ -110,19 +110,15 @@ class MLflowTracker(NullTracker):
     @staticmethod
     def _end_orphans(mlflow, experiment_id: str, host: str) -> None:
         """Mark KILLED the RUNNING runs of dead blendforge processes on this host."""
-        import os
+        from .processes import pid_alive
 
         client = mlflow.tracking.MlflowClient()
         for r in client.search_runs([experiment_id], "attributes.status = 'RUNNING'", max_results=200):
             tags = r.data.tags
             if tags.get("blendforge.host") != host or not tags.get("blendforge.pid", "").isdigit():
                 continue
-            try:
-                os.kill(int(tags["blendforge.pid"]), 0)
-            except ProcessLookupError:
+            if not pid_alive(int(tags["blendforge.pid"])):
                 client.set_terminated(r.info.run_id, "KILLED")
-            except PermissionError:  # alive, another user's
-                pass
 
     def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
         clean = {k: float(v) for k, v in metrics.items()

@@ -45,7 +45,7 @@ BACKENDS = [
 ]
 LANDMARKS = "blendforge landmarks"
 #: progress milestones: a line that starts with the key means at least this much is done
-MILESTONES = [("blendforge: ", 0.05), ("  found on renders", 0.25), ("blendforge: " + "{backend}:", 0.35),
+MILESTONES = [("blendforge: ", 0.05), ("  found on renders", 0.25), ("blendforge: {backend}:", 0.35),
               ("wrote ", 0.95)]
 
 
@@ -99,14 +99,17 @@ def export_character(obj, folder: Path) -> dict:
     return {"vertices": len(neutral), "faces": len(faces), "shape_keys": written, "landmarks": lm is not None}
 
 
-def read_obj_vertices(path: Path) -> list[tuple[float, float, float]]:
-    out = []
+def read_obj(path: Path) -> tuple[list[tuple[float, float, float]], list[list[int]]]:
+    """Vertices (file order) and faces (0-based vertex ids) of an OBJ blendforge wrote."""
+    V, F = [], []
     with open(path) as fh:
         for line in fh:
             if line.startswith("v "):
                 x, y, z = line.split()[1:4]
-                out.append((float(x), float(y), float(z)))
-    return out
+                V.append((float(x), float(y), float(z)))
+            elif line.startswith("f "):
+                F.append([int(c.split("/")[0]) - 1 for c in line.split()[1:]])
+    return V, F
 
 
 def apply_shapes(obj, run_dir: Path) -> list[str]:
@@ -118,7 +121,7 @@ def apply_shapes(obj, run_dir: Path) -> list[str]:
     mapping = json.loads((run_dir / "arkit_mapping.json").read_text())
     names = [s["arkit"] for s in mapping["shapes"]]
     for n in names:
-        V = read_obj_vertices(run_dir / "blendshapes" / f"{n}.obj")
+        V, _ = read_obj(run_dir / "blendshapes" / f"{n}.obj")
         if len(V) != len(mesh.vertices):
             raise RuntimeError(f"{n}.obj has {len(V)} vertices, the mesh {len(mesh.vertices)}")
         kb = mesh.shape_keys.key_blocks.get(n) or obj.shape_key_add(name=n, from_mix=False)
@@ -135,7 +138,7 @@ def read_landmark_empties(obj, neutral) -> list[int] | None:
     coll = bpy.data.collections.get(LANDMARKS)
     if coll is None:
         return None
-    empties = {o.name: o for o in coll.objects if o.parent == obj and o.get("blendforge_landmark") is not None}
+    empties = [o for o in coll.objects if o.parent == obj and o.get("blendforge_landmark") is not None]
     if not empties:
         return None
     from mathutils.kdtree import KDTree
@@ -145,18 +148,15 @@ def read_landmark_empties(obj, neutral) -> list[int] | None:
         tree.insert(v, i)
     tree.balance()
     ids = [-1] * 68
-    for o in empties.values():
+    for o in empties:
         k = int(o["blendforge_landmark"])
         if 0 <= k < 68:  # parented to obj without an offset: its location is in obj's coordinates
             ids[k] = tree.find(to_yup(o.location))[1]
     return ids
 
 
-def show_landmarks(obj, run_dir: Path, folder: Path) -> int:
-    """Put the run's 68 landmarks (detected, else the character's own) as empties under ``obj``."""
-    src = run_dir / "landmarks" / "target_landmarks.json"
-    if not src.exists():
-        src = folder / "landmarks.json"
+def show_landmarks(obj, src: Path) -> int:
+    """Put the 68 landmarks of ``src`` (a landmarks.json) as empties under ``obj``."""
     if not src.exists():
         return 0
     ids = json.loads(src.read_text())["vertices"]
@@ -198,8 +198,10 @@ def job_command(props, folder: Path, out: Path, overrides: list[str] | None = No
 
 
 def finish(obj, out: Path, folder: Path) -> tuple[list[str], int]:
+    """The run's shapes as shape keys, and the landmarks it used (detected, else the mesh's own)."""
     names = apply_shapes(obj, out)
-    return names, show_landmarks(obj, out, folder)
+    detected = out / "landmarks" / "target_landmarks.json"
+    return names, show_landmarks(obj, detected if detected.exists() else folder / "landmarks.json")
 
 
 def run_blocking(obj, props, overrides: list[str] | None = None, work: Path | None = None) -> dict:

@@ -22,21 +22,10 @@ def load_addon():
     return mod
 
 
-def obj_vertices_faces(path: Path):
-    V, F = [], []
-    with open(path) as fh:
-        for line in fh:
-            if line.startswith("v "):
-                V.append(tuple(float(x) for x in line.split()[1:4]))
-            elif line.startswith("f "):
-                F.append([int(c.split("/")[0]) - 1 for c in line.split()[1:]])
-    return V, F
-
-
 def build_object(addon, folder: Path, name: str):
     """The character folder as a mesh object: its polygons, the vertex order kept, every shape
     (blendshapes/ and rig/) a shape key, its landmarks as the add-on's editable empties."""
-    V, F = obj_vertices_faces(folder / "neutral.obj")
+    V, F = addon.read_obj(folder / "neutral.obj")
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata([addon.from_yup(*v) for v in V], [], F)
     mesh.validate(clean_customdata=False)
@@ -50,10 +39,10 @@ def build_object(addon, folder: Path, name: str):
     if shapes:
         obj.shape_key_add(name="Basis", from_mix=False)
     for f in shapes:
-        S, _ = obj_vertices_faces(f)
+        S, _ = addon.read_obj(f)
         kb = obj.shape_key_add(name=f.stem, from_mix=False)
         kb.data.foreach_set("co", [c for v in S for c in addon.from_yup(*v)])
-    addon.show_landmarks(obj, folder / "no-run", folder)
+    addon.show_landmarks(obj, folder / "landmarks.json")
     return obj
 
 

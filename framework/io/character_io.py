@@ -22,6 +22,7 @@ import numpy as np
 from .. import arkit
 from ..character import LANDMARK_SCHEME, N_LANDMARKS, Character
 from ..errors import InputError
+from ..processes import pid_alive
 from .gltf import read_gltf, write_glb
 from .obj import read_obj, write_obj
 
@@ -331,16 +332,6 @@ def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
     return {n: like.neutral + (s - ch.neutral) for n, s in ch.blendshapes.items()}
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 class atomic_folder:
     """Context manager: write into a temporary sibling folder, rename on success, delete on error.
 
@@ -363,7 +354,7 @@ class atomic_folder:
         """Temporary folders of runs killed outright (SIGKILL, power loss) for this ``path``."""
         for d in self.path.parent.glob(f".{glob.escape(self.path.name)}.*.*"):
             pid = d.name[len(self.path.name) + 2:].split(".", 1)[0]
-            if d.is_dir() and pid.isdigit() and not _alive(int(pid)):
+            if d.is_dir() and pid.isdigit() and not pid_alive(int(pid)):
                 shutil.rmtree(d, ignore_errors=True)
 
     def __exit__(self, exc_type, exc, tb):

@@ -55,7 +55,8 @@ def frame_offsets(frames: np.ndarray, neutral: np.ndarray) -> np.ndarray:
     out = np.empty((n, frames[0].size), dtype)
     N0 = np.asarray(neutral, np.float64).ravel()
     for i in range(0, n, 256):
-        out[i:i + 256] = np.asarray(frames[i:i + 256], np.float64).reshape(len(frames[i:i + 256]), -1) - N0
+        block = np.asarray(frames[i:i + 256], np.float64)
+        out[i:i + len(block)] = block.reshape(len(block), -1) - N0
     return out
 
 
