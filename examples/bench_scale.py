@@ -70,8 +70,9 @@ def main():
     ap.add_argument("--frames", type=int, default=4800)
     ap.add_argument("--backends", nargs="+", default=["wrap", "deformation_transfer", "rig_dictionary", "rig_regions"])
     ap.add_argument("--big", action="store_true", help="instead: a 100k+-vertex target without rig or animation")
-    ap.add_argument("overrides", nargs="*")
-    a = ap.parse_args()
+    args = sys.argv[1:]  # run.py overrides (KEY=VALUE) anywhere, the script's own options around them
+    a = ap.parse_args([x for x in args if "=" not in x or x.startswith("--")])
+    a.overrides = [x for x in args if "=" in x and not x.startswith("--")]
     work = Path(tempfile.mkdtemp(prefix="bench-scale-"))
     t = time.perf_counter()
     s, tg = make_pair(work, a.frames if not a.big else 1)
@@ -96,9 +97,14 @@ def main():
             rows.append((b, None, None, secs))
             continue
         mem = json.loads((out / "memory.json").read_text())["peak_resident_mb"]
-        rows.append((b, mem, peak, secs))
+        secs_by = json.loads((out / "timings.json").read_text())
+        rows.append((b, {k: v for k, v in mem.items() if "/" not in k}, peak, secs))
         print(f"{b}: {secs:.0f} s, peak {max(mem.values()):.0f} MB  " +
-              ", ".join(f"{k} {v:.0f}" for k, v in mem.items()), flush=True)
+              ", ".join(f"{k} {v:.0f}" for k, v in mem.items() if "/" not in k), flush=True)
+        inner = [k for k in mem if k.startswith("transfer/")]
+        if inner:  # the backend's own stages (latent: frames, extractors, mining, ...)
+            print("  transfer stages: " + ", ".join(f"{k[9:]} {mem[k]:.0f} MB {secs_by.get(k, 0):.0f} s"
+                                                    for k in inner), flush=True)
     stages = ["load", "landmarks", "transfer", "evaluate", "write", "picture"]
     print("\n| backend | seconds | " + " | ".join(f"{s} MB" for s in stages) + " | peak MB |")
     print("|---|---|" + "---|" * (len(stages) + 1))

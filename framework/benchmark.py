@@ -162,3 +162,76 @@ def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: b
     if mpfb and (shared_data / "mpfb-hm08").exists():
         paths += make_mpfb_case(shared_data / "mpfb-hm08", out, source, n_frames, rigs=rigs)
     return paths
+
+
+#: ICT FaceKit regions that become meshes of their own in the multi-part case (the rest is the skin)
+MULTIPART_MESHES = {"teeth": "Teeth", "gums_and_tongue": "GumsTongue", "eyeball_left": "EyeLeft",
+                    "eyeball_right": "EyeRight", "eye_blend_left": "EyeBlendLeft", "eye_blend_right": "EyeBlendRight"}
+
+
+def make_multipart_case(ict_npz, out: Path, source: Character, identity: int = 11, preset: str = "big_eyes",
+                        eye_degrees: float = 25.0, name: str = "ict_multipart") -> Path:
+    """A whole head as a glTF avatar is: ICT FaceKit's full head (skin, mouth, teeth, gums and
+    tongue, eyeballs ...) of a stylized identity, its skin one mesh (``Head``) and its teeth,
+    gums and tongue, eyes and eye blends meshes of their own, as a Ready Player Me avatar's are.
+
+    ``truth/truth.glb`` has the same meshes with ICT's own expressions as ARKit targets (the
+    jaw shapes carry the lower teeth, gums and tongue). ICT turns no eyeball in any expression, so
+    the eyes' eyeLook* truth is made here: each eye turned ``eye_degrees`` about the centre of its
+    vertices in the face's frame (another angle than the tool's default, so the score measures
+    the eyes' centres, axes and sides, and the angle's convention as a stated difference).
+    """
+    from .io.gltf import write_glb
+    from .parts import eye_rotation, face_frame, fit_sphere, pieces, skin_piece
+
+    z = np.load(ict_npz)
+    ch = load_ict(ict_npz, identity=identity, face_head_only=False)
+    ch = apply_warp(ch, stylization_warp(ch.neutral, ch.landmarks, preset), name=name)
+    skin = skin_piece(pieces(ch.neutral, ch.triangles), ch.landmarks)
+    owner = np.full(ch.n_vertices, "", object)
+    owner[skin] = "Head"
+    for region, (a, b) in zip(z["region_names"], z["region_vertex_range"]):
+        mesh = MULTIPART_MESHES.get(str(region))
+        if mesh:
+            ids = np.arange(a, b + 1)
+            owner[ids[owner[ids] == ""]] = mesh
+    if (owner == "").any():
+        raise ValueError(f"{int((owner == '').sum())} vertices of ICT's head belong to no mesh")
+    frame = face_frame(ch.neutral, ch.landmarks)
+    T = ch.triangles
+    meshes, truth_meshes = [], []
+    for mesh in ["Head"] + list(dict.fromkeys(MULTIPART_MESHES.values())):
+        ids = np.nonzero(owner == mesh)[0]
+        remap = np.full(ch.n_vertices, -1, np.int64)
+        remap[ids] = np.arange(len(ids))
+        tri = remap[T[(owner[T] == mesh).all(1)]]
+        N = ch.neutral[ids]
+        deltas = {n: s[ids] - N for n, s in ch.blendshapes.items()}
+        if mesh in ("EyeLeft", "EyeRight"):
+            side = mesh[3:]
+            c, _, _ = fit_sphere(N)
+            for n in list(deltas):
+                R = eye_rotation(n, side, eye_degrees, frame)
+                if R is not None:
+                    deltas[n] = ((N - c) @ R.T + c - N).astype(np.float32)
+        meshes.append((mesh, N, tri, {}))
+        truth_meshes.append((mesh, N, tri, deltas))
+        if mesh == "Head":
+            head_ids = ids
+    root = Path(out) / name
+    (root / "target").mkdir(parents=True, exist_ok=True)
+    (root / "truth").mkdir(exist_ok=True)
+    save_character_folder(source, root / "source")
+    write_glb(root / "target" / f"{name}.glb", *meshes[0][1:3], name="Head", meshes=meshes[1:])
+    write_glb(root / "truth" / "truth.glb", *truth_meshes[0][1:3], truth_meshes[0][3], name="Head",
+              meshes=truth_meshes[1:])
+    from .io import write_landmarks
+
+    remap = np.full(ch.n_vertices, -1, np.int64)
+    remap[head_ids] = np.arange(len(head_ids))
+    write_landmarks(root / "target" / "landmarks.json", remap[ch.landmarks])
+    info = {"kind": "synthetic", "identity": identity, "preset": preset, "rig": "none", "given": "neutral",
+            "multipart": {m: int(len(v)) for m, v, _, _ in meshes}, "eye_degrees_truth": eye_degrees,
+            "target_vertices": int(len(head_ids))}
+    (root / "case.json").write_text(json.dumps(info, indent=1))
+    return root

@@ -56,6 +56,12 @@ class Character:
         texcoords: (T, 2) float32 UVs and face_texcoords (F, K) int32 (-1 pads), or None: kept so
             written OBJs carry the artist's UVs.
         source: the file or folder it was read from.
+        meshes: the other meshes of its file (a glTF avatar's teeth, eyes, hair ...), each a
+            :class:`framework.parts.Mesh` with its own vertices; the character is its skin mesh.
+        file_mesh: where the character sits in its glTF file (``index``, ``name``, ``matrix``,
+            ``primitive_sizes``), so that an output can put shapes back into a copy of the file.
+        groups: (name, first polygon) of an OBJ's objects (``o`` / ``g``), kept in outputs and
+            naming the parts.
     """
 
     name: str
@@ -69,6 +75,9 @@ class Character:
     texcoords: np.ndarray | None = None
     face_texcoords: np.ndarray | None = None
     source: str = ""
+    meshes: list = field(default_factory=list)
+    file_mesh: dict = field(default_factory=dict)
+    groups: list = field(default_factory=list)
 
     @property
     def n_vertices(self) -> int:

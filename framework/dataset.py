@@ -231,16 +231,27 @@ def sample_rig(ch: Character, n_frames: int = 4800, seed: int = 0, shapes: str =
 
 
 def character_frames(ch: Character, n_frames: int = 4800, seed: int = 0, shapes: str = "auto",
-                     emotion_fraction: float = 0.1) -> np.ndarray:
+                     emotion_fraction: float = 0.1, cap_animation: bool = False) -> np.ndarray:
     """A character's training frames: its own animation if it has one, else sampled from its rig.
 
     Args:
         ch: the character.
         n_frames, seed, shapes, emotion_fraction: passed to :func:`sample_rig` when sampling.
+        cap_animation: an animation longer than ``n_frames`` gives ``n_frames`` evenly spaced
+            frames of it (first and last included) instead of all.
 
     Returns:
         (N, V, 3) float32; frame 0 is the neutral when sampled.
     """
     if ch.animation is not None and len(ch.animation):
+        if cap_animation and len(ch.animation) > n_frames:
+            return np.asarray(ch.animation[animation_frame_ids(len(ch.animation), n_frames)], np.float32)
         return np.asarray(ch.animation, dtype=np.float32)
     return sample_rig(ch, n_frames, seed, shapes=shapes, emotion_fraction=emotion_fraction).frames
+
+
+def animation_frame_ids(n_animation: int, n_frames: int) -> np.ndarray:
+    """``n_frames`` evenly spaced ids of an animation of ``n_animation`` frames (all if fewer)."""
+    if n_animation <= n_frames:
+        return np.arange(n_animation)
+    return np.unique(np.linspace(0, n_animation - 1, max(1, n_frames)).round().astype(np.int64))

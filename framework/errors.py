@@ -15,6 +15,10 @@ class InputError(BlendforgeError, ValueError):
         super().__init__(f"{self.path}: {problem}")
 
 
+class ResourceError(BlendforgeError, RuntimeError):
+    """A run would not fit this machine (memory); said before the long work, with what to change."""
+
+
 class ShapeError(BlendforgeError, ValueError):
     """An array has the wrong shape for the call it was passed to."""
 

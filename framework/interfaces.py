@@ -75,6 +75,56 @@ class Features:
         raise NotImplementedError
 
 
+class FeatureStore:
+    """The features of a character's training frames, computed once, in chunks, for an extractor
+    that reads them in batches (its ``_fit_store``).
+
+    Held as deviations from the rest pose's feature (DR's rest is (0, I), offsets' 0), in float32,
+    or in float16 where float32 would take ``half_above`` bytes or more: 4,800 frames of a
+    26,719-vertex head are 4.6 GB of DR features in float32, 2.3 GB in float16, and a deviation
+    keeps 11 significant bits of its own size there (the absolute features near 1 would keep 3
+    decimals). ``mean`` (V, C) and the one global ``scale`` are those of
+    :func:`plugins.extractors.pca.feature_scaling`, accumulated over the chunks in float64.
+
+    Args:
+        features: fitted :class:`Features`.
+        frames: (N, V, 3) frames.
+        rest: (V, 3) the rest pose (the character's neutral).
+        half_above: bytes from which the store is float16.
+        chunk: frames per forward call.
+    """
+
+    def __init__(self, features: "Features", frames: np.ndarray, rest: np.ndarray,
+                 half_above: int = 2 * 2**30, chunk: int = 64):
+        N, V, C = len(frames), len(rest), features.channels
+        self.rest = features.forward(np.asarray(rest, np.float32)[None])[0]          # (V, C)
+        self.dtype = np.dtype(np.float16 if 4 * N * V * C >= half_above else np.float32)
+        self.data = np.empty((N, V, C), self.dtype)
+        s1, s2 = np.zeros((V, C)), 0.0
+        for s in range(0, N, chunk):
+            d = features.forward(frames[s:s + chunk]) - self.rest[None]
+            self.data[s:s + len(d)] = d
+            d = self.data[s:s + len(d)].astype(np.float64)                          # what is held
+            s1 += d.sum(0)
+            s2 += float(np.einsum("nvc,nvc->", d, d))
+        m = s1 / max(N, 1)
+        self.mean_deviation = m.astype(np.float32)
+        self.mean = (self.rest + m).astype(np.float32)
+        var = s2 / max(N * V * C, 1) - float((m ** 2).mean())
+        self.scale = float(np.sqrt(max(var, 0.0))) or 1.0
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.data.nbytes)
+
+    def normalized(self, index) -> np.ndarray:
+        """Frames ``index`` (a slice or ids) as (features - mean) / scale, float32."""
+        return (self.data[index].astype(np.float32) - self.mean_deviation) / np.float32(self.scale)
+
+
 class Extractor:
     """A latent space of one character's expressions.
 
@@ -90,10 +140,21 @@ class Extractor:
     ``self.features`` (a :class:`Features`, set by the backend that composes the extractor;
     Deformation Representation when unset). After fit, ``codes_`` holds the training frames'
     codes and ``log`` (a ``callable(key, value, step)``) receives training curves.
+
+    An extractor that trains in batches may implement ``_fit_store(store, character) -> codes``
+    instead of ``_fit``: it gets a :class:`FeatureStore` (half the memory for big inputs, no
+    normalised copy) and returns the training frames' codes. ``memory_estimate`` says how many
+    bytes fitting takes beyond the frames themselves, so that a backend can refuse at once.
     """
 
     features: "Features | None" = None
     log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
+    #: a FeatureStore of at least this many bytes in float32 is held in float16
+    half_precision_bytes: int = 2 * 2**30
+
+    def memory_estimate(self, n_frames: int, n_vertices: int, channels: int) -> int:
+        """Bytes that fit() takes beyond the frames: by default the features and two working copies."""
+        return 3 * 4 * n_frames * n_vertices * channels
 
     def fit(self, frames, character: Character) -> "Extractor":
         frames = _frames(self, "fit", frames, character.n_vertices)
@@ -104,10 +165,16 @@ class Extractor:
             load_plugins()
             feats = create("features", "dr")
         self.features_ = feats.fit(character, frames)
-        F = self.features_.forward(frames)
-        self._fit(F, character)
+        if hasattr(self, "_fit_store"):
+            store = FeatureStore(self.features_, frames, character.neutral, self.half_precision_bytes)
+            codes = self._fit_store(store, character)
+            del store
+        else:
+            F = self.features_.forward(frames)
+            self._fit(F, character)
+            codes = self._encode(F)
         self.n_vertices_ = character.n_vertices
-        self.codes_ = np.asarray(self._encode(F), np.float32)
+        self.codes_ = np.asarray(codes, np.float32)
         return self
 
     def encode(self, frames) -> np.ndarray:
@@ -289,5 +356,5 @@ class Backend:
         return self._transfer(source.replace(blendshapes=dict(expressions)), target)
 
 
-__all__ = ["Features", "Extractor", "Converter", "PairMiner", "Backend", "FrameSet", "Pairs",
+__all__ = ["Features", "FeatureStore", "Extractor", "Converter", "PairMiner", "Backend", "FrameSet", "Pairs",
            "NotFittedError", "ShapeError"]

@@ -14,12 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from . import arkit
+from . import arkit, parts
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
-from .errors import InputError
+from .errors import InputError, ResourceError
 from .evaluation import evaluate
 from .io import load_character, load_shapes
+from .processes import Timer, rss_bytes  # noqa: F401  (rss_bytes: re-exported)
 from .registry import create_from_config, load_plugins
 from .run_folder import write_run_folder
 from .tracking import log_run, make_tracker
@@ -39,52 +40,16 @@ def _to_dict(cfg) -> dict[str, Any]:
     return dict(cfg)
 
 
-def rss_bytes() -> int:
-    """This process's resident memory now (Linux /proc; 0 where it cannot be read)."""
-    try:
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
-        return 0
-
-
-class Timer:
-    """Seconds and peak resident memory (sampled every 20 ms) per stage."""
-
-    def __init__(self):
-        self.seconds: dict[str, float] = {}
-        self.peak_mb: dict[str, float] = {}
-
-    @contextmanager
-    def __call__(self, stage: str):
-        import threading
-
-        peak, done = [rss_bytes()], threading.Event()
-
-        def sample():
-            while not done.wait(0.02):
-                peak[0] = max(peak[0], rss_bytes())
-
-        th = threading.Thread(target=sample, daemon=True)
-        th.start()
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - t
-            done.set()
-            th.join()
-            peak[0] = max(peak[0], rss_bytes())
-            self.peak_mb[stage] = round(max(self.peak_mb.get(stage, 0.0), peak[0] / 2**20), 1)
-
-
 def resolve_inputs(cfg: dict[str, Any]) -> tuple[Character, Character, dict[str, np.ndarray] | None]:
     """Source, target and ground truth from the config (the embedded demo pair by default)."""
     src_path = (cfg.get("source") or {}).get("path")
     tgt = cfg.get("target") or {}
     tgt_path, gt_path = tgt.get("path"), tgt.get("groundtruth")
+    skin = [k for k, v in (tgt.get("parts") or {}).items() if v == "skin"]
+    if len(skin) > 1:
+        raise InputError("target.parts", f"names {len(skin)} skins ({', '.join(skin)}); one mesh carries the face")
     source = load_character(src_path or DEMO_SOURCE)
-    target = load_character(tgt_path or DEMO_TARGET)
+    target = load_character(tgt_path or DEMO_TARGET, head=skin[0] if skin else None)
     if gt_path is None and tgt_path is None:
         gt_path = DEMO_GROUNDTRUTH
     truth = load_shapes(gt_path, target) if gt_path else None
@@ -187,19 +152,35 @@ def run(cfg) -> dict[str, Any]:
               f"ARKit shapes) -> {target.name} ({target.n_vertices} vertices)", flush=True)
         backend.log = trk.log_metric
         np.random.seed(int(cfg.get("seed") or 0))
+        with timer("parts"):
+            heads = parts.find_heads(cfg, source, target)
+        skin_s, skin_t = (heads[0].skin, heads[1].skin) if heads else (source, target)
         with timer("transfer"):
-            shapes = backend.transfer(source, target)
+            shapes = backend.transfer(skin_s, skin_t)
+        with timer("parts"):
+            shapes, moved = parts.complete(heads, shapes, cfg)
         report = _jsonable(backend.report_)
         for k in [k for k in report if k.startswith("time/")]:  # seconds go to timings.json
             timer.seconds["transfer/" + k[5:]] = report.pop(k)
+        for k in [k for k in report if k.startswith("memory/")]:  # and memory to memory.json
+            timer.peak_mb["transfer/" + k[7:].removesuffix("_mb")] = report.pop(k)
         metrics: dict[str, Any] = {"backend": bname, "source": source.name, "target": target.name,
                                    "shapes": list(shapes), "seed": cfg.get("seed"), "seeded": cfg["seeded"],
                                    "report": report}
+        if moved is not None:
+            metrics["parts"] = {name: {**info, **moved.report.get(name, {})} for name, info in moved.head.report().items()}
+            metrics["penetration"] = moved.penetration
         with timer("evaluate"):
             metrics.update(evaluate(shapes, truth, target) if truth else {})
+            if moved is not None and (truth or target.meshes) and (cfg.get("target") or {}).get("groundtruth"):
+                metrics["part_scores"] = parts.score_parts(moved, shapes, truth, parts.mesh_truth_of(
+                    cfg["target"]["groundtruth"], target))
         with timer("expressions"):
-            expressions = transfer_expressions(cfg, backend, source, target)
-        write_run_folder(out_dir, cfg, source, target, shapes, truth, metrics, found_landmarks, expressions, timer)
+            expressions = transfer_expressions(cfg, backend, skin_s, skin_t)
+            if expressions and heads:
+                expressions = (expressions[0], parts.complete(heads, expressions[1], cfg, collisions=False)[0])
+        write_run_folder(out_dir, cfg, source, target, shapes, truth, metrics, found_landmarks, expressions, timer,
+                         moved)
         log_run(trk, metrics, out_dir)
         metrics["output_dir"], metrics["run_id"] = str(out_dir), trk.run_id
     _print_summary(metrics)
@@ -226,6 +207,13 @@ def _print_summary(m: dict[str, Any]) -> None:
     for sub, s in m.get("summary", {}).items():
         print(f"  {sub:7s} rel_mean {s['rel_mean']:.3f}  rel_median {s['rel_median']:.3f}  "
               f"rel_global {s['rel_global']:.3f}  cos_mean {s['cos_mean']:.3f}  ({s['n_shapes']} shapes)")
+    if m.get("parts"):
+        kinds = [v["kind"] for v in m["parts"].values()]
+        print("  parts: " + ", ".join(f"{kinds.count(k)} {k}" for k in parts.KINDS if k in kinds) +
+              " besides the skin (metrics.json 'parts' says which and why)")
+    for kind, s in (m.get("part_scores") or {}).items():
+        print(f"  {kind:7s} rel_mean {s['rel_mean']:.3f}  rel_global {s['rel_global']:.3f}  cos_mean {s['cos_mean']:.3f}"
+              f"  ({s['n_shapes']} shapes moving it)")
     rep = m.get("report", {})
     if "rig/shapes_from_rig" in rep:
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
@@ -265,8 +253,9 @@ def latent_parts_mean_latent(argv: list[str]) -> list[str]:
 def cli_job(cfg) -> dict[str, Any]:
     """run.py's job: :func:`run` in the job's run folder, with what a user meets at the command line.
 
-    - an input error (a file or folder that cannot be used): one line on stderr, exit status 2,
-      no traceback (``debug=true`` or ``HYDRA_FULL_ERROR=1`` show it), no run folder;
+    - an input error (a file or folder that cannot be used) or a run that would not fit the
+      machine's memory (said before the long work): one line on stderr, exit status 2, no
+      traceback (``debug=true`` or ``HYDRA_FULL_ERROR=1`` show it), no run folder;
     - Ctrl-C or SIGTERM: no run folder, the MLflow run KILLED, exit status 130;
     - in a multirun, a failed job is one line (an input error) or its traceback (anything else) on
       stderr and a row of the sweep summary that says why; the other jobs go on.
@@ -283,13 +272,14 @@ def cli_job(cfg) -> dict[str, Any]:
                 raise _no_truth(cfg.objective)  # before the run, not after minutes of it
             result = run(cfg)
             value = objective(cfg, result)
-    except InputError as e:
+    except (InputError, ResourceError) as e:
         if debug:
             raise
         print(f"blendforge: error: {e}", file=sys.stderr)
         if not multirun:
             raise SystemExit(2) from None
-        row = record_job(cfg, base, error=str(e), kind="input", seconds=time.perf_counter() - t0)
+        row = record_job(cfg, base, error=str(e), kind="input" if isinstance(e, InputError) else "resource",
+                         seconds=time.perf_counter() - t0)
         return objective(cfg, None) if cfg.get("objective") else row
     except KeyboardInterrupt:
         print(f"blendforge: interrupted: nothing written to {cfg.output_dir}", file=sys.stderr)

@@ -31,13 +31,13 @@ from .io import atomic_folder, write_character_glb, write_obj
 def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, target: Character,
                      shapes: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None,
                      metrics: dict[str, Any], landmarks: dict[str, tuple[Character, dict]],
-                     expressions: tuple[dict, dict] | None, timer) -> None:
+                     expressions: tuple[dict, dict] | None, timer, moved=None) -> None:
     """Write the run folder of one run (see the module docstring); ``metrics`` gains the
     lists of detected landmarks and expressions and the timings, as written."""
     title = f"{metrics['backend']}: {source.name} -> {target.name}"
     with atomic_folder(out_dir) as tmp:
         with timer("write"):
-            write_outputs(tmp, target, shapes)
+            write_outputs(tmp, target, shapes, moved)
             from omegaconf import OmegaConf
 
             (tmp / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(cfg)))
@@ -75,26 +75,68 @@ def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, targ
 UNITS_IN_METRES = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 
 
-def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]) -> None:
+def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray], moved=None) -> None:
     """``blendshapes/<arkitName>.obj``, ``<target>.glb``, ``<target>.usdc`` and
-    ``arkit_mapping.json``, all in the target's vertex order."""
+    ``arkit_mapping.json``, all in the target's vertex order.
+
+    With other meshes of a glTF target moved (``moved``, a :class:`framework.parts.PartsResult`):
+    ``parts/<mesh>/<arkitName>.obj`` per moved mesh (its own vertex order), the GLB is a copy of
+    the input file with the shapes added to the head and to each moved mesh (materials, skins and
+    untouched meshes kept), and the USD has one mesh per part."""
     from .io.usd import write_usd
 
     (folder / "blendshapes").mkdir()
     for n, s in shapes.items():
         write_obj(folder / "blendshapes" / f"{n}.obj", s, target.polygons, target.texcoords,
-                  target.face_texcoords, header=f"blendforge: ARKit blendshape {n} of {target.name}")
-    write_character_glb(folder / f"{target.name}.glb", target, shapes)
+                  target.face_texcoords, header=f"blendforge: ARKit blendshape {n} of {target.name}",
+                  groups=target.groups)
+    meshes = {m.name: m for m in target.meshes or []}
+    moved_meshes = {k: v for k, v in (moved.mesh_shapes if moved is not None else {}).items() if k in meshes}
+    for mname, mshapes in moved_meshes.items():
+        d = folder / "parts" / _safe(mname)
+        d.mkdir(parents=True)
+        m = meshes[mname]
+        for n, x in mshapes.items():
+            write_obj(d / f"{n}.obj", x, m.triangles, header=f"blendforge: ARKit blendshape {n} of {target.name}'s {mname}")
+    glb = folder / f"{target.name}.glb"
+    if moved_meshes and target.file_mesh and target.source:
+        from .io.gltf import write_gltf_with_shapes
+
+        fm = target.file_mesh
+        edits = {fm["index"]: {n: s - target.neutral for n, s in shapes.items()}}
+        mats, sizes = {fm["index"]: fm["matrix"]}, {fm["index"]: fm["primitive_sizes"]}
+        for mname, mshapes in moved_meshes.items():
+            m = meshes[mname]
+            edits[m.index] = {n: x - m.neutral for n, x in mshapes.items()}
+            mats[m.index], sizes[m.index] = m.matrix, m.primitive_sizes
+        write_gltf_with_shapes(target.source, glb, edits, mats, sizes)
+    else:
+        write_character_glb(glb, target, shapes)
     offsets = {n: s - target.neutral for n, s in shapes.items()}
+    extra = [(_safe(k), meshes[k].neutral, meshes[k].triangles, {n: x - meshes[k].neutral for n, x in v.items()})
+             for k, v in moved_meshes.items()]
     write_usd(folder / f"{target.name}.usdc", target.neutral, target.polygons, offsets,
-              meters_per_unit=UNITS_IN_METRES.get(target.units))
+              meters_per_unit=UNITS_IN_METRES.get(target.units), parts=extra)
     mapping = {"target": target.name, "vertices": target.n_vertices, "units": target.units,
                "shapes": [{"arkit": n, "glb_morph_target": k, "obj": f"blendshapes/{n}.obj",
                            "usd_blend_shape": f"/Root/Head/{n}",
                            "live_link_column": n[0].upper() + n[1:], "mirror": arkit.MIRROR[n]}
                           for k, n in enumerate(shapes)],
                "missing": [n for n in arkit.ARKIT_NAMES if n not in shapes]}
+    if moved_meshes:
+        mapping["shapes"] = [{k: v for k, v in e.items() if k != "glb_morph_target"} for e in mapping["shapes"]]
+        mapping["glb_morph_targets"] = "by name (extras.targetNames): the file's own targets come first"
+        mapping["parts"] = [{"mesh": k, "vertices": int(len(meshes[k].neutral)), "obj": f"parts/{_safe(k)}/",
+                             "usd": f"/Root/{_safe(k)}"} for k in moved_meshes]
     (folder / "arkit_mapping.json").write_text(json.dumps(mapping, indent=1))
+
+
+def _safe(name: str) -> str:
+    """A file and USD prim name for a mesh name."""
+    import re
+
+    out = re.sub(r"[^A-Za-z0-9_]", "_", str(name)) or "mesh"
+    return out if not out[0].isdigit() else "_" + out
 
 
 def write_report(folder: Path, metrics: dict[str, Any]) -> None:
@@ -119,9 +161,36 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> None:
 <img src="grid.png" style="max-width:100%">
 <h2>Summary</h2><table><tr><th>subset</th>{head}</tr>{summ or '<tr><td>no ground truth given</td></tr>'}</table>
 <h2>Per shape (worst first)</h2><table><tr><th>shape</th><th>rel</th><th>cos</th><th>mean dist</th>{"<th>made from</th>" if sources else ""}</tr>{''.join(rows)}</table>
-{_landmarks_html(metrics)}{_backend_report_html(metrics.get("report", {}))}
+{_parts_html(metrics)}{_landmarks_html(metrics)}{_backend_report_html(metrics.get("report", {}))}
 <h2>Timings (s)</h2><pre>{html.escape(json.dumps(metrics['timings'], indent=1))}</pre></body></html>"""
     (folder / "report.html").write_text(page)
+
+
+def _parts_html(metrics: dict[str, Any]) -> str:
+    """Whole heads: each part's kind and why, its score per kind, and how far the skin passes
+    into the closed parts."""
+    parts = metrics.get("parts") or {}
+    if not parts:
+        return ""
+    esc = html.escape
+    pen = metrics.get("penetration") or {}
+    def depth(n):
+        return f"{max(pen[n].values()):.3f} ({esc(max(pen[n], key=pen[n].get))})" if n in pen else "-"
+
+    rows = "".join(
+        f"<tr><td>{esc(n)}</td><td>{esc(p['kind'])}</td><td>{p['vertices']}</td><td>{p.get('shapes_moved', 0)}</td>"
+        f"<td>{depth(n)}</td><td style='text-align:left'>{esc(p.get('rule', ''))}: {esc(p['why'])}</td></tr>"
+        for n, p in parts.items())
+    scores = "".join(f"<tr><td>{esc(k)}</td><td>{s['rel_mean']:.3f}</td><td>{s['rel_global']:.3f}</td>"
+                     f"<td>{s['cos_mean']:.3f}</td><td>{s['n_shapes']}</td></tr>"
+                     for k, s in (metrics.get("part_scores") or {}).items())
+    scores = (f"<h3>Error per kind of part</h3><table><tr><th>kind</th><th>rel mean</th><th>rel global</th>"
+              f"<th>cos mean</th><th>shapes moving it</th></tr>{scores}</table>") if scores else ""
+    return (f"<h2>Parts</h2><p>Pieces and meshes besides the skin, found from the landmarks; each moves by its "
+            f"kind (set one with <code>target.parts={{NAME: KIND}}</code>). Penetration: the deepest skin vertex "
+            f"inside the part beyond the neutral's own overlap, in eye distances, and its shape.</p>{scores}"
+            f"<table><tr><th>part</th><th>kind</th><th>vertices</th><th>shapes moved</th><th>penetration</th>"
+            f"<th>rule: why</th></tr>{rows}</table>")
 
 
 def _landmarks_html(metrics: dict[str, Any]) -> str:

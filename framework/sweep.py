@@ -187,4 +187,4 @@ class SweepSummary(_HydraCallback):
         if failed:
             print(f"blendforge: {len(failed)} of {len(rows)} jobs failed (their rows say why)", file=sys.stderr)
             sys.stdout.flush()
-            raise SystemExit(2 if all(r["status"] == "input" for r in failed) else 1)
+            raise SystemExit(2 if all(r["status"] in ("input", "resource") for r in failed) else 1)

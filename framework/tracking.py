@@ -147,6 +147,11 @@ def log_run(trk: NullTracker, metrics: dict[str, Any], folder: Path) -> None:
     trk.log_metrics({f"bs_err/{n}": m["rel"] for n, m in per.items()})
     trk.log_metrics({f"bs_cos/{n}": m["cos"] for n, m in per.items()})
     trk.log_metrics({f"{sub}/{k}": v for sub, s in metrics.get("summary", {}).items() for k, v in s.items()})
+    for kind, s in (metrics.get("part_scores") or {}).items():  # whole heads: per kind of part
+        trk.log_metrics({f"part/{kind}/{k}": v for k, v in s.items() if isinstance(v, (int, float))})
+        trk.log_metrics({f"part/{kind}/bs_err/{n}": m["rel"] for n, m in s.get("per_shape", {}).items()})
+    for part, shapes in (metrics.get("penetration") or {}).items():
+        trk.log_metric(f"penetration/{part.replace('/', '.')}", max(shapes.values()))
     trk.log_artifacts(folder)
 
 

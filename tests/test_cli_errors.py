@@ -264,3 +264,13 @@ def test_character_names_are_unique_and_readable():
     assert character_names(["/x/hero", "/y/villain.glb"]) == {"/x/hero": "hero", "/y/villain.glb": "villain"}
     assert character_names(["/x/a/target", "/x/b/target"]) == {"/x/a/target": "a_target", "/x/b/target": "b_target"}
     assert character_names(["/p/q r,s"]) == {"/p/q r,s": "q_r,s"}
+
+
+def test_a_latent_run_that_would_not_fit_memory_says_so_before_training(tmp_path):
+    out = tmp_path / "out"
+    p = run_cli("backend=latent", "backend.max_memory_gb=0.05", f"output_dir={out}", "tracking=none", check=False)
+    assert p.returncode == 2, p.stderr[-2000:]
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("blendforge: error: backend=latent would take about")
+    assert "backend.max_memory_gb allows 51 MB" in last and "backend.n_frames=" in last
+    assert "Traceback" not in p.stderr and "epoch" not in p.stderr and not out.exists()  # no training began

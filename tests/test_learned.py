@@ -125,3 +125,58 @@ def test_expressions_spec_errors(demo, tmp_path):
         load_expressions(str(bad), s)
     with pytest.raises(InputError, match="no such file"):
         load_expressions(str(tmp_path / "missing"), s)
+
+
+def test_feature_store_matches_the_features_and_halves_big_ones(demo):
+    from framework.interfaces import FeatureStore
+    from plugins.extractors.pca import feature_scaling
+
+    s, _, _ = demo
+    X = sample_rig(s, 40, seed=3).frames
+    dr = create("features", "dr").fit(s, X)
+    F = dr.forward(X)
+    mean, scale = feature_scaling(F)
+    full = FeatureStore(dr, X, s.neutral, chunk=16)            # 40 frames in three chunks
+    assert full.dtype == np.float32 and full.data.shape == F.shape
+    np.testing.assert_allclose(full.mean, mean, atol=1e-6)
+    assert abs(full.scale - scale) < 1e-5 * scale
+    np.testing.assert_allclose(full.normalized(slice(None)), (F - mean) / scale, atol=1e-4)
+    half = FeatureStore(dr, X, s.neutral, half_above=0)         # float16 whatever the size
+    assert half.dtype == np.float16 and half.nbytes * 2 == full.nbytes
+    # deviations from the rest feature keep 11 bits of their own size: far below the VAE's error
+    err = np.abs(half.normalized(slice(None)) - full.normalized(slice(None)))
+    assert err.max() < 2e-3 * np.abs(full.normalized(slice(None))).max(), err.max()
+    assert abs(half.scale - full.scale) < 1e-3 * full.scale
+
+
+def test_vae_trains_on_a_float16_store_and_estimates_its_memory(demo):
+    s, _, _ = demo
+    X = sample_rig(s, 60, seed=4).frames
+    kw = dict(epochs=2, conv_channels=[8, 4, 1], hidden=32, lr=1e-3, latent_dim=6)
+    a = create("extractor", "vae", **kw).fit(X, s)
+    h = create("extractor", "vae", **kw)
+    h.half_precision_bytes = 0
+    h.fit(X, s)
+    assert a.codes_.shape == h.codes_.shape == (60, 6) and np.isfinite(h.codes_).all()
+    # the same training from features that differ by float16 rounding: nearby codes, decodes alike
+    assert np.abs(a.codes_ - h.codes_).max() < 0.05 * np.abs(a.codes_).max()
+    np.testing.assert_allclose(h.decode(h.codes_[:5]), a.decode(a.codes_[:5]), atol=2e-3 * s.diagonal)
+    # memory: the store halves past the threshold, the model grows with the vertices
+    e = create("extractor", "vae", conv_channels=[64, 32, 32, 32, 1])
+    small, big = e.memory_estimate(600, 26719, 9), e.memory_estimate(4800, 26719, 9)
+    store32 = 4 * 600 * 26719 * 9
+    assert big - small == 2 * 4800 * 26719 * 9 - store32  # 4,800 frames are held in float16
+    assert 2.2e9 < e.memory_estimate(0, 26719, 9) < 2.7e9  # measured 2.40 GB: model, Adam, a batch
+
+
+def test_long_animations_are_capped_evenly(demo):
+    from framework.dataset import animation_frame_ids, character_frames
+
+    ids = animation_frame_ids(4800, 600)
+    assert len(ids) == 600 and ids[0] == 0 and ids[-1] == 4799 and (np.diff(ids) > 0).all()
+    np.testing.assert_array_equal(animation_frame_ids(90, 600), np.arange(90))
+    _, t, _ = demo
+    anim = sample_rig(t, 50, seed=5).frames
+    ch = t.replace(animation=anim)
+    np.testing.assert_array_equal(character_frames(ch, 10, cap_animation=True), anim[animation_frame_ids(50, 10)])
+    assert len(character_frames(ch, 10)) == 50  # uncapped: all of it (rig_dictionary's use)

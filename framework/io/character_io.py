@@ -121,7 +121,7 @@ def _numeric(a: np.ndarray, path, key: str, dtype=np.float32) -> np.ndarray:
     """``a`` as a real-valued array of ``dtype``, or an InputError naming the array."""
     if a.dtype.kind not in "biuf":
         raise InputError(path, f"array '{key}' holds {a.dtype} values, not numbers")
-    return a.astype(dtype)
+    return a.astype(dtype, copy=False)  # no second copy of a big performance
 
 
 def write_landmarks(path, landmarks) -> None:
@@ -163,7 +163,7 @@ def read_character_folder(path) -> Character:
     units = "unknown"
     if (path / "character.json").exists():
         units = read_units(path / "character.json")
-    return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig,
+    return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig, groups=obj.groups,
                      animation=anim, landmarks=lm, units=units, texcoords=obj.texcoords,
                      face_texcoords=obj.face_texcoords, source=str(path)).validate()
 
@@ -196,10 +196,15 @@ def read_facekit_folder(path) -> Character:
                      face_texcoords=obj.face_texcoords, source=str(path)).validate()
 
 
-def read_gltf_character(path) -> Character:
-    """Read a .glb/.gltf: ARKit-named morph targets are blendshapes, the others rig controllers."""
+def read_gltf_character(path, head: str | None = None) -> Character:
+    """Read a .glb/.gltf: ARKit-named morph targets are blendshapes, the others rig controllers.
+
+    The character is the file's head mesh (see :func:`read_gltf`; ``head`` names it); the other
+    meshes (teeth, eyes, hair ...) come in ``meshes``, each with its own targets, for the parts."""
+    from ..parts import Mesh
+
     path = Path(path)
-    g = read_gltf(path)
+    g = read_gltf(path, head=head)
     deltas = dict(zip(g.target_names, g.target_deltas))
     bs, rig = split_named_shapes(g.vertices, deltas, str(path))
     anim = None
@@ -207,8 +212,15 @@ def read_gltf_character(path) -> Character:
         anim = g.vertices[None] + np.einsum("nk,kvc->nvc", g.weights, g.target_deltas)
     lm_file = path.with_name("landmarks.json")
     lm = read_landmarks(lm_file, len(g.vertices)) if lm_file.exists() else None
+    meshes = []
+    for o in g.others:
+        obs, orig = split_named_shapes(o.vertices, dict(zip(o.target_names, o.target_deltas)), f"{path} ({o.name})")
+        meshes.append(Mesh(name=o.name, neutral=o.vertices, triangles=o.triangles, blendshapes=obs, rig=orig,
+                           index=o.index, matrix=o.matrix, primitive_sizes=o.primitive_sizes))
     return Character(name=path.stem, neutral=g.vertices, polygons=g.triangles, blendshapes=bs,
-                     rig=rig, animation=anim, landmarks=lm, source=str(path)).validate()
+                     rig=rig, animation=anim, landmarks=lm, source=str(path), meshes=meshes,
+                     file_mesh={"name": g.name, "index": g.index, "matrix": g.matrix,
+                                "primitive_sizes": g.primitive_sizes}).validate()
 
 
 def read_npz_character(path) -> Character:
@@ -275,7 +287,7 @@ def read_npz_character(path) -> Character:
                      animation=anim, landmarks=lm, units=units, source=str(path)).validate()
 
 
-def load_character(path) -> Character:
+def load_character(path, head: str | None = None) -> Character:
     """Read a character from any supported place (see :data:`CHARACTER_FORMATS`).
 
     Args:
@@ -294,18 +306,18 @@ def load_character(path) -> Character:
             return read_facekit_folder(path)
         inner = sorted(path.glob("*.glb")) + sorted(path.glob("*.gltf")) + sorted(path.glob("*.npz"))
         if len(inner) == 1:
-            return load_character(inner[0])
+            return load_character(inner[0], head=head)
         raise InputError(path, "is not a character folder: expected neutral.obj (with optional "
                                "blendshapes/, rig/, animation.npz, landmarks.json), an ICT FaceKit "
                                "generic_neutral_mesh.obj, or a single .glb/.gltf/.npz inside")
     suffix = path.suffix.lower()
     if suffix in (".glb", ".gltf"):
-        return read_gltf_character(path)
+        return read_gltf_character(path, head=head)
     if suffix == ".npz":
         return read_npz_character(path)
     if suffix == ".obj":
         obj = read_obj(path)
-        return Character(name=path.stem, neutral=obj.vertices, polygons=obj.polygons,
+        return Character(name=path.stem, neutral=obj.vertices, polygons=obj.polygons, groups=obj.groups,
                          texcoords=obj.texcoords, face_texcoords=obj.face_texcoords,
                          source=str(path)).validate()
     raise InputError(path, f"unknown character format '{suffix}'; use one of: "
@@ -324,7 +336,7 @@ def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
         raw = _read_shape_dir(path, like.n_vertices)
         bs, _ = split_named_shapes(like.neutral, {k: v - like.neutral for k, v in raw.items()}, str(path))
         return bs
-    ch = load_character(path)
+    ch = load_character(path, head=(like.file_mesh or {}).get("name"))
     if ch.n_vertices != like.n_vertices:
         raise InputError(path, f"ground truth has {ch.n_vertices} vertices but the target has "
                                f"{like.n_vertices}")
@@ -380,7 +392,7 @@ class atomic_folder:
 def save_character_folder(ch: Character, path, blendshapes: bool = True) -> Path:
     """Write ``ch`` as a character folder (atomically)."""
     with atomic_folder(path) as tmp:
-        write_obj(tmp / "neutral.obj", ch.neutral, ch.polygons, ch.texcoords, ch.face_texcoords)
+        write_obj(tmp / "neutral.obj", ch.neutral, ch.polygons, ch.texcoords, ch.face_texcoords, groups=ch.groups)
         for sub, shapes in (("blendshapes", ch.blendshapes if blendshapes else {}), ("rig", ch.rig)):
             if shapes:
                 (tmp / sub).mkdir()

@@ -21,6 +21,9 @@ _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "M
 class GltfMesh:
     """The mesh of a glTF file, primitives concatenated in order, in world space.
 
+    ``read_gltf`` returns the head's mesh with the file's other meshes in ``others`` (each a
+    GltfMesh of its own, ``others`` empty).
+
     Attributes:
         vertices: (V, 3) float32 positions with the node's world transform applied.
         triangles: (T, 3) int32.
@@ -35,6 +38,11 @@ class GltfMesh:
     target_deltas: np.ndarray | None = None
     weights_times: np.ndarray | None = None
     weights: np.ndarray | None = None
+    name: str = ""
+    index: int = 0
+    matrix: np.ndarray | None = None
+    primitive_sizes: list[int] = field(default_factory=list)
+    others: list["GltfMesh"] = field(default_factory=list)
 
 
 class _Reader:
@@ -169,12 +177,14 @@ def _mesh_world_matrix(gltf, mesh_index: int) -> np.ndarray:
     return np.eye(4)
 
 
-def read_gltf(path) -> GltfMesh:
-    """Read the mesh of a .glb / .gltf with its morph targets.
+def read_gltf(path, head: str | None = None) -> GltfMesh:
+    """Read the head mesh of a .glb / .gltf with its morph targets, and the file's other meshes.
 
     Several primitives are concatenated in order; the node's world transform is applied;
     sparse accessors are honoured; target names come from ``extras.targetNames`` on the mesh or
-    its first primitive. A file with several meshes must have exactly one with morph targets.
+    its first primitive. The head is, among the meshes with morph targets (else all), the one
+    named like a head or face (``Wolf3D_Head``, ``Face``), else the one with the most vertices;
+    ``head`` names it instead.
 
     Raises:
         InputError: unreadable file, no mesh, non-triangle primitives, inconsistent targets.
@@ -195,7 +205,7 @@ def read_gltf(path) -> GltfMesh:
     if gltf is None or not gltf.meshes:
         raise InputError(path, "the file holds no mesh")
     try:
-        return _read_mesh(gltf, path)
+        return _read_meshes(gltf, path, head)
     except InputError:
         raise
     except (TypeError, ValueError, IndexError, KeyError, AttributeError, OverflowError) as e:
@@ -203,45 +213,84 @@ def read_gltf(path) -> GltfMesh:
         raise InputError(path, f"malformed glTF ({type(e).__name__}: {e})") from None
 
 
-def _read_mesh(gltf, path: Path) -> GltfMesh:
-    with_targets = [i for i, m in enumerate(gltf.meshes) if any(p.targets for p in m.primitives)]
-    if len(with_targets) > 1:
-        raise InputError(path, f"{len(with_targets)} meshes have morph targets; blendforge reads one "
-                               f"head mesh per file: export the head alone")
-    if with_targets:
-        mi = with_targets[0]
-    else:  # no morph targets anywhere: the head is the biggest mesh (not an eye or a tooth)
-        def n_verts(m):
-            return sum(gltf.accessors[p.attributes.POSITION].count for p in m.primitives
-                       if p.attributes.POSITION is not None)
-        mi = int(np.argmax([n_verts(m) for m in gltf.meshes]))
-    mesh = gltf.meshes[mi]
+def mesh_names(gltf) -> list[str]:
+    """A unique name per mesh of the file (its own, else its node's, else ``mesh<k>``)."""
+    node_name = {n.mesh: n.name for n in gltf.nodes or [] if n.mesh is not None and n.name}
+    out, seen = [], set()
+    for i, m in enumerate(gltf.meshes):
+        base = m.name or node_name.get(i) or f"mesh{i}"
+        name, k = base, 1
+        while name in seen:
+            k += 1
+            name = f"{base}.{k}"
+        seen.add(name)
+        out.append(name)
+    return out
+
+
+def _n_verts(gltf, m) -> int:
+    return sum(gltf.accessors[p.attributes.POSITION].count for p in m.primitives
+               if p.attributes is not None and p.attributes.POSITION is not None)
+
+
+def _read_meshes(gltf, path: Path, head: str | None) -> GltfMesh:
+    import re
+
+    names = mesh_names(gltf)
+    if head is not None:
+        if head not in names:
+            raise InputError(path, f"has no mesh '{head}' (meshes: {', '.join(names)})")
+        mi = names.index(head)
+    else:
+        with_targets = [i for i, m in enumerate(gltf.meshes) if any(p.targets for p in m.primitives)]
+        pool = with_targets or list(range(len(gltf.meshes)))
+        named = [i for i in pool if re.search(r"head|face", names[i], re.I)]
+        # not an eye or a tooth: the biggest (of those named like a head, where some are)
+        mi = max(named or pool, key=lambda i: _n_verts(gltf, gltf.meshes[i]))
     rd = _Reader(gltf, path)
+    out = _read_mesh(gltf, rd, mi, path)
+    out.name = names[mi]
+    for i in range(len(gltf.meshes)):
+        if i != mi and _n_verts(gltf, gltf.meshes[i]) > 0:
+            try:
+                other = _read_mesh(gltf, rd, i, path)
+            except InputError as e:  # points, lines: not a part of the face; say which and go on
+                if "only triangles" in e.problem or "no POSITION" in e.problem:
+                    continue
+                raise
+            other.name = names[i]
+            out.others.append(other)
+    return out
+
+
+def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
+    mesh = gltf.meshes[mi]
+    where = f"mesh {mi}{f' ({mesh.name})' if mesh.name else ''}: " if len(gltf.meshes) > 1 else ""
     verts, tris, deltas = [], [], []
     n_targets = None
     offset = 0
     for pi, prim in enumerate(mesh.primitives):
         if prim.mode not in (None, 4):
-            raise InputError(path, f"primitive {pi} has mode {prim.mode}; only triangles (4) are read")
+            raise InputError(path, f"{where}primitive {pi} has mode {prim.mode}; only triangles (4) are read")
         if prim.attributes.POSITION is None:
-            raise InputError(path, f"primitive {pi} has no POSITION")
+            raise InputError(path, f"{where}primitive {pi} has no POSITION")
         P = rd.accessor(prim.attributes.POSITION, "VEC3").astype(np.float32)
         if prim.indices is not None:
             I = rd.accessor(prim.indices, "SCALAR")
             if I.dtype.kind not in "iu":
-                raise InputError(path, f"primitive {pi}: indices are {I.dtype}, not integers")
+                raise InputError(path, f"{where}primitive {pi}: indices are {I.dtype}, not integers")
             idx = I[:, 0].astype(np.int64)
         else:
             idx = np.arange(len(P))
         if len(idx) % 3:
-            raise InputError(path, f"primitive {pi} has {len(idx)} indices, not a multiple of 3")
+            raise InputError(path, f"{where}primitive {pi} has {len(idx)} indices, not a multiple of 3")
         if len(idx) and (idx.max() >= len(P) or idx.min() < 0):
-            raise InputError(path, f"primitive {pi}: index {int(idx.max())} but {len(P)} vertices")
+            raise InputError(path, f"{where}primitive {pi}: index {int(idx.max())} but {len(P)} vertices")
         targets = prim.targets or []
         if n_targets is None:
             n_targets = len(targets)
         elif len(targets) != n_targets:
-            raise InputError(path, f"primitive {pi} has {len(targets)} morph targets, primitive 0 "
+            raise InputError(path, f"{where}primitive {pi} has {len(targets)} morph targets, primitive 0 "
                                    f"has {n_targets}")
         D = np.zeros((len(targets), len(P), 3), np.float32)
         for k, t in enumerate(targets):
@@ -249,7 +298,7 @@ def _read_mesh(gltf, path: Path) -> GltfMesh:
             if a is not None:
                 T = rd.accessor(a, "VEC3")
                 if len(T) != len(P):
-                    raise InputError(path, f"primitive {pi}: morph target {k} has {len(T)} offsets for "
+                    raise InputError(path, f"{where}primitive {pi}: morph target {k} has {len(T)} offsets for "
                                            f"{len(P)} vertices")
                 D[k] = T
         verts.append(P)
@@ -269,13 +318,14 @@ def _read_mesh(gltf, path: Path) -> GltfMesh:
     if names is None:
         names = [f"target_{k}" for k in range(len(D))]
     if len(names) != len(D):
-        raise InputError(path, f"extras.targetNames lists {len(names)} names for {len(D)} morph targets")
+        raise InputError(path, f"{where}extras.targetNames lists {len(names)} names for {len(D)} morph targets")
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
-        raise InputError(path, f"duplicate morph target names: {', '.join(dup)}")
+        raise InputError(path, f"{where}duplicate morph target names: {', '.join(dup)}")
     if not np.isfinite(V).all() or not np.isfinite(D).all():
-        raise InputError(path, "positions or morph targets hold NaN or infinite values")
-    out = GltfMesh(V, np.concatenate(tris).astype(np.int32), names, D)
+        raise InputError(path, f"{where}positions or morph targets hold NaN or infinite values")
+    out = GltfMesh(V, np.concatenate(tris).astype(np.int32), names, D, index=mi, matrix=M,
+                   primitive_sizes=[len(v) for v in verts])
     # first animation that drives this mesh's weights
     for anim in gltf.animations or []:
         for ch in anim.channels:
@@ -293,7 +343,7 @@ def _read_mesh(gltf, path: Path) -> GltfMesh:
 
 def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None = None,
               weights: np.ndarray | None = None, fps: float = 30.0, name: str = "head",
-              times: np.ndarray | None = None) -> None:
+              times: np.ndarray | None = None, meshes=()) -> None:
     """Write a GLB: the neutral, one morph target per named shape, optionally a weight animation.
 
     Args:
@@ -305,6 +355,8 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
         fps: frames per second of ``weights``.
         name: the mesh and node name.
         times: (N,) key times in seconds (instead of ``fps``), increasing.
+        meshes: more meshes, each (name, vertices, triangles, targets) as above, each on a node
+            of its own (a head's teeth, eyes ...).
     """
     import pygltflib as g
 
@@ -329,20 +381,25 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
         accessors.append(acc)
         return len(accessors) - 1
 
-    pos = add(V, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, minmax=True)
-    ind = add(T.reshape(-1), g.UNSIGNED_INT, g.SCALAR, g.ELEMENT_ARRAY_BUFFER, minmax=True)
-    tgts = []
-    for n in names:
-        d = np.ascontiguousarray(targets[n], dtype=np.float32)
-        if d.shape != V.shape:
-            raise ValueError(f"morph target '{n}' has shape {d.shape}, the neutral {V.shape}")
-        tgts.append({"POSITION": add(d, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, minmax=True)})
-    prim = g.Primitive(attributes=g.Attributes(POSITION=pos), indices=ind, mode=g.TRIANGLES,
-                       targets=tgts or None)
-    mesh = g.Mesh(name=name, primitives=[prim], weights=[0.0] * len(names) if names else None,
-                  extras={"targetNames": names} if names else {})
+    gmeshes = []
+    for mname, mV, mT, mtargets in [(name, V, T, targets)] + list(meshes):
+        mV = np.ascontiguousarray(mV, dtype=np.float32)
+        mT = np.ascontiguousarray(mT, dtype=np.uint32)
+        pos = add(mV, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, minmax=True)
+        ind = add(mT.reshape(-1), g.UNSIGNED_INT, g.SCALAR, g.ELEMENT_ARRAY_BUFFER, minmax=True)
+        tgts, mnames = [], list(mtargets or {})
+        for n in mnames:
+            d = np.ascontiguousarray(mtargets[n], dtype=np.float32)
+            if d.shape != mV.shape:
+                raise ValueError(f"morph target '{n}' of '{mname}' has shape {d.shape}, the neutral {mV.shape}")
+            tgts.append({"POSITION": add(d, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, minmax=True)})
+        prim = g.Primitive(attributes=g.Attributes(POSITION=pos), indices=ind, mode=g.TRIANGLES,
+                           targets=tgts or None)
+        gmeshes.append(g.Mesh(name=mname, primitives=[prim], weights=[0.0] * len(mnames) if mnames else None,
+                              extras={"targetNames": mnames} if mnames else {}))
     gltf = g.GLTF2(asset=g.Asset(generator="blendforge", version="2.0"), scene=0,
-                   scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name=name)], meshes=[mesh])
+                   scenes=[g.Scene(nodes=list(range(len(gmeshes))))],
+                   nodes=[g.Node(mesh=k, name=m.name) for k, m in enumerate(gmeshes)], meshes=gmeshes)
     if weights is not None:
         W = np.asarray(weights, dtype=np.float32)
         if W.ndim != 2 or W.shape[1] != len(names):
@@ -364,3 +421,119 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
     tmp = path.with_name(path.name + ".tmp")
     gltf.save_binary(str(tmp))
     os.replace(tmp, path)
+
+
+def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndarray]],
+                           matrices: dict[int, np.ndarray], primitive_sizes: dict[int, list[int]]) -> list[str]:
+    """A copy of the glTF/GLB ``source_path`` as a GLB at ``path`` with morph targets added to
+    some of its meshes; everything else (materials, textures, skins, nodes, the other meshes,
+    the artist's own targets) kept, so that the file replaces the input.
+
+    Args:
+        edits: mesh index -> ARKit name -> (V, 3) offsets from the neutral, in world space (the
+            space the reader returns), the mesh's primitives concatenated in order.
+        matrices: mesh index -> (4, 4) the node's world transform (offsets go back to mesh space).
+        primitive_sizes: mesh index -> vertex count of each primitive.
+
+    A target the mesh already has under the same name is replaced in place (its index, and so
+    the file's weight animations, kept); the others are appended, and weight animations of the
+    mesh get zero keys for them. Returns the names of the meshes written to.
+    """
+    import pygltflib as g
+
+    gltf = g.GLTF2().load(str(source_path))
+    if Path(source_path).suffix.lower() != ".glb" or len(gltf.buffers) != 1:
+        gltf.convert_buffers(g.BufferFormat.BINARYBLOB)
+    for im in gltf.images or []:
+        if im.uri and not im.uri.startswith("data:"):
+            f = Path(source_path).with_name(im.uri)
+            if f.exists():
+                mime = im.mimeType or ("image/png" if f.suffix.lower() == ".png" else "image/jpeg")
+                im.uri = f"data:{mime};base64," + base64.b64encode(f.read_bytes()).decode()
+    blob = bytearray(gltf.binary_blob() or b"")
+
+    def add(arr: np.ndarray) -> int:
+        data = np.ascontiguousarray(arr, np.float32)
+        blob.extend(b"\0" * ((-len(blob)) % 4))
+        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes,
+                                             target=g.ARRAY_BUFFER))
+        blob.extend(data.tobytes())
+        a2 = data.reshape(len(data), -1)
+        gltf.accessors.append(g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=g.FLOAT,
+                                         count=len(data), type=g.VEC3, min=a2.min(0).astype(float).tolist(),
+                                         max=a2.max(0).astype(float).tolist()))
+        return len(gltf.accessors) - 1
+
+    names_out = mesh_names(gltf)
+    written = []
+    for mi, shapes in edits.items():
+        mesh = gltf.meshes[mi]
+        L = np.asarray(matrices[mi], np.float64)[:3, :3]
+        Linv = np.linalg.inv(L) if abs(np.linalg.det(L)) > 1e-30 else np.eye(3)
+        old = None
+        for extras in (mesh.extras, mesh.primitives[0].extras):
+            if isinstance(extras, dict) and extras.get("targetNames"):
+                old = [str(n) for n in extras["targetNames"]]
+                break
+        n_old = len(mesh.primitives[0].targets or [])
+        old = old if old is not None and len(old) == n_old else [f"target_{k}" for k in range(n_old)]
+        from .. import arkit
+
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the reader already said which names are not ARKit's
+            try:
+                canon = arkit.normalize_names(old, str(source_path))
+            except Exception:  # duplicate names after normalising: match them as written
+                canon = {}
+        slot = {canon.get(n, n): k for k, n in enumerate(old)}
+        new_names = list(old)
+        bounds = np.cumsum([0] + list(primitive_sizes[mi]))
+        for name, D in shapes.items():
+            local = np.asarray(D, np.float64) @ Linv.T
+            k = slot.get(name)
+            if k is None:
+                k = len(new_names)
+                new_names.append(name)
+                slot[name] = k
+            for pi, prim in enumerate(mesh.primitives):
+                acc = add(local[bounds[pi]:bounds[pi + 1]])
+                prim.targets = list(prim.targets or [])
+                entry = {"POSITION": acc}
+                if k < len(prim.targets):
+                    prim.targets[k] = entry
+                else:
+                    prim.targets.append(entry)
+        mesh.weights = list(mesh.weights or [0.0] * n_old) + [0.0] * (len(new_names) - n_old)
+        mesh.extras = dict(mesh.extras or {}) if isinstance(mesh.extras, dict) else {}
+        mesh.extras["targetNames"] = new_names
+        for prim in mesh.primitives:
+            if isinstance(prim.extras, dict) and "targetNames" in prim.extras:
+                prim.extras["targetNames"] = new_names
+        grown = len(new_names) - n_old
+        if grown:  # weight animations of this mesh: zero keys for the appended targets
+            rd = _Reader(gltf, Path(source_path))
+            for anim in gltf.animations or []:
+                for ch in anim.channels:
+                    if ch.target.path == "weights" and gltf.nodes[ch.target.node].mesh == mi:
+                        s = anim.samplers[ch.sampler]
+                        w = rd.accessor(s.output).astype(np.float32).reshape(-1)
+                        n_keys = len(w) // max(n_old, 1) if n_old else gltf.accessors[s.input].count
+                        w = np.concatenate([w.reshape(n_keys, -1), np.zeros((n_keys, grown), np.float32)], 1)
+                        data = np.ascontiguousarray(w.reshape(-1))
+                        blob.extend(b"\0" * ((-len(blob)) % 4))
+                        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes))
+                        blob.extend(data.tobytes())
+                        gltf.accessors.append(g.Accessor(bufferView=len(gltf.bufferViews) - 1,
+                                                         componentType=g.FLOAT, count=len(data), type=g.SCALAR))
+                        s.output = len(gltf.accessors) - 1
+        written.append(names_out[mi])
+    gltf.buffers[0].byteLength = len(blob)
+    gltf.buffers[0].uri = None
+    gltf.set_binary_blob(bytes(blob))
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    gltf.save_binary(str(tmp))
+    os.replace(tmp, path)
+    return written

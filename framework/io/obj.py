@@ -20,6 +20,8 @@ class ObjMesh:
         texcoords: (T, 2) float32 or None.
         face_texcoords: (F, K) int32 or None.
         mtllib: the ``mtllib`` line's argument, or None.
+        groups: (name, first polygon) of each ``o`` / ``g`` line that starts a run of faces, in
+            order: the file's objects (a head's skin, teeth, eyes ...).
     """
 
     vertices: np.ndarray
@@ -27,6 +29,7 @@ class ObjMesh:
     texcoords: np.ndarray | None = None
     face_texcoords: np.ndarray | None = None
     mtllib: str | None = None
+    groups: list = None
 
 
 def _pad(rows: list[list[int]]) -> np.ndarray:
@@ -61,6 +64,7 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
     ftex: list[list[int]] = []
     has_tex = True
     mtllib = None
+    groups: list[tuple[str, int, str]] = []
     for lineno, line in enumerate(text.splitlines(), 1):
         if not line or line[0] == "#":
             continue
@@ -93,6 +97,12 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
                 has_tex = False
         elif tag == "mtllib":
             mtllib = rest.strip()
+        elif tag in ("o", "g") and rest.strip():
+            if groups and groups[-1][1] == len(faces):
+                if tag == "o" or groups[-1][2] == "g":  # an object's name wins over its first group's
+                    groups[-1] = (rest.strip(), len(faces), tag)
+            else:
+                groups.append((rest.strip(), len(faces), tag))
     if not vs:
         raise InputError(path, "the file has no vertices (empty or not an OBJ)")
     try:
@@ -120,7 +130,8 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
         FT = _pad(ftex)
         if (FT >= len(T)).any():
             T = FT = None  # broken UVs: keep the geometry, drop the UVs
-    return ObjMesh(V, P, T, FT, mtllib)
+    groups = [(n, f) for n, f, _ in groups if f < len(faces)]
+    return ObjMesh(V, P, T, FT, mtllib, groups if len(groups) > 1 else [])
 
 
 def _fmt_vertices(V: np.ndarray, tag: str) -> str:
@@ -128,23 +139,30 @@ def _fmt_vertices(V: np.ndarray, tag: str) -> str:
     return "".join(f"{tag} {fmt % tuple(r)}\n" for r in V.tolist())
 
 
-def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: str = "") -> str:
-    """OBJ text for a mesh; polygons written as given (quads stay quads)."""
+def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: str = "", groups=()) -> str:
+    """OBJ text for a mesh; polygons written as given (quads stay quads); ``groups`` (name,
+    first polygon) put an ``o`` line before each object's faces."""
     lines = [f"# {h}\n" for h in header.splitlines()] if header else []
     lines.append(_fmt_vertices(np.asarray(vertices), "v"))
     P = np.asarray(polygons)
+    starts = {int(f): n for n, f in groups or ()}
     if texcoords is not None and face_texcoords is not None:
         lines.append(_fmt_vertices(np.asarray(texcoords), "vt"))
         FT = np.asarray(face_texcoords)
-        for p, t in zip(P.tolist(), FT.tolist()):
+        for k, (p, t) in enumerate(zip(P.tolist(), FT.tolist())):
+            if k in starts:
+                lines.append(f"o {starts[k]}\n")
             lines.append("f " + " ".join(f"{a + 1}/{b + 1}" for a, b in zip(p, t) if a >= 0) + "\n")
     else:
-        for p in P.tolist():
+        for k, p in enumerate(P.tolist()):
+            if k in starts:
+                lines.append(f"o {starts[k]}\n")
             lines.append("f " + " ".join(str(a + 1) for a in p if a >= 0) + "\n")
     return "".join(lines)
 
 
-def write_obj(path, vertices, polygons, texcoords=None, face_texcoords=None, header: str = "") -> None:
+def write_obj(path, vertices, polygons, texcoords=None, face_texcoords=None, header: str = "",
+              groups=()) -> None:
     """Write an OBJ file atomically (a temporary file, then a rename).
 
     Args:
@@ -153,8 +171,9 @@ def write_obj(path, vertices, polygons, texcoords=None, face_texcoords=None, hea
         polygons: (F, K) int, 0-based, -1 pads.
         texcoords, face_texcoords: optional UVs, written as ``v/vt`` corners.
         header: comment lines at the top.
+        groups: (name, first polygon) of the objects, as :func:`read_obj` gives them.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(format_obj(vertices, polygons, texcoords, face_texcoords, header))
+    tmp.write_text(format_obj(vertices, polygons, texcoords, face_texcoords, header, groups))
     os.replace(tmp, path)

@@ -22,7 +22,7 @@ def _pxr():
 
 
 def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis: str = "Y",
-              meters_per_unit: float | None = None) -> None:
+              meters_per_unit: float | None = None, parts=()) -> None:
     """Write a .usda/.usdc/.usd file (atomically).
 
     Args:
@@ -31,6 +31,8 @@ def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis:
         targets: ARKit name -> (V, 3) offsets from the neutral.
         up_axis: "Y" or "Z".
         meters_per_unit: the stage's unit (0.01 for centimetres; None leaves USD's default).
+        parts: (prim name, vertices, polygons, targets) of more meshes, each ``/Root/<name>``
+            with its own blend shapes (teeth, eyes ... of a whole head), bound to the same skeleton.
     """
     Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     path = Path(path)
@@ -42,23 +44,26 @@ def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis:
     root = UsdSkel.Root.Define(stage, "/Root")
     stage.SetDefaultPrim(root.GetPrim())
     skel = UsdSkel.Skeleton.Define(stage, "/Root/Skel")
-    mesh = UsdGeom.Mesh.Define(stage, "/Root/Head")
-    P = np.asarray(polygons)
-    counts = (P >= 0).sum(1)
-    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(vertices, np.float32)))
-    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
-    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(P[P >= 0].astype(np.int32)))
-    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     names = list(targets)
-    paths = []
-    for n in names:
-        bs = UsdSkel.BlendShape.Define(stage, f"/Root/Head/{n}")
-        bs.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(targets[n], np.float32)))
-        paths.append(bs.GetPrim().GetPath())
-    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
-    binding.CreateBlendShapesAttr(names)
-    binding.CreateBlendShapeTargetsRel().SetTargets(paths)
-    binding.CreateSkeletonRel().SetTargets([skel.GetPrim().GetPath()])
+    for prim, V, P, T in [("Head", vertices, polygons, targets)] + list(parts):
+        mesh = UsdGeom.Mesh.Define(stage, f"/Root/{prim}")
+        P = np.asarray(P)
+        counts = (P >= 0).sum(1)
+        mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(V, np.float32)))
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(P[P >= 0].astype(np.int32)))
+        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        own = list(T)
+        paths = []
+        for n in own:
+            bs = UsdSkel.BlendShape.Define(stage, f"/Root/{prim}/{n}")
+            bs.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(T[n], np.float32)))
+            paths.append(bs.GetPrim().GetPath())
+        binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+        binding.CreateBlendShapesAttr(own)
+        binding.CreateBlendShapeTargetsRel().SetTargets(paths)
+        binding.CreateSkeletonRel().SetTargets([skel.GetPrim().GetPath()])
+        names += [n for n in own if n not in names]
     anim = UsdSkel.Animation.Define(stage, "/Root/Skel/Weights")
     anim.CreateBlendShapesAttr(names)
     anim.CreateBlendShapeWeightsAttr(Vt.FloatArray.FromNumpy(np.zeros(len(names), np.float32)))
@@ -68,11 +73,12 @@ def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis:
     os.replace(tmp, path)
 
 
-def read_usd_blendshapes(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """(neutral (V, 3), {name: offsets (V, 3)}) of a file written by :func:`write_usd`."""
+def read_usd_blendshapes(path, prim: str = "Head") -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(neutral (V, 3), {name: offsets (V, 3)}) of mesh ``/Root/<prim>`` of a file written by
+    :func:`write_usd`."""
     Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     stage = Usd.Stage.Open(str(path))
-    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Head"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/Root/{prim}"))
     V = np.array(mesh.GetPointsAttr().Get(), np.float32)
     binding = UsdSkel.BindingAPI(mesh.GetPrim())
     names = list(binding.GetBlendShapesAttr().Get())

@@ -8,13 +8,16 @@ blendshape is encoded, converted and decoded into the target.
 from __future__ import annotations
 
 import copy
-import time
 
 import numpy as np
 
 from framework.dataset import character_frames
 from framework.interfaces import Backend, FrameSet
 from framework.registry import create, load_plugins, register
+
+
+def _size(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:.1f} GB" if n_bytes >= 2**30 else f"{n_bytes / 2**20:.0f} MB"
 
 
 @register("backend", "latent")
@@ -25,11 +28,15 @@ class LatentBackend(Backend):
     on the command line: ``python run.py extractor=pca converter=rbf miner=landmark``.
 
     Args:
-        n_frames: frames per character sampled from its rig or blendshapes (4,800 in the seed);
-            a character with its own animation uses that instead.
+        n_frames: frames per character (4,800 in the seed): sampled from its rig or blendshapes,
+            or, for a character with its own animation, that many evenly spaced frames of it
+            (all of it when shorter).
         emotion_fraction: share of sampled frames made from the six emotion templates.
         neutral_correction: subtract the decoded neutral's error from every generated shape, so
             the target's neutral maps to itself exactly.
+        max_memory_gb: the memory the run may take; null = what this machine has available.
+            Before any frame is sampled or feature computed, the run estimates its peak (frames,
+            features, the extractor's training) and stops with what to change if it is above.
         seed: seed of the frame sampling.
     """
 
@@ -37,10 +44,11 @@ class LatentBackend(Backend):
     needs_landmarks = True
 
     def __init__(self, n_frames: int = 4800, emotion_fraction: float = 0.1,
-                 neutral_correction: bool = True, seed: int = 0):
+                 neutral_correction: bool = True, max_memory_gb: float | None = None, seed: int = 0):
         self.n_frames = n_frames
         self.emotion_fraction = emotion_fraction
         self.neutral_correction = neutral_correction
+        self.max_memory_gb = max_memory_gb
         self.seed = seed
 
     def _part(self, kind):
@@ -54,7 +62,40 @@ class LatentBackend(Backend):
     def frames(self, ch, use_blendshapes: bool) -> np.ndarray:
         return character_frames(ch, self.n_frames, self.seed,
                                 shapes="blendshapes" if use_blendshapes else "auto",
-                                emotion_fraction=self.emotion_fraction)
+                                emotion_fraction=self.emotion_fraction, cap_animation=True)
+
+    def memory_estimate(self, source, target) -> dict:
+        """Bytes the run will take at its peak beyond what is loaded: sampled frames of both
+        characters (an animation is loaded already; a capped one is a copy of its frames) and
+        the larger of the two extractors' fits, whose features are freed after each fit."""
+        ext, channels = self._part("extractor"), self._part("features").channels
+        out = {"frames": 0, "extractor": 0}
+        for ch in (source, target):
+            has_animation = ch.animation is not None and len(ch.animation) > 0
+            n = min(self.n_frames, len(ch.animation)) if has_animation else self.n_frames
+            if not has_animation or len(ch.animation) > self.n_frames:
+                out["frames"] += 4 * 3 * n * ch.n_vertices
+            out["extractor"] = max(out["extractor"], ext.memory_estimate(n, ch.n_vertices, channels))
+        out["total"] = out["frames"] + out["extractor"]
+        return out
+
+    def _preflight(self, source, target):
+        from framework.errors import ResourceError
+        from framework.processes import available_memory
+
+        need = self.memory_estimate(source, target)
+        room = available_memory() if self.max_memory_gb is None else int(self.max_memory_gb * 2**30)
+        self.report_["preflight/memory_estimate_gb"] = round(need["total"] / 2**30, 2)
+        if room is None or need["total"] <= 0.9 * room:
+            return
+        n = max(ch.n_vertices for ch in (source, target))
+        raise ResourceError(
+            f"backend=latent would take about {_size(need['total'])} (frames {_size(need['frames'])}, "
+            f"{type(self._part('extractor')).__name__} {_size(need['extractor'])}) for {self.n_frames} "
+            f"frames of up to {n} vertices; "
+            f"{'backend.max_memory_gb allows' if self.max_memory_gb is not None else 'this machine has'} "
+            f"{_size(room)}. Use fewer frames (backend.n_frames=...), a smaller batch "
+            f"(extractor.batch_size=...), or a geometric backend (backend=rig_regions)")
 
     def _extractor(self, ch, frames):
         ext = copy.deepcopy(self._part("extractor"))
@@ -63,40 +104,46 @@ class LatentBackend(Backend):
         return ext.fit(frames, ch)
 
     def _transfer(self, source, target):
-        t0 = time.perf_counter()
-        fs = self.frames(source, use_blendshapes=True)
-        ft = self.frames(target, use_blendshapes=False)
-        t1 = time.perf_counter()
-        ext_s = self._extractor(source, fs)
-        ext_t = self._extractor(target, ft)
-        t2 = time.perf_counter()
-        pairs = self._part("miner").mine(FrameSet(source, fs), FrameSet(target, ft))
-        t3 = time.perf_counter()
-        conv = copy.deepcopy(self._part("converter"))
-        conv.log = self.log
-        conv.fit(ext_s.codes_[pairs.source], ext_t.codes_[pairs.target])
-        t4 = time.perf_counter()
+        from framework.processes import Timer
+
+        self._preflight(source, target)
+        timer = Timer()  # seconds and peak resident memory per stage, for the report
+        with timer("frames"):
+            fs = self.frames(source, use_blendshapes=True)
+            ft = self.frames(target, use_blendshapes=False)
+        with timer("extractor_source"):
+            ext_s = self._extractor(source, fs)
+        with timer("extractor_target"):
+            ext_t = self._extractor(target, ft)
+        with timer("mining"):
+            pairs = self._part("miner").mine(FrameSet(source, fs), FrameSet(target, ft))
+        with timer("converter"):
+            conv = copy.deepcopy(self._part("converter"))
+            conv.log = self.log
+            conv.fit(ext_s.codes_[pairs.source], ext_t.codes_[pairs.target])
         self.fitted_ = (ext_s, ext_t, conv, source.neutral, target.neutral)
         self.fitted_for_ = (id(source), id(target))
         names = list(source.blendshapes)
         S = np.stack([source.neutral] + [source.blendshapes[n] for n in names])
-        z = ext_s.encode(S)
-        X = self.generate(S[1:])
-        t5 = time.perf_counter()
-        # stage diagnostics: how well each latent space holds what passes through it
-        S_back = ext_s.decode(z)
-        D = S[1:] - source.neutral
-        src_rec = np.linalg.norm(S_back[1:] - S[1:], axis=(1, 2)) / np.maximum(np.linalg.norm(D, axis=(1, 2)), 1e-12)
-        ft_sub = ft[:: max(1, len(ft) // 200)]
-        tgt_rec = np.linalg.norm(ext_t.decode(ext_t.encode(ft_sub)) - ft_sub, axis=(1, 2)) / np.maximum(
-            np.linalg.norm(ft_sub - target.neutral, axis=(1, 2)), 1e-12)
+        with timer("generate"):
+            z = ext_s.encode(S)
+            X = self.generate(S[1:])
+        with timer("diagnostics"):  # how well each latent space holds what passes through it
+            S_back = ext_s.decode(z)
+            D = S[1:] - source.neutral
+            src_rec = np.linalg.norm(S_back[1:] - S[1:], axis=(1, 2)) / np.maximum(np.linalg.norm(D, axis=(1, 2)), 1e-12)
+            ft_sub = ft[:: max(1, len(ft) // 200)]
+            tgt_rec = np.concatenate([
+                np.linalg.norm(ext_t.decode(ext_t.encode(c)) - c, axis=(1, 2)) /
+                np.maximum(np.linalg.norm(c - target.neutral, axis=(1, 2)), 1e-12)
+                for c in np.array_split(ft_sub, max(1, len(ft_sub) // 32))])
         self.report_.update({f"miner/{k}": v for k, v in pairs.report.items()})  # lists: histograms
         self.report_.update({
             "frames/source": int(len(fs)), "frames/target": int(len(ft)),
             "extractor/source_shape_reconstruction_rel": float(np.median(src_rec)),
-            "extractor/target_frame_reconstruction_rel": float(np.median(tgt_rec[np.isfinite(tgt_rec)])),
-            "time/frames": t1 - t0, "time/extractors": t2 - t1, "time/mining": t3 - t2,
-            "time/converter": t4 - t3, "time/generate": t5 - t4})
+            "extractor/target_frame_reconstruction_rel": float(np.median(tgt_rec[np.isfinite(tgt_rec)]))})
+        self.report_.update({f"time/{k}": v for k, v in timer.seconds.items()})
+        self.report_.update({f"memory/{k}_mb": v for k, v in timer.peak_mb.items()})
         self.pairs_ = pairs
         return {n: X[k] for k, n in enumerate(names)}
 

@@ -29,6 +29,11 @@ class PCAExtractor(Extractor):
     def __init__(self, latent_dim: int = 25):
         self.latent_dim = latent_dim
 
+    def memory_estimate(self, n_frames, n_vertices, channels):
+        """Bytes of the features (float32), their normalised float64 copy and the SVD's
+        factors and workspace (about three more of it)."""
+        return int((4 + 4 * 8) * n_frames * n_vertices * channels)
+
     def _fit(self, F, character):
         self.mean_, self.scale_ = feature_scaling(F)
         X = ((F - self.mean_) / self.scale_).reshape(len(F), -1).astype(np.float64)

@@ -12,7 +12,6 @@ import scipy.sparse as sp
 from framework.interfaces import Extractor
 from framework.registry import register
 
-from .pca import feature_scaling
 
 
 def _torch():
@@ -122,7 +121,19 @@ class VAEExtractor(Extractor):
         self.device = device
         self.seed = seed
 
-    def _fit(self, F, character):
+    def memory_estimate(self, n_frames, n_vertices, channels):
+        """Bytes of the feature store, the model with its gradients and Adam's two moments, and
+        a batch's activations with their gradients (measured at 26,719 vertices: 2.3 GB for
+        the model and batch at the fast budget's widths, this says 2.4)."""
+        store = n_frames * n_vertices * channels
+        store *= 2 if 4 * store >= self.half_precision_bytes else 4
+        conv = [int(c) for c in self.conv_channels]
+        params = n_vertices * conv[-1] * self.hidden + self.hidden * n_vertices * channels
+        params += sum(a * b * 2 for a, b in zip([channels] + conv[:-1], conv))
+        activations = 2 * 4 * self.batch_size * n_vertices * (2 * channels + sum(conv))
+        return int(store + 16 * params + activations)
+
+    def _fit_store(self, store, character):
         torch = _torch()
         from tqdm.auto import tqdm
 
@@ -130,21 +141,24 @@ class VAEExtractor(Extractor):
             raise RuntimeError("device=cuda but torch sees no GPU; use device=cpu")
         torch.manual_seed(self.seed)
         rng = np.random.default_rng(self.seed)
-        self.mean_, self.scale_ = feature_scaling(F)
-        X = torch.tensor((F - self.mean_) / self.scale_, dtype=torch.float32, device=self.device)
-        V, C = F.shape[1], F.shape[2]
+        self.mean_, self.scale_ = store.mean, store.scale
+        N, V, C = store.data.shape
         self.A_ = one_ring_operator(character.triangles, V).to(self.device)
         self.net_ = _build(V, C, tuple(self.conv_channels), self.hidden, self.latent_dim).to(self.device)
         opt = torch.optim.Adam(self.net_.parameters(), lr=self.lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, self.lr_step), gamma=self.lr_gamma)
+
+        def batch(index):  # normalised on the fly: no normalised copy of the whole store
+            return torch.from_numpy(store.normalized(index)).to(self.device)
+
         self.losses_ = []
         bar = tqdm(range(self.epochs), desc=f"VAE {character.name}", leave=False, unit="epoch")
         for epoch in bar:
-            perm = rng.permutation(len(X))
+            perm = rng.permutation(N)
             tot = rec_tot = 0.0
             self.net_.train()
-            for s in range(0, len(X), self.batch_size):
-                xb = X[perm[s:s + self.batch_size]]
+            for s in range(0, N, self.batch_size):
+                xb = batch(np.sort(perm[s:s + self.batch_size]))
                 mu, logvar = self.net_.encode(xb, self.A_)
                 z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
                 rec = (self.net_.decode(z) - xb).abs().mean()
@@ -156,12 +170,15 @@ class VAEExtractor(Extractor):
                 tot += loss.item() * len(xb)
                 rec_tot += rec.item() * len(xb)
             sched.step()
-            self.losses_.append(tot / len(X))
-            self.log(f"vae/{character.name}/loss", tot / len(X), epoch)
-            self.log(f"vae/{character.name}/l1", rec_tot / len(X), epoch)
-            bar.set_postfix(l1=f"{rec_tot / len(X):.4f}")
+            self.losses_.append(tot / N)
+            self.log(f"vae/{character.name}/loss", tot / N, epoch)
+            self.log(f"vae/{character.name}/l1", rec_tot / N, epoch)
+            bar.set_postfix(l1=f"{rec_tot / N:.4f}")
         self.net_.eval()
         self.latent_dim_ = self.latent_dim
+        with torch.no_grad():
+            return np.concatenate([self.net_.encode(batch(slice(s, s + 256)), self.A_)[0].cpu().numpy()
+                                   for s in range(0, N, 256)] or [np.zeros((0, self.latent_dim), np.float32)])
 
     def _encode(self, F):
         torch = _torch()
