@@ -64,6 +64,20 @@ def scores(out: Path, target_path: Path, truth_path: Path) -> dict:
             for k, v in s.items()}
 
 
+def oracle_scores(case: Path) -> dict:
+    """The parts' rules fed the true skin shapes: what they make of a perfect skin transfer."""
+    from framework.io import load_character, load_shapes
+    from framework.parts import PartsResult, find_parts, mesh_truth_of, move_parts, score_parts
+
+    target = load_character(case / "target")
+    truth = load_shapes(case / "truth", target)
+    head = find_parts(target)
+    full, meshes, rep = move_parts(head, truth)
+    s = score_parts(PartsResult(head, meshes, rep, {}), full, truth, mesh_truth_of(case / "truth", target))
+    return {k: (v["rel_mean"], v["rel_global"], v["n_shapes"], max(x["rel"] for x in v["per_shape"].values()))
+            for k, v in s.items()}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--backends", nargs="+", default=["deformation_transfer", "wrap", "rig_regions"])
@@ -75,9 +89,12 @@ def main():
     one = one_mesh_case(work, glb)
     cases = {"glb": (glb / "source", glb / "target", glb / "truth"),
              "one mesh": (one / "source", one / "target.npz", one / "truth.npz")}
+    oracle = oracle_scores(glb)
     print("| target | backend | parts | skin mean (global) | jaw* on teeth, gums, tongue: mean (max) | "
           "eyeLook* on the eyes: mean |")
     print("|---|---|---|---|---|---|")
+    o = oracle
+    print(f"| glb | (the true skin) | auto | 0 | {o['jaw'][0]:.3f} ({o['jaw'][3]:.3f}) | {o['eye'][0]:.3f} |", flush=True)
     for cname, (src, tgt, tru) in cases.items():
         for b in a.backends:
             for mode in ("auto", "off"):
@@ -91,8 +108,8 @@ def main():
                 s = scores(out, tgt, tru)
                 cell = lambda k, mx=False: "-" if k not in s else (  # noqa: E731
                     f"{s[k][0]:.3f} ({s[k][3]:.3f})" if mx else f"{s[k][0]:.3f} ({s[k][1]:.3f})")
-                print(f"| {cname} | {b} | {mode} | {cell('skin')} | {cell('jaw', True)} | "
-                      f"{'-' if 'eye' not in s else f'{s['eye'][0]:.3f}'} |", flush=True)
+                eye = "-" if "eye" not in s else f"{s['eye'][0]:.3f}"
+                print(f"| {cname} | {b} | {mode} | {cell('skin')} | {cell('jaw', True)} | {eye} |", flush=True)
 
 
 if __name__ == "__main__":

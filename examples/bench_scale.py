@@ -105,7 +105,7 @@ def main():
         if inner:  # the backend's own stages (latent: frames, extractors, mining, ...)
             print("  transfer stages: " + ", ".join(f"{k[9:]} {mem[k]:.0f} MB {secs_by.get(k, 0):.0f} s"
                                                     for k in inner), flush=True)
-    stages = ["load", "landmarks", "transfer", "evaluate", "write", "picture"]
+    stages = ["load", "landmarks", "parts", "transfer", "evaluate", "write", "picture"]
     print("\n| backend | seconds | " + " | ".join(f"{s} MB" for s in stages) + " | peak MB |")
     print("|---|---|" + "---|" * (len(stages) + 1))
     for b, mem, peak, secs in rows:

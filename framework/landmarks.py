@@ -119,6 +119,7 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
 
     det = landmarker or shared_model("landmarker")
     V, T = np.asarray(character.neutral, np.float64), character.triangles
+    RV, RT = with_inner_meshes(character)  # rendered: the head with its eyes and teeth, not holes
     tries = [("whole mesh", Camera.fit(V, size))]
     top = V[:, 1] > np.quantile(V[:, 1], 0.35)   # a head with neck and shoulders: its upper part
     tries.append(("upper part", Camera.fit(V, size, region=top)))
@@ -126,7 +127,7 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     tries.append(("front half", Camera.fit(V, size, region=front & top)))
     result, cam, how = None, None, None
     for how_, cam_ in tries:
-        r = det(np.repeat(render_grey(V, T, cam_)[..., None], 3, -1))
+        r = det(np.repeat(render_grey(RV, RT, cam_)[..., None], 3, -1))
         if r.found:
             result, cam, how = r, cam_, how_
             break
@@ -145,7 +146,7 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     xy, used = [], 0
     for scale, dx, dy in framings[:max(1, views)]:
         cam_v = Camera(centre + half * np.array([dx, dy]), half * scale, size)
-        r = det(np.repeat(render_grey(V, T, cam_v)[..., None], 3, -1))
+        r = det(np.repeat(render_grey(RV, RT, cam_v)[..., None], 3, -1))
         if r.found:
             xy.append(cam_v.unproject_xy(mediapipe_to_68(r.points)[:, :2]))
             used += 1
@@ -153,9 +154,9 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
         xy = [cam.unproject_xy(mediapipe_to_68(result.points)[:, :2])]
     else:
         cam = Camera(centre, half, size)
-    image = render_grey(V, T, cam)
+    image = render_grey(RV, RT, cam)
     px = cam.project(np.concatenate([np.mean(xy, 0), np.zeros((N_LANDMARKS, 1))], 1))
-    hits = unproject(V, T, cam, px)
+    hits = unproject(RV, RT, cam, px)  # a hit on an eyeball takes the nearest visible head vertex (the lid)
     # a ray through a hole (an eye without an eyeball, an open mouth) can hit the inside of the
     # head far behind the face: such hits count as misses, and so do vertices that deep
     s = 2 * cam.half_extent / cam.size                 # mesh units per pixel
@@ -186,6 +187,22 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     report = {"nose_relief": relief, "render": how + (f" then {used} face framings" if used else ""), "image": image, "points_px": px,
               "camera": cam, "rays_missed": int((~ok).sum())}
     return ids, report
+
+
+def with_inner_meshes(character) -> tuple[np.ndarray, np.ndarray]:
+    """The head's vertices and triangles with those of its file's other meshes that lie inside
+    the head's box (eyes, teeth, lashes; not hair or a body around it): what a face looks like."""
+    V, T = np.asarray(character.neutral, np.float64), np.asarray(character.triangles, np.int64)
+    lo, hi = V.min(0), V.max(0)
+    pad = 0.02 * (hi - lo)
+    Vs, Ts, n = [V], [T], len(V)
+    for m in getattr(character, "meshes", None) or []:
+        P = np.asarray(m.neutral, np.float64)
+        if len(P) and (P.min(0) >= lo - pad).all() and (P.max(0) <= hi + pad).all():
+            Vs.append(P)
+            Ts.append(np.asarray(m.triangles, np.int64) + n)
+            n += len(P)
+    return np.concatenate(Vs), np.concatenate(Ts)
 
 
 def landmark_picture(character, landmarks: np.ndarray, report: dict | None = None, size: int = 512):

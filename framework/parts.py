@@ -20,7 +20,10 @@ kind, found from the skin's landmarks (so, without ground truth):
 - ``static`` (upper teeth, the skull, anything else near the face) stays;
 - ``untouched`` (meshes away from the face: hair, body, outfit) get no shapes at all.
 
-A glTF mesh's own ARKit-named morph targets win over the rules (the artist's motion).
+A glTF mesh's own ARKit-named morph targets win over the rules (the artist's motion); so does its
+own rig where the head shares it: a jaw piece whose mesh has the head's controllers (a Ready Player
+Me avatar's teeth and head both carry the visemes) takes, in each jaw* shape, the mix of them that
+makes the skin's chin motion, when that mix explains at least 80% of it.
 """
 from __future__ import annotations
 
@@ -103,10 +106,16 @@ class FaceFrame:
     mouth: np.ndarray           # centre of the 20 mouth landmarks
     lip_line: np.ndarray        # midpoint of the inner lips (62, 66)
     chin: np.ndarray
+    eye_widths: dict = field(default_factory=dict)  # "Left"/"Right" -> corner distance / size
 
     def local(self, P: np.ndarray) -> np.ndarray:
         """Points (n, 3) in the frame's axes, in units of ``size``, from ``origin``."""
         return (np.asarray(P, np.float64) - self.origin) @ self.axes.T / self.size
+
+
+def eye_width(frame: FaceFrame, side: str) -> float:
+    """An eye's opening width (its corners' distance) in eye distances."""
+    return float(frame.eye_widths.get(side, 0.45))
 
 
 def face_frame(neutral: np.ndarray, landmarks: np.ndarray) -> FaceFrame | None:
@@ -133,7 +142,9 @@ def face_frame(neutral: np.ndarray, landmarks: np.ndarray) -> FaceFrame | None:
     z = np.cross(x, y)
     return FaceFrame(origin=(left + right + 2 * mouth) / 4, axes=np.stack([x, y, z]), size=size,
                      eyes={"Left": left, "Right": right}, mouth=mouth,
-                     lip_line=(P[lm[62]] + P[lm[66]]) / 2, chin=P[lm[8]])
+                     lip_line=(P[lm[62]] + P[lm[66]]) / 2, chin=P[lm[8]],
+                     eye_widths={"Right": float(np.linalg.norm(P[lm[36]] - P[lm[39]])) / size,
+                                 "Left": float(np.linalg.norm(P[lm[42]] - P[lm[45]])) / size})
 
 
 def pieces(vertices: np.ndarray, triangles: np.ndarray, tol: float = 1e-6) -> np.ndarray:
@@ -200,6 +211,15 @@ def classify(P: np.ndarray, frame: FaceFrame, skin_V: np.ndarray, skin_T: np.nda
         near = np.linalg.norm((c - e) @ frame.axes[:2].T) / frame.size
         if rms < 0.1 and 0.1 < r / frame.size < 0.6 and near < 0.5 and ext.min() * frame.size >= 0.9 * r:
             return "eye", f"round (radius {r / frame.size:.2f}, fit {rms:.3f}) at the {side.lower()} eye", \
+                {"side": side, "centre": c}
+        # a cap of a sphere over the eye's opening (an anime eye's white, iris, highlight), bulging
+        # towards the viewer: turned about its sphere's centre; lash strips are thinner than the opening
+        ce = frame.local(e[None])[0]
+        width = eye_width(frame, side)
+        if rms < 0.05 and 0.1 < r / frame.size < 0.8 and near < 0.35 and \
+                np.linalg.norm(centroid[:2] - ce[:2]) < 0.35 and ext[0] >= 0.7 * width and ext[1] >= 0.45 * width \
+                and frame.local(c[None])[0][2] < centroid[2] - 0.5 * r / frame.size:
+            return "eye", f"a cap of a sphere (radius {r / frame.size:.2f}, fit {rms:.3f}) over the {side.lower()} eye", \
                 {"side": side, "centre": c}
     mouth, lip = frame.local(frame.mouth[None])[0], frame.local(frame.lip_line[None])[0]
     in_mouth = abs(centroid[0] - mouth[0]) < 0.8 and abs(centroid[1] - mouth[1]) < 0.6 and centroid[2] < lip[2] + 0.05
@@ -455,6 +475,25 @@ def chin_patch(skin: Character, frame: FaceFrame) -> tuple[np.ndarray, np.ndarra
     return ids, np.ones(len(ids))  # uniform: weighting towards the chin's tip fitted worse (ICT truth)
 
 
+def rig_mix(skin: Character, mesh: Mesh, ids: np.ndarray, delta: np.ndarray,
+            explained: float = 0.8) -> tuple[np.ndarray, list[str]] | None:
+    """Non-negative weights of the rig controllers that the head and ``mesh`` share (a Ready
+    Player Me head's and teeth's visemes) which make the skin's motion ``delta`` (V_skin, 3) on
+    vertices ``ids``, when they explain at least ``explained`` of it; else None."""
+    from scipy.optimize import nnls
+
+    names = [r for r in mesh.rig if r in skin.rig]
+    target = np.asarray(delta, np.float64)[ids].ravel()
+    size = float(target @ target)
+    if not names or size <= 0:
+        return None
+    A = np.stack([(np.asarray(skin.rig[r], np.float64) - skin.neutral)[ids].ravel() for r in names], 1)
+    w, res = nnls(A, target)
+    if 1.0 - res ** 2 / size < explained:
+        return None
+    return w, names
+
+
 def eye_rotation(name: str, side: str, degrees: float, frame: FaceFrame) -> np.ndarray | None:
     """The ARKit convention's rotation (3, 3, world) of eye ``side`` in shape ``name``, or None."""
     for stem, (pitch, yaw) in _EYE_LOOK.items():
@@ -536,6 +575,7 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
     chin_ids, chin_w = chin_patch(skin, head.frame) if any(p.kind == "jaw" for p in head.parts) else (None, None)
     pivot = jaw_pivot(skin) if chin_ids is not None else None
     own_eyes = source_eye_rotations(source) if source is not None else {}
+    rig_used: dict[str, dict] = {}
     touched = list(dict.fromkeys(p.mesh for p in head.parts if p.mesh is not None and p.kind != "untouched"))
     for name in touched:
         m = meshes[name]
@@ -551,9 +591,16 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
             if own is not None:
                 Y = np.asarray(own, np.float64)[p.ids]  # the artist's own shape of this part wins
             elif p.kind == "jaw" and (n in JAW_SHAPES or n not in arkit.ARKIT_NAMES):
-                X0 = skin.neutral[chin_ids].astype(np.float64)
-                R, t = jaw_fit(X0, X0 + D[n][chin_ids], pivot)
-                Y = P0 + p.weight[:, None] * (P0 @ R.T + t - P0)
+                mix = rig_mix(skin, meshes[p.mesh], chin_ids, D[n]) if p.mesh is not None else None
+                if mix is not None:  # the mesh's own rig makes this motion of the chin: its teeth move as drawn
+                    w, rig_names = mix
+                    m = meshes[p.mesh]
+                    Y = P0 + sum(wk * (np.asarray(m.rig[r], np.float64)[p.ids] - P0) for wk, r in zip(w, rig_names))
+                    rig_used.setdefault(p.name, {})[n] = {r: round(float(wk), 3) for wk, r in zip(w, rig_names) if wk > 0.01}
+                else:
+                    X0 = skin.neutral[chin_ids].astype(np.float64)
+                    R, t = jaw_fit(X0, X0 + D[n][chin_ids], pivot)
+                    Y = P0 + p.weight[:, None] * (P0 @ R.T + t - P0)
             elif p.kind == "eye":
                 Rw = None
                 Rl = own_eyes.get(p.side, {}).get(n)
@@ -577,7 +624,9 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
                 full[n][p.ids] = Y
             else:
                 mesh_shapes[p.mesh][n][p.ids] = Y
-        report[p.name] = {"kind": p.kind, "shapes_moved": len(moved),
+        if p.name in rig_used:
+            report.setdefault(p.name, {})["from_rig"] = rig_used[p.name]
+        report[p.name] = {**report.get(p.name, {}), "kind": p.kind, "shapes_moved": len(moved),
                           "rule": {"jaw": "the chin's rigid motion", "eye": "turned about its centre" +
                                    (" as the source's eyes turn" if own_eyes else f" ({eye_degrees:g} deg at eyeLook 1)"),
                                    "bound": "follows the nearest skin triangle", "static": "stays"}[p.kind]}

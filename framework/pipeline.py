@@ -20,7 +20,7 @@ from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
 from .errors import InputError, ResourceError
 from .evaluation import evaluate
 from .io import load_character, load_shapes
-from .processes import Timer, rss_bytes  # noqa: F401  (rss_bytes: re-exported)
+from .processes import Timer
 from .registry import create_from_config, load_plugins
 from .run_folder import write_run_folder
 from .tracking import log_run, make_tracker

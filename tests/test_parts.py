@@ -43,6 +43,12 @@ def head_parts(t):
     pts = t.neutral[ids] + 0.02 * s * Z
     tri = trimesh.Trimesh(np.concatenate([pts, pts + 0.03 * s * Y]), process=False).convex_hull
     out.append(("LashLeft", tri.vertices.astype(np.float32), tri.faces.astype(np.int32)))
+    # an anime eye: a cap of a sphere over the right eye's opening, bulging out of the face
+    cV, cF = _sphere(f.eyes["Right"] - 0.35 * s * Z, 0.45 * s, subdiv=3)
+    keep = (cV - (f.eyes["Right"] - 0.35 * s * Z)) @ Z > 0.3 * s          # the front third of the sphere
+    remap = np.cumsum(keep) - 1
+    cap = (cV[keep], remap[cF[keep[cF].all(1)]].astype(np.int32))
+    out.append(("IrisRight", *cap))
     out.append(("Hair", *_sphere(f.origin + 3.5 * s * Y, 1.5 * s)))
     return out
 
@@ -96,11 +102,12 @@ def test_eye_convention_turns_each_eye_the_arkit_way(demo):
 
 def test_parts_are_classified_from_the_landmarks(avatar):
     ch = load_character(avatar[0])
-    assert [m.name for m in ch.meshes] == ["EyeLeft", "EyeRight", "Teeth", "LashLeft", "Hair"]
+    assert [m.name for m in ch.meshes] == ["EyeLeft", "EyeRight", "Teeth", "LashLeft", "IrisRight", "Hair"]
     head = P.find_parts(ch)
     kinds = {p.name: (p.kind, p.side) for p in head.parts}
     assert kinds == {"EyeLeft": ("eye", "Left"), "EyeRight": ("eye", "Right"), "Teeth/piece0": ("static", ""),
-                     "Teeth/piece1": ("jaw", ""), "LashLeft": ("bound", ""), "Hair": ("untouched", "")}, kinds
+                     "Teeth/piece1": ("jaw", ""), "LashLeft": ("bound", ""), "IrisRight": ("eye", "Right"),
+                     "Hair": ("untouched", "")}, kinds
     forced = P.find_parts(ch, {"Hair": "bound", "Teeth": "static"})
     assert {p.name: p.kind for p in forced.parts}["Hair"] == "bound"
     assert {p.name: p.kind for p in forced.parts}["Teeth/piece1"] == "static"
@@ -146,7 +153,7 @@ def test_an_avatar_comes_back_whole_from_the_command_line(avatar, tmp_path):
     path, extra = avatar
     out = tmp_path / "out"
     p = run_cli(f"target.path={path}", f"output_dir={out}", "backend=deformation_transfer", "tracking=none")
-    assert "parts: 1 jaw, 2 eye, 1 bound, 1 static, 1 untouched" in p.stdout, p.stdout[-2000:]
+    assert "parts: 1 jaw, 3 eye, 1 bound, 1 static, 1 untouched" in p.stdout, p.stdout[-2000:]
     g = read_gltf(out / "avatar.glb")
     assert g.name == "Head" and [o.name for o in g.others] == list(extra)
     for o in g.others:  # every input mesh, in its own vertex order; the face's carry the shapes
@@ -156,7 +163,7 @@ def test_an_avatar_comes_back_whole_from_the_command_line(avatar, tmp_path):
     assert np.abs(d["jawOpen"]).max() > 0 and np.abs(d["eyeBlinkLeft"]).max() == 0
     eye = dict(zip(g.others[0].target_names, g.others[0].target_deltas))
     assert np.abs(eye["eyeLookUpLeft"]).max() > 0 and np.abs(eye["jawOpen"]).max() == 0
-    assert sorted(q.name for q in (out / "parts").iterdir()) == ["EyeLeft", "EyeRight", "LashLeft", "Teeth"]
+    assert sorted(q.name for q in (out / "parts").iterdir()) == ["EyeLeft", "EyeRight", "IrisRight", "LashLeft", "Teeth"]
     teeth_obj = load_character(out / "parts" / "Teeth" / "jawOpen.obj")
     np.testing.assert_allclose(teeth_obj.neutral, extra["Teeth"][0] + d["jawOpen"], atol=1e-5)
     from framework.io.usd import read_usd_blendshapes
@@ -242,3 +249,40 @@ def test_two_runs_of_an_avatar_write_the_same_files(avatar, tmp_path):
     differ = [f for f in files if f not in ("timings.json", "memory.json", "report.html")
               and not filecmp.cmp(outs[0] / f, outs[1] / f, shallow=False)]
     assert differ == []
+
+
+def test_the_meshs_own_rig_moves_its_teeth_where_the_head_shares_it(avatar, demo):
+    _, t, gt = demo
+    ch = load_character(avatar[0])
+    teeth = next(m for m in ch.meshes if m.name == "Teeth")
+    head = P.find_parts(ch)
+    lower = next(p for p in head.parts if p.name == "Teeth/piece1")
+    drawn = teeth.neutral.copy()
+    drawn[lower.ids] += np.array([0.0, -0.3, 0.1], np.float32) * head.frame.size   # the artist's viseme_aa teeth
+    ch.rig = {"viseme_aa": gt["jawOpen"], "viseme_O": gt["mouthFunnel"]}
+    teeth.rig = {"viseme_aa": drawn, "viseme_O": teeth.neutral.copy()}
+    full, meshes, report = P.move_parts(head, {"jawOpen": 0.5 * (gt["jawOpen"] - t.neutral) + t.neutral,
+                                               "jawLeft": gt["jawLeft"]})
+    # half the head's viseme_aa makes this jawOpen: half the artist's teeth motion
+    np.testing.assert_allclose(meshes["Teeth"]["jawOpen"], 0.5 * (drawn - teeth.neutral) + teeth.neutral, atol=1e-4)
+    assert report["Teeth/piece1"]["from_rig"] == {"jawOpen": {"viseme_aa": 0.5}}
+    # jawLeft is nothing the visemes make: the jaw's rigid rule
+    assert np.abs(meshes["Teeth"]["jawLeft"] - teeth.neutral).max() > 0 and "jawLeft" not in report["Teeth/piece1"]["from_rig"]
+
+
+def test_landmarks_are_found_on_the_head_with_its_eyes_and_teeth(avatar, demo):
+    """Rendered with its inner meshes, an avatar's eyes are not holes: fewer rays fall through,
+    and the 68 points land as close to the stored ones as on the bare head (measured 0.067 vs
+    0.071 eye-corner distances, 2 vs 14 rays missed)."""
+    from framework.landmarks import detect_landmarks, with_inner_meshes
+
+    _, t, _ = demo
+    ch = load_character(avatar[0])
+    V, T = with_inner_meshes(ch)
+    assert len(V) == t.n_vertices + sum(len(m.neutral) for m in ch.meshes if m.name != "Hair")  # hair is outside
+    bare, rb = detect_landmarks(t.replace(meshes=[]))
+    ids, ra = detect_landmarks(ch)
+    assert ids.max() < t.n_vertices  # head vertices only
+    eye = np.linalg.norm(t.neutral[t.landmarks[36]] - t.neutral[t.landmarks[45]])
+    err = lambda x: np.linalg.norm(t.neutral[x] - t.neutral[t.landmarks], axis=1).mean() / eye  # noqa: E731
+    assert err(ids) <= err(bare) + 0.01 and ra["rays_missed"] < rb["rays_missed"]

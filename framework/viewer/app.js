@@ -35,7 +35,7 @@ function firstMorphMesh(root) {
   return found;
 }
 
-function place(mesh, x) {
+function place(mesh, x, parts = []) {
   // scale each head to a height of 2 and put it side by side
   // the rest pose's box (three's computeBoundingBox also spans the morph targets)
   const box = new THREE.Box3().setFromBufferAttribute(mesh.geometry.attributes.position);
@@ -43,20 +43,33 @@ function place(mesh, x) {
   box.getSize(size); box.getCenter(center);
   const s = 2.0 / Math.max(size.y, 1e-9);
   const group = new THREE.Group();
-  mesh.position.copy(center).multiplyScalar(-1);
-  mesh.scale.setScalar(1);
-  mesh.rotation.set(0, 0, 0);
-  group.add(mesh);
+  for (const m of [mesh, ...parts]) {  // a whole head's teeth, eyes ... sit where the head's frame puts them
+    m.position.copy(center).multiplyScalar(-1);
+    m.scale.setScalar(1);
+    m.rotation.set(0, 0, 0);
+    group.add(m);
+    m.material = new THREE.MeshStandardMaterial({ color: m === mesh ? 0xd4d4d8 : 0xf0e8dc, flatShading: true,
+                                                  roughness: 0.7, side: THREE.DoubleSide });
+  }
   group.scale.setScalar(s);
   group.position.set(x, 0, 0);
-  mesh.material = new THREE.MeshStandardMaterial({ color: 0xd4d4d8, flatShading: true, roughness: 0.7,
-                                                    side: THREE.DoubleSide });
   scene.add(group);
+}
+
+function morphMeshes(root) {
+  const out = [];
+  root.traverse((o) => { if (o.isMesh && o.morphTargetDictionary) out.push(o); });
+  return out;
 }
 
 async function load(url) {
   const gltf = await new GLTFLoader().loadAsync(url);
-  return firstMorphMesh(gltf.scene);
+  const head = firstMorphMesh(gltf.scene);
+  // the head is the morph mesh with the most vertices; the others are its parts (teeth, eyes ...)
+  const all = morphMeshes(gltf.scene);
+  const main = all.reduce((a, b) => (b.geometry.attributes.position.count > a.geometry.attributes.position.count ? b : a), head);
+  main.userData.parts = all.filter((m) => m !== main);
+  return main;
 }
 
 const [source, target, metrics, mapping] = await Promise.all([
@@ -65,7 +78,7 @@ const [source, target, metrics, mapping] = await Promise.all([
   fetch("/mapping.json").then((r) => r.json()).catch(() => ({})),
 ]);
 if (source) place(source, -1.05);
-place(target, source ? 1.05 : 0);
+place(target, source ? 1.05 : 0, target.userData.parts || []);
 document.getElementById("title").textContent =
   `${metrics.backend || "blendforge"}: ${metrics.source || "source"} → ${metrics.target || "target"}`;
 const perShape = metrics.per_shape || {};
@@ -79,7 +92,7 @@ for (const e of (mapping.shapes || [])) mirrorOf[e.arkit] = e.mirror;
 const sliders = {};
 
 function setWeight(name, value) {
-  for (const mesh of [source, target]) {
+  for (const mesh of [source, target, ...(target.userData.parts || [])]) {
     if (!mesh || !mesh.morphTargetDictionary) continue;
     const i = mesh.morphTargetDictionary[name];
     if (i !== undefined) mesh.morphTargetInfluences[i] = value;
