@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .errors import InputError
 
-CHARACTER_FILES = (".glb", ".gltf", ".npz")
+CHARACTER_FILES = (".glb", ".gltf", ".vrm", ".npz")
 
 
 def find_characters(folder) -> list[Path]:

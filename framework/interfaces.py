@@ -80,8 +80,8 @@ class FeatureStore:
     that reads them in batches (its ``_fit_store``).
 
     Held as deviations from the rest pose's feature (DR's rest is (0, I), offsets' 0), in float32,
-    or in float16 where float32 would take ``half_above`` bytes or more: 4,800 frames of a
-    26,719-vertex head are 4.6 GB of DR features in float32, 2.3 GB in float16, and a deviation
+    or in float16 where float32 would take ``half_above`` bytes or more (1 GiB): 4,800 frames of
+    ICT's 11,248-vertex head are 1.9 GB of DR features in float32, 1.0 in float16, and a deviation
     keeps 11 significant bits of its own size there (the absolute features near 1 would keep 3
     decimals). ``mean`` (V, C) and the one global ``scale`` are those of
     :func:`plugins.extractors.pca.feature_scaling`, accumulated over the chunks in float64.
@@ -95,7 +95,7 @@ class FeatureStore:
     """
 
     def __init__(self, features: "Features", frames: np.ndarray, rest: np.ndarray,
-                 half_above: int = 2 * 2**30, chunk: int = 64):
+                 half_above: int = 2**30, chunk: int = 64):
         N, V, C = len(frames), len(rest), features.channels
         self.rest = features.forward(np.asarray(rest, np.float32)[None])[0]          # (V, C)
         self.dtype = np.dtype(np.float16 if 4 * N * V * C >= half_above else np.float32)
@@ -150,7 +150,7 @@ class Extractor:
     features: "Features | None" = None
     log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
     #: a FeatureStore of at least this many bytes in float32 is held in float16
-    half_precision_bytes: int = 2 * 2**30
+    half_precision_bytes: int = 2**30
 
     def memory_estimate(self, n_frames: int, n_vertices: int, channels: int) -> int:
         """Bytes that fit() takes beyond the frames: by default the features and two working copies."""

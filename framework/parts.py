@@ -591,10 +591,10 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
             if own is not None:
                 Y = np.asarray(own, np.float64)[p.ids]  # the artist's own shape of this part wins
             elif p.kind == "jaw" and (n in JAW_SHAPES or n not in arkit.ARKIT_NAMES):
-                mix = rig_mix(skin, meshes[p.mesh], chin_ids, D[n]) if p.mesh is not None else None
-                if mix is not None:  # the mesh's own rig makes this motion of the chin: its teeth move as drawn
+                m = ch if p.mesh is None else meshes[p.mesh]   # the piece's owner, with its rig
+                mix = rig_mix(skin, m, chin_ids, D[n])
+                if mix is not None:  # the owner's own rig makes this motion of the chin: its teeth move as drawn
                     w, rig_names = mix
-                    m = meshes[p.mesh]
                     Y = P0 + sum(wk * (np.asarray(m.rig[r], np.float64)[p.ids] - P0) for wk, r in zip(w, rig_names))
                     rig_used.setdefault(p.name, {})[n] = {r: round(float(wk), 3) for wk, r in zip(w, rig_names) if wk > 0.01}
                 else:
@@ -808,8 +808,8 @@ def mesh_truth_of(gt_path, target: Character) -> dict[str, dict[str, np.ndarray]
     p = Path(str(gt_path)).expanduser()
     if not target.meshes:
         return {}
-    files = [p] if p.suffix.lower() in (".glb", ".gltf") else \
-        (sorted(p.glob("*.glb")) + sorted(p.glob("*.gltf")) if p.is_dir() else [])
+    files = [p] if p.suffix.lower() in (".glb", ".gltf", ".vrm") else \
+        (sorted(p.glob("*.glb")) + sorted(p.glob("*.gltf")) + sorted(p.glob("*.vrm")) if p.is_dir() else [])
     if len(files) != 1 or (p.is_dir() and (p / "neutral.obj").exists()):
         return {}
     truth = load_character(files[0], head=target.file_mesh.get("name"))

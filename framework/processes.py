@@ -76,3 +76,16 @@ class Timer:
             th.join()
             peak[0] = max(peak[0], rss_bytes())
             self.peak_mb[stage] = round(max(self.peak_mb.get(stage, 0.0), peak[0] / 2**20), 1)
+
+
+def release_memory() -> None:
+    """Hand freed heap memory back to the system (glibc's malloc_trim): after a big stage (one
+    character's training) the next starts from what is in use, not from the last peak."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass

@@ -70,7 +70,7 @@ def character_names(paths: list[str]) -> dict[str, str]:
     folder names put in front until every path's name is unique."""
     def parts(p):
         q = Path(p).expanduser().resolve()
-        return [q.stem if q.suffix.lower() in (".glb", ".gltf", ".npz", ".obj") else q.name] + \
+        return [q.stem if q.suffix.lower() in (".glb", ".gltf", ".vrm", ".npz", ".obj") else q.name] + \
             [a.name for a in q.parents if a.name]
 
     split = {p: parts(p) for p in dict.fromkeys(paths)}

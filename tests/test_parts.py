@@ -113,6 +113,10 @@ def test_parts_are_classified_from_the_landmarks(avatar):
     assert {p.name: p.kind for p in forced.parts}["Teeth/piece1"] == "static"
     with pytest.raises(ValueError, match="unknown part kind 'teeth'"):
         P.find_parts(ch, {"Teeth": "teeth"})
+    import shutil
+
+    vrm = shutil.copy(avatar[0], avatar[0].with_name("avatar_vrm.vrm"))  # VRoid's VRM: a GLB by another name
+    assert [m.name for m in load_character(vrm).meshes] == [m.name for m in ch.meshes]
 
 
 def test_each_kind_moves_by_its_rule(avatar, demo):

@@ -355,7 +355,9 @@ def choose_anchor(neutral: np.ndarray, frames: np.ndarray | None = None) -> int:
     neutral = np.asarray(neutral)
     if frames is None or len(frames) == 0:
         return int(np.argmin(neutral[:, 2]))
-    motion = np.linalg.norm(np.asarray(frames) - neutral[None], axis=2).max(0)
+    motion = np.zeros(len(neutral))
+    for s in range(0, len(frames), 256):  # in chunks: no copy of a big performance
+        motion = np.maximum(motion, np.linalg.norm(np.asarray(frames[s:s + 256]) - neutral[None], axis=2).max(0))
     z = neutral[:, 2]
     zn = (z - z.min()) / (np.ptp(z) + 1e-12)
     return int(np.argmin(motion + 1e-6 * (np.ptp(neutral) + 1e-12) * zn))

@@ -27,7 +27,7 @@ from .gltf import read_gltf, write_glb
 from .obj import read_obj, write_obj
 
 CHARACTER_FORMATS = ("character folder (neutral.obj ...)", "ICT FaceKit FaceXModel/ folder",
-                     ".glb/.gltf", ".npz")
+                     ".glb/.gltf/.vrm", ".npz")
 
 
 def split_named_shapes(neutral: np.ndarray, named_deltas: dict[str, np.ndarray], where: str):
@@ -304,14 +304,15 @@ def load_character(path, head: str | None = None) -> Character:
             return read_character_folder(path)
         if (path / "generic_neutral_mesh.obj").exists():
             return read_facekit_folder(path)
-        inner = sorted(path.glob("*.glb")) + sorted(path.glob("*.gltf")) + sorted(path.glob("*.npz"))
+        inner = sorted(path.glob("*.glb")) + sorted(path.glob("*.gltf")) + sorted(path.glob("*.vrm")) + \
+            sorted(path.glob("*.npz"))
         if len(inner) == 1:
             return load_character(inner[0], head=head)
         raise InputError(path, "is not a character folder: expected neutral.obj (with optional "
                                "blendshapes/, rig/, animation.npz, landmarks.json), an ICT FaceKit "
                                "generic_neutral_mesh.obj, or a single .glb/.gltf/.npz inside")
     suffix = path.suffix.lower()
-    if suffix in (".glb", ".gltf"):
+    if suffix in (".glb", ".gltf", ".vrm"):
         return read_gltf_character(path, head=head)
     if suffix == ".npz":
         return read_npz_character(path)

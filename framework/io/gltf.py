@@ -197,7 +197,7 @@ def read_gltf(path, head: str | None = None) -> GltfMesh:
     if path.stat().st_size == 0:
         raise InputError(path, "the file is empty")
     try:
-        gltf = pygltflib.GLTF2().load(str(path))
+        gltf = _load(path)
     except Exception as e:  # pygltflib raises many kinds on a broken file
         why = f"{type(e).__name__}: {e}" if isinstance(e, (ValueError, OSError)) else \
             "its GLB header or JSON chunk is damaged"
@@ -211,6 +211,18 @@ def read_gltf(path, head: str | None = None) -> GltfMesh:
     except (TypeError, ValueError, IndexError, KeyError, AttributeError, OverflowError) as e:
         # a field of the wrong kind somewhere the checks above do not look: still the file's fault
         raise InputError(path, f"malformed glTF ({type(e).__name__}: {e})") from None
+
+
+#: binary glTF files: .glb, and VRM avatars (VRoid), which are GLB with VRM extensions
+BINARY_SUFFIXES = (".glb", ".vrm")
+
+
+def _load(path: Path):
+    import pygltflib
+
+    if path.suffix.lower() in BINARY_SUFFIXES:
+        return pygltflib.GLTF2.load_binary(str(path))
+    return pygltflib.GLTF2().load(str(path))
 
 
 def mesh_names(gltf) -> list[str]:
@@ -441,8 +453,8 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
     """
     import pygltflib as g
 
-    gltf = g.GLTF2().load(str(source_path))
-    if Path(source_path).suffix.lower() != ".glb" or len(gltf.buffers) != 1:
+    gltf = _load(Path(source_path))
+    if Path(source_path).suffix.lower() not in BINARY_SUFFIXES or len(gltf.buffers) != 1:
         gltf.convert_buffers(g.BufferFormat.BINARYBLOB)
     for im in gltf.images or []:
         if im.uri and not im.uri.startswith("data:"):

@@ -104,17 +104,20 @@ class LatentBackend(Backend):
         return ext.fit(frames, ch)
 
     def _transfer(self, source, target):
-        from framework.processes import Timer
+        from framework.processes import Timer, release_memory
 
         self._preflight(source, target)
         timer = Timer()  # seconds and peak resident memory per stage, for the report
         with timer("frames"):
             fs = self.frames(source, use_blendshapes=True)
             ft = self.frames(target, use_blendshapes=False)
+        release_memory()
         with timer("extractor_source"):
             ext_s = self._extractor(source, fs)
+        release_memory()  # the source's training memory, before the target's
         with timer("extractor_target"):
             ext_t = self._extractor(target, ft)
+        release_memory()
         with timer("mining"):
             pairs = self._part("miner").mine(FrameSet(source, fs), FrameSet(target, ft))
         with timer("converter"):
