@@ -197,8 +197,9 @@ def _skin_distance(P: np.ndarray, skin_V: np.ndarray, skin_T: np.ndarray) -> np.
 
 
 def classify(P: np.ndarray, frame: FaceFrame, skin_V: np.ndarray, skin_T: np.ndarray,
-             own_mesh: bool) -> tuple[str, str, dict]:
-    """Kind of a piece with points ``P`` (n, 3), why, and what its rule needs (side, centre)."""
+             own_mesh: bool, dist: np.ndarray | None = None) -> tuple[str, str, dict]:
+    """Kind of a piece with points ``P`` (n, 3), why, and what its rule needs (side, centre);
+    ``dist``: the points' distances to the skin where already known."""
     u = frame.local(P)
     lo, hi = u.min(0), u.max(0)
     ext = hi - lo
@@ -225,7 +226,7 @@ def classify(P: np.ndarray, frame: FaceFrame, skin_V: np.ndarray, skin_T: np.nda
     in_mouth = abs(centroid[0] - mouth[0]) < 0.8 and abs(centroid[1] - mouth[1]) < 0.6 and centroid[2] < lip[2] + 0.05
     if in_mouth:  # teeth, gums, tongue: which row, decided with the mouth's other pieces
         return "mouth", "inside the mouth", {}
-    dist = _skin_distance(P, skin_V, skin_T) / frame.size
+    dist = (_skin_distance(P, skin_V, skin_T) if dist is None else dist) / frame.size
     on_skin = float(np.mean(dist < 0.12))
     if on_skin >= 0.6:
         return "bound", f"{on_skin:.0%} of it within 0.12 eye distances of the skin", {}
@@ -270,7 +271,7 @@ def find_parts(ch: Character, kinds: dict[str, str] | None = None) -> Head:
         if v not in KINDS[1:]:
             from .errors import InputError
 
-            raise InputError(f"parts.{k}", f"unknown part kind '{v}'; choose from {', '.join(KINDS[1:])}")
+            raise InputError(f"target.parts.{k}", f"unknown part kind '{v}'; choose from {', '.join(KINDS)}")
     labels = pieces(ch.neutral, ch.triangles)
     n_pieces = int(labels.max()) + 1
     skin_ids = skin_piece(labels, ch.landmarks) if n_pieces > 1 else np.arange(ch.n_vertices)
@@ -284,11 +285,24 @@ def find_parts(ch: Character, kinds: dict[str, str] | None = None) -> Head:
             if k != skin_label:
                 ids = np.nonzero(labels == k)[0]
                 raw.append((names[k], None, ids, ch.neutral[ids]))
+    far = {}
     for m in getattr(ch, "meshes", []) or []:
+        if frame is not None and not kinds.get(m.name):
+            kind, why, _ = classify(m.neutral, frame, skin.neutral, skin.triangles, own_mesh=False,
+                                    dist=np.zeros(len(m.neutral)))
+            if kind == "untouched":  # hair, a body, an outfit as a whole: not split into its pieces
+                far[m.name] = why
+                raw.append((m.name, m.name, np.arange(len(m.neutral)), m.neutral))
+                continue
         lab = pieces(m.neutral, m.triangles)
         for k in range(int(lab.max()) + 1):
             ids = np.nonzero(lab == k)[0]
             raw.append((m.name if lab.max() == 0 else f"{m.name}/piece{k}", m.name, ids, m.neutral[ids]))
+    # every piece's distance to the skin in one query (a hair of 5,000 cards is 5,000 pieces)
+    near = [r for r in raw if r[1] not in far]
+    dists = np.split(_skin_distance(np.concatenate([r[3] for r in near]), skin.neutral, skin.triangles),
+                     np.cumsum([len(r[3]) for r in near])[:-1]) if near and frame is not None else []
+    dist_of = {r[0]: d for r, d in zip(near, dists)}
     parts = []
     for name, mesh, ids, P in raw:
         forced = kinds.get(name) or kinds.get(name.split("/")[0]) or (kinds.get(mesh) if mesh else None)
@@ -296,7 +310,8 @@ def find_parts(ch: Character, kinds: dict[str, str] | None = None) -> Head:
             kind, why, extra = (forced or ("static" if mesh is None else "untouched")), \
                 "no eye and mouth landmarks: the face's frame is unknown", {}
         else:
-            kind, why, extra = classify(P, frame, skin.neutral, skin.triangles, own_mesh=mesh is None)
+            kind, why, extra = ("untouched", far[mesh], {}) if mesh in far else \
+                classify(P, frame, skin.neutral, skin.triangles, own_mesh=mesh is None, dist=dist_of.get(name))
         if forced and forced != kind:
             kind, why = forced, f"set by parts= ({why})"
             if kind == "eye" and "centre" not in extra:
@@ -332,16 +347,17 @@ def _piece_names(ch: Character, labels: np.ndarray) -> list[str]:
     for g in range(len(ch.groups)):
         face_group[starts[g]:starts[g + 1]] = g
     face_piece = labels[ch.polygons[:, 0]]
-    owner = [int(np.bincount(face_group[face_piece == k], minlength=len(ch.groups)).argmax())
-             if (face_piece == k).any() else -1 for k in range(n)]
-    out = []
+    G = len(ch.groups)
+    counts = np.bincount(face_piece * G + face_group, minlength=n * G).reshape(n, G)
+    owner = np.where(counts.sum(1) > 0, counts.argmax(1), -1).tolist()
+    out, count, seen = [], np.bincount([o for o in owner if o >= 0], minlength=len(ch.groups)), {}
     for k in range(n):
         if owner[k] < 0:
             out.append(f"character/piece{k}")
             continue
-        same = [j for j in range(n) if owner[j] == owner[k]]
         name = ch.groups[owner[k]][0]
-        out.append(name if len(same) == 1 else f"{name}/piece{same.index(k)}")
+        j = seen[owner[k]] = seen.get(owner[k], -1) + 1
+        out.append(name if count[owner[k]] == 1 else f"{name}/piece{j}")
     return out
 
 
