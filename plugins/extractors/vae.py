@@ -22,6 +22,11 @@ def _torch():
     return torch
 
 
+#: frames per encoding pass: each graph convolution holds frames x vertices x channels floats
+#: (256 frames of a 16k-vertex head at 64 channels: 1 GB per layer; 32: 0.13)
+_ENCODE_FRAMES = 32
+
+
 def one_ring_operator(triangles: np.ndarray, n: int):
     """Row-normalised one-ring adjacency (V, V) as a torch sparse tensor."""
     torch = _torch()
@@ -177,16 +182,17 @@ class VAEExtractor(Extractor):
         self.net_.eval()
         self.latent_dim_ = self.latent_dim
         with torch.no_grad():
-            return np.concatenate([self.net_.encode(batch(slice(s, s + 256)), self.A_)[0].cpu().numpy()
-                                   for s in range(0, N, 256)] or [np.zeros((0, self.latent_dim), np.float32)])
+            step = _ENCODE_FRAMES
+            return np.concatenate([self.net_.encode(batch(slice(s, s + step)), self.A_)[0].cpu().numpy()
+                                   for s in range(0, N, step)] or [np.zeros((0, self.latent_dim), np.float32)])
 
     def _encode(self, F):
         torch = _torch()
         X = torch.tensor((F - self.mean_) / self.scale_, dtype=torch.float32, device=self.device)
         out = []
         with torch.no_grad():
-            for s in range(0, len(X), 256):
-                out.append(self.net_.encode(X[s:s + 256], self.A_)[0].cpu().numpy())
+            for s in range(0, len(X), _ENCODE_FRAMES):
+                out.append(self.net_.encode(X[s:s + _ENCODE_FRAMES], self.A_)[0].cpu().numpy())
         return np.concatenate(out) if out else np.zeros((0, self.latent_dim), np.float32)
 
     def _decode(self, z):
