@@ -98,7 +98,7 @@ class FeatureStore:
                  half_above: int = 2**30, chunk: int = 64):
         N, V, C = len(frames), len(rest), features.channels
         self.rest = features.forward(np.asarray(rest, np.float32)[None])[0]          # (V, C)
-        self.dtype = np.dtype(np.float16 if 4 * N * V * C >= half_above else np.float32)
+        self.dtype = self.storage_dtype(N * V * C, half_above)
         self.data = np.empty((N, V, C), self.dtype)
         s1, s2 = np.zeros((V, C)), 0.0
         for s in range(0, N, chunk):
@@ -112,6 +112,11 @@ class FeatureStore:
         self.mean = (self.rest + m).astype(np.float32)
         var = s2 / max(N * V * C, 1) - float((m ** 2).mean())
         self.scale = float(np.sqrt(max(var, 0.0))) or 1.0
+
+    @staticmethod
+    def storage_dtype(n_values: int, half_above: int = 2**30) -> np.dtype:
+        """float16 where ``n_values`` float32 numbers would take ``half_above`` bytes or more."""
+        return np.dtype(np.float16 if 4 * n_values >= half_above else np.float32)
 
     def __len__(self) -> int:
         return len(self.data)

@@ -106,16 +106,11 @@ class FaceFrame:
     mouth: np.ndarray           # centre of the 20 mouth landmarks
     lip_line: np.ndarray        # midpoint of the inner lips (62, 66)
     chin: np.ndarray
-    eye_widths: dict = field(default_factory=dict)  # "Left"/"Right" -> corner distance / size
+    eye_widths: dict[str, float]  # "Left"/"Right" -> the eye's corner distance / size
 
     def local(self, P: np.ndarray) -> np.ndarray:
         """Points (n, 3) in the frame's axes, in units of ``size``, from ``origin``."""
         return (np.asarray(P, np.float64) - self.origin) @ self.axes.T / self.size
-
-
-def eye_width(frame: FaceFrame, side: str) -> float:
-    """An eye's opening width (its corners' distance) in eye distances."""
-    return float(frame.eye_widths.get(side, 0.45))
 
 
 def face_frame(neutral: np.ndarray, landmarks: np.ndarray) -> FaceFrame | None:
@@ -196,17 +191,24 @@ def _skin_distance(P: np.ndarray, skin_V: np.ndarray, skin_T: np.ndarray) -> np.
     return np.sqrt(d)
 
 
+def _away(u: np.ndarray) -> str | None:
+    """Why points ``u`` (in the face frame's units) are away from the face, or None."""
+    centre, extent = float(np.linalg.norm(u.mean(0))), float((u.max(0) - u.min(0)).max())
+    if centre > 2.5 or extent > 3.0:
+        return f"away from the face (centre {centre:.1f}, extent {extent:.1f} eye distances)"
+    return None
+
+
 def classify(P: np.ndarray, frame: FaceFrame, skin_V: np.ndarray, skin_T: np.ndarray,
              own_mesh: bool, dist: np.ndarray | None = None) -> tuple[str, str, dict]:
     """Kind of a piece with points ``P`` (n, 3), why, and what its rule needs (side, centre);
     ``dist``: the points' distances to the skin where already known."""
     u = frame.local(P)
-    lo, hi = u.min(0), u.max(0)
-    ext = hi - lo
+    ext = u.max(0) - u.min(0)
     centroid = u.mean(0)
-    if np.linalg.norm(centroid) > 2.5 or ext.max() > 3.0:
-        return ("static" if own_mesh else "untouched"), \
-            f"away from the face (centre {np.linalg.norm(centroid):.1f}, extent {ext.max():.1f} eye distances)", {}
+    away = _away(u)
+    if away:
+        return ("static" if own_mesh else "untouched"), away, {}
     c, r, rms = fit_sphere(P)
     for side, e in frame.eyes.items():
         near = np.linalg.norm((c - e) @ frame.axes[:2].T) / frame.size
@@ -216,7 +218,7 @@ def classify(P: np.ndarray, frame: FaceFrame, skin_V: np.ndarray, skin_T: np.nda
         # a cap of a sphere over the eye's opening (an anime eye's white, iris, highlight), bulging
         # towards the viewer: turned about its sphere's centre; lash strips are thinner than the opening
         ce = frame.local(e[None])[0]
-        width = eye_width(frame, side)
+        width = frame.eye_widths[side]
         if rms < 0.05 and 0.1 < r / frame.size < 0.8 and near < 0.35 and \
                 np.linalg.norm(centroid[:2] - ce[:2]) < 0.35 and ext[0] >= 0.7 * width and ext[1] >= 0.45 * width \
                 and frame.local(c[None])[0][2] < centroid[2] - 0.5 * r / frame.size:
@@ -250,10 +252,6 @@ class Head:
     parts: list[Part]
     frame: FaceFrame | None
 
-    @property
-    def has_parts(self) -> bool:
-        return any(p.kind not in ("untouched",) for p in self.parts)
-
     def report(self) -> dict:
         return {p.name: {"kind": p.kind, "vertices": int(len(p.ids)), "why": p.reason,
                          **({"side": p.side} if p.side else {})} for p in self.parts}
@@ -286,14 +284,12 @@ def find_parts(ch: Character, kinds: dict[str, str] | None = None) -> Head:
                 ids = np.nonzero(labels == k)[0]
                 raw.append((names[k], None, ids, ch.neutral[ids]))
     far = {}
-    for m in getattr(ch, "meshes", []) or []:
-        if frame is not None and not kinds.get(m.name):
-            kind, why, _ = classify(m.neutral, frame, skin.neutral, skin.triangles, own_mesh=False,
-                                    dist=np.zeros(len(m.neutral)))
-            if kind == "untouched":  # hair, a body, an outfit as a whole: not split into its pieces
-                far[m.name] = why
-                raw.append((m.name, m.name, np.arange(len(m.neutral)), m.neutral))
-                continue
+    for m in ch.meshes or []:
+        why = _away(frame.local(m.neutral)) if frame is not None and not kinds.get(m.name) else None
+        if why:  # hair, a body, an outfit as a whole: not split into its pieces
+            far[m.name] = why
+            raw.append((m.name, m.name, np.arange(len(m.neutral)), m.neutral))
+            continue
         lab = pieces(m.neutral, m.triangles)
         for k in range(int(lab.max()) + 1):
             ids = np.nonzero(lab == k)[0]
@@ -329,7 +325,7 @@ def find_parts(ch: Character, kinds: dict[str, str] | None = None) -> Head:
     for side in ("Left", "Right"):
         eye = [p for p in parts if p.kind == "eye" and p.side == side]
         if len(eye) > 1:
-            P = np.concatenate([(ch.neutral if p.mesh is None else _mesh(ch, p.mesh).neutral)[p.ids] for p in eye])
+            P = np.concatenate([(ch.neutral if p.mesh is None else _meshes(ch)[p.mesh].neutral)[p.ids] for p in eye])
             c, _, _ = fit_sphere(P)
             for p in eye:
                 p.centre = c
@@ -396,8 +392,9 @@ def _split_rows(mouth: list[Part], points: list[np.ndarray], frame: FaceFrame) -
             p.reason = f"inside the mouth, spanning both rows: {w.mean():.0%} of it (below {how}) moves with the jaw"
 
 
-def _mesh(ch: Character, name: str):
-    return next(m for m in ch.meshes if m.name == name)
+def _meshes(ch: Character) -> dict[str, Mesh]:
+    """The character's other meshes by name."""
+    return {m.name: m for m in ch.meshes or []}
 
 
 def _subset(ch: Character, ids: np.ndarray) -> Character:
@@ -444,15 +441,6 @@ def kabsch(X: np.ndarray, Y: np.ndarray, w: np.ndarray | None = None) -> tuple[n
     return R, cy - R @ cx
 
 
-def _axis_angle(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
-    if th < 1e-12:
-        return np.eye(3)
-    k = w / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
-
-
 def jaw_fit(X: np.ndarray, Y: np.ndarray, pivot: np.ndarray, stiffness: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
     """The jaw's rigid motion (R, t: R x + t) from its skin patch: a rotation about the jaw's
     hinge (``pivot``) plus a translation that costs ``stiffness`` per unit and per sqrt(patch
@@ -460,14 +448,19 @@ def jaw_fit(X: np.ndarray, Y: np.ndarray, pivot: np.ndarray, stiffness: float = 
     through deformation transfer the lower teeth were 0.45 off in jaw*, 0.38 with the hinge."""
     from scipy.optimize import least_squares
 
+    from .geometry.dr import _exp_rotation
+
+    def rotation(w):
+        return _exp_rotation(w[None])[0]
+
     X, Y, p0 = (np.asarray(a, np.float64) for a in (X, Y, pivot))
     lam = stiffness * np.sqrt(len(X))
 
     def res(q):
-        return np.concatenate([((X - p0) @ _axis_angle(q[:3]).T + p0 + q[3:] - Y).ravel(), lam * q[3:]])
+        return np.concatenate([((X - p0) @ rotation(q[:3]).T + p0 + q[3:] - Y).ravel(), lam * q[3:]])
 
     q = least_squares(res, np.zeros(6)).x
-    R = _axis_angle(q[:3])
+    R = rotation(q[:3])
     return R, p0 - R @ p0 + q[3:]
 
 
@@ -476,9 +469,9 @@ def jaw_pivot(skin: Character) -> np.ndarray:
     return (skin.neutral[skin.landmarks[0]].astype(np.float64) + skin.neutral[skin.landmarks[16]]) / 2
 
 
-def chin_patch(skin: Character, frame: FaceFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Skin vertex ids of the chin's front below the lower lip, and their weights: the jaw's
-    rigid motion is fitted on them."""
+def chin_patch(skin: Character, frame: FaceFrame) -> np.ndarray:
+    """Skin vertex ids of the chin's front below the lower lip: the jaw's rigid motion is fitted
+    on them (uniformly: weighting towards the chin's tip fitted worse on ICT's truth)."""
     u = frame.local(skin.neutral)
     lm = skin.landmarks
     low_lip = frame.local(skin.neutral[lm[57]][None])[0]
@@ -488,7 +481,7 @@ def chin_patch(skin: Character, frame: FaceFrame) -> tuple[np.ndarray, np.ndarra
     ids = np.nonzero(sel)[0]
     if len(ids) < 6:  # a coarse mesh: the chin's nearest vertices
         ids = np.argsort(np.linalg.norm(u - chin, axis=1))[:12]
-    return ids, np.ones(len(ids))  # uniform: weighting towards the chin's tip fitted worse (ICT truth)
+    return ids
 
 
 def rig_mix(skin: Character, mesh: Mesh, ids: np.ndarray, delta: np.ndarray,
@@ -581,17 +574,29 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
         X = ch.neutral.copy()
         X[head.skin_ids] = skin_shapes[n]
         full[n] = X
-    meshes = {m.name: m for m in getattr(ch, "meshes", []) or []}
+    meshes = _meshes(ch)
     mesh_shapes = {}
     report: dict = {}
     if head.frame is None:
         return full, mesh_shapes, report
     skin = head.skin
     D = {n: np.asarray(skin_shapes[n], np.float64) - skin.neutral for n in names}
-    chin_ids, chin_w = chin_patch(skin, head.frame) if any(p.kind == "jaw" for p in head.parts) else (None, None)
-    pivot = jaw_pivot(skin) if chin_ids is not None else None
     own_eyes = source_eye_rotations(source) if source is not None else {}
     rig_used: dict[str, dict] = {}
+    jaw_cache: dict = {}
+
+    def jaw(owner, name):
+        """Shape ``name``'s jaw motion, once per owner (rig mix) and shape (rigid turn): every jaw
+        piece of the head moves by the same fit."""
+        key = ("mix", id(owner), name)
+        if key not in jaw_cache:
+            jaw_cache[key] = rig_mix(skin, owner, chin_ids, D[name])
+        if jaw_cache[key] is None and ("fit", name) not in jaw_cache:
+            X0 = skin.neutral[chin_ids].astype(np.float64)
+            jaw_cache["fit", name] = jaw_fit(X0, X0 + D[name][chin_ids], jaw_pivot(skin))
+        return jaw_cache[key], jaw_cache.get(("fit", name))
+
+    chin_ids = chin_patch(skin, head.frame) if any(p.kind == "jaw" for p in head.parts) else None
     touched = list(dict.fromkeys(p.mesh for p in head.parts if p.mesh is not None and p.kind != "untouched"))
     for name in touched:
         m = meshes[name]
@@ -599,7 +604,11 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
     for p in head.parts:
         if p.kind == "untouched":
             continue
-        P0 = (ch.neutral if p.mesh is None else meshes[p.mesh].neutral)[p.ids].astype(np.float64)
+        owner = ch if p.mesh is None else meshes[p.mesh]   # the piece's mesh, with its rig
+        P0 = owner.neutral[p.ids].astype(np.float64)
+        if p.kind == "bound":
+            tri, bc = bind(P0, skin.neutral, skin.triangles)
+            T = skin.triangles[tri]
         moved = []
         for n in names:
             Y = None
@@ -607,15 +616,13 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
             if own is not None:
                 Y = np.asarray(own, np.float64)[p.ids]  # the artist's own shape of this part wins
             elif p.kind == "jaw" and (n in JAW_SHAPES or n not in arkit.ARKIT_NAMES):
-                m = ch if p.mesh is None else meshes[p.mesh]   # the piece's owner, with its rig
-                mix = rig_mix(skin, m, chin_ids, D[n])
+                mix, fit = jaw(owner, n)
                 if mix is not None:  # the owner's own rig makes this motion of the chin: its teeth move as drawn
                     w, rig_names = mix
-                    Y = P0 + sum(wk * (np.asarray(m.rig[r], np.float64)[p.ids] - P0) for wk, r in zip(w, rig_names))
+                    Y = P0 + sum(wk * (np.asarray(owner.rig[r], np.float64)[p.ids] - P0) for wk, r in zip(w, rig_names))
                     rig_used.setdefault(p.name, {})[n] = {r: round(float(wk), 3) for wk, r in zip(w, rig_names) if wk > 0.01}
                 else:
-                    X0 = skin.neutral[chin_ids].astype(np.float64)
-                    R, t = jaw_fit(X0, X0 + D[n][chin_ids], pivot)
+                    R, t = fit
                     Y = P0 + p.weight[:, None] * (P0 @ R.T + t - P0)
             elif p.kind == "eye":
                 Rw = None
@@ -628,10 +635,6 @@ def move_parts(head: Head, skin_shapes: dict[str, np.ndarray], source: Head | No
                 if Rw is not None:
                     Y = (P0 - p.centre) @ Rw.T + p.centre
             elif p.kind == "bound":
-                if "bind" not in p.__dict__:
-                    p.__dict__["bind"] = bind(P0, skin.neutral, skin.triangles)
-                tri, bc = p.__dict__["bind"]
-                T = skin.triangles[tri]
                 Y = P0 + np.einsum("nk,nkc->nc", bc, D[n][T])
             if Y is None or np.abs(Y - P0).max() <= 1e-9 * (head.frame.size or 1):
                 continue
@@ -667,7 +670,7 @@ def penetration(head: Head, full: dict[str, np.ndarray], mesh_shapes: dict[str, 
     if head.frame is None:
         return {}
     ch = head.character
-    meshes = {m.name: m for m in getattr(ch, "meshes", []) or []}
+    meshes = _meshes(ch)
     names = list(full) if names is None else names
     out: dict[str, dict[str, float]] = {}
     skin_n = ch.neutral[head.skin_ids].astype(np.float64)
@@ -710,11 +713,6 @@ def penetration(head: Head, full: dict[str, np.ndarray], mesh_shapes: dict[str, 
         if res:
             out[p.name] = res
     return out
-
-
-def arkit_shapes_of(mesh: Mesh) -> dict[str, np.ndarray]:
-    """A mesh's ARKit-named targets (its own shapes of the face)."""
-    return {n: s for n, s in mesh.blendshapes.items() if n in arkit.ARKIT_NAMES}
 
 
 # ------------------------------------------------------------------------ in the main job
@@ -779,7 +777,7 @@ def score_parts(result: PartsResult, shapes: dict[str, np.ndarray], truth: dict[
     n_shapes, per_shape}}``. Relative errors as in :mod:`framework.evaluation`."""
     head = result.head
     ch = head.character
-    meshes = {m.name: m for m in ch.meshes or []}
+    meshes = _meshes(ch)
     groups: dict[str, list] = {"skin": [(None, head.skin_ids)]}
     for p in head.parts:
         if p.kind in ("jaw", "eye", "bound", "static"):

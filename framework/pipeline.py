@@ -172,9 +172,9 @@ def run(cfg) -> dict[str, Any]:
             metrics["penetration"] = moved.penetration
         with timer("evaluate"):
             metrics.update(evaluate(shapes, truth, target) if truth else {})
-            if moved is not None and (truth or target.meshes) and (cfg.get("target") or {}).get("groundtruth"):
-                metrics["part_scores"] = parts.score_parts(moved, shapes, truth, parts.mesh_truth_of(
-                    cfg["target"]["groundtruth"], target))
+            gt_path = (cfg.get("target") or {}).get("groundtruth")
+            if moved is not None and gt_path:
+                metrics["part_scores"] = parts.score_parts(moved, shapes, truth, parts.mesh_truth_of(gt_path, target))
         with timer("expressions"):
             expressions = transfer_expressions(cfg, backend, skin_s, skin_t)
             if expressions and heads:

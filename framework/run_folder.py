@@ -92,6 +92,7 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
                   groups=target.groups)
     meshes = {m.name: m for m in target.meshes or []}
     moved_meshes = {k: v for k, v in (moved.mesh_shapes if moved is not None else {}).items() if k in meshes}
+    mesh_offsets = {k: {n: x - meshes[k].neutral for n, x in v.items()} for k, v in moved_meshes.items()}
     for mname, mshapes in moved_meshes.items():
         d = folder / "parts" / _safe(mname)
         d.mkdir(parents=True)
@@ -105,16 +106,15 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
         fm = target.file_mesh
         edits = {fm["index"]: {n: s - target.neutral for n, s in shapes.items()}}
         mats, sizes = {fm["index"]: fm["matrix"]}, {fm["index"]: fm["primitive_sizes"]}
-        for mname, mshapes in moved_meshes.items():
+        for mname in moved_meshes:
             m = meshes[mname]
-            edits[m.index] = {n: x - m.neutral for n, x in mshapes.items()}
+            edits[m.index] = mesh_offsets[mname]
             mats[m.index], sizes[m.index] = m.matrix, m.primitive_sizes
         write_gltf_with_shapes(target.source, glb, edits, mats, sizes)
     else:
         write_character_glb(glb, target, shapes)
     offsets = {n: s - target.neutral for n, s in shapes.items()}
-    extra = [(_safe(k), meshes[k].neutral, meshes[k].triangles, {n: x - meshes[k].neutral for n, x in v.items()})
-             for k, v in moved_meshes.items()]
+    extra = [(_safe(k), meshes[k].neutral, meshes[k].triangles, mesh_offsets[k]) for k in moved_meshes]
     write_usd(folder / f"{target.name}.usdc", target.neutral, target.polygons, offsets,
               meters_per_unit=UNITS_IN_METRES.get(target.units), parts=extra)
     mapping = {"target": target.name, "vertices": target.n_vertices, "units": target.units,

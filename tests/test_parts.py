@@ -75,7 +75,9 @@ def test_kabsch_and_the_hinged_jaw_recover_a_known_motion():
     rng = np.random.default_rng(0)
     X = rng.normal(size=(40, 3)) + [0, -3, 1]
     pivot = np.array([0.0, 1.0, -2.0])
-    R = P._axis_angle(np.array([0.3, 0.05, -0.02]))
+    from framework.geometry.dr import _exp_rotation
+
+    R = _exp_rotation(np.array([[0.3, 0.05, -0.02]]))[0]
     Y = (X - pivot) @ R.T + pivot
     R1, t1 = P.kabsch(X, Y)
     np.testing.assert_allclose(X @ R1.T + t1, Y, atol=1e-9)

@@ -275,6 +275,22 @@ def _read_meshes(gltf, path: Path, head: str | None) -> GltfMesh:
     return out
 
 
+def _target_names(mesh) -> list[str] | None:
+    """A mesh's morph target names (``extras.targetNames`` on it or its first primitive)."""
+    for extras in (mesh.extras, mesh.primitives[0].extras):
+        if isinstance(extras, dict) and extras.get("targetNames"):
+            return [str(n) for n in extras["targetNames"]]
+    return None
+
+
+def _save_glb(gltf, path) -> None:
+    """Write ``gltf`` as a GLB atomically (a temporary file, then a rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    gltf.save_binary(str(tmp))
+    os.replace(tmp, path)
+
+
 def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     mesh = gltf.meshes[mi]
     where = f"mesh {mi}{f' ({mesh.name})' if mesh.name else ''}: " if len(gltf.meshes) > 1 else ""
@@ -322,11 +338,7 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     M = _mesh_world_matrix(gltf, mi)
     V = (V.astype(np.float64) @ M[:3, :3].T + M[:3, 3]).astype(np.float32)
     D = (D.astype(np.float64) @ M[:3, :3].T).astype(np.float32)
-    names = None
-    for extras in (mesh.extras, mesh.primitives[0].extras):
-        if isinstance(extras, dict) and extras.get("targetNames"):
-            names = [str(n) for n in extras["targetNames"]]
-            break
+    names = _target_names(mesh)
     if names is None:
         names = [f"target_{k}" for k in range(len(D))]
     if len(names) != len(D):
@@ -429,14 +441,11 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
     gltf.buffers = [g.Buffer(byteLength=len(blob))]
     gltf.bufferViews, gltf.accessors = views, accessors
     gltf.set_binary_blob(blob)
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    gltf.save_binary(str(tmp))
-    os.replace(tmp, path)
+    _save_glb(gltf, path)
 
 
 def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndarray]],
-                           matrices: dict[int, np.ndarray], primitive_sizes: dict[int, list[int]]) -> list[str]:
+                           matrices: dict[int, np.ndarray], primitive_sizes: dict[int, list[int]]) -> None:
     """A copy of the glTF/GLB ``source_path`` as a GLB at ``path`` with morph targets added to
     some of its meshes; everything else (materials, textures, skins, nodes, the other meshes,
     the artist's own targets) kept, so that the file replaces the input.
@@ -449,9 +458,13 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
 
     A target the mesh already has under the same name is replaced in place (its index, and so
     the file's weight animations, kept); the others are appended, and weight animations of the
-    mesh get zero keys for them. Returns the names of the meshes written to.
+    mesh get zero keys for them.
     """
+    import warnings
+
     import pygltflib as g
+
+    from .. import arkit
 
     gltf = _load(Path(source_path))
     if Path(source_path).suffix.lower() not in BINARY_SUFFIXES or len(gltf.buffers) != 1:
@@ -464,35 +477,27 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                 im.uri = f"data:{mime};base64," + base64.b64encode(f.read_bytes()).decode()
     blob = bytearray(gltf.binary_blob() or b"")
 
-    def add(arr: np.ndarray) -> int:
+    def add(arr: np.ndarray, atype=g.VEC3, target=g.ARRAY_BUFFER, minmax=True) -> int:
+        """A float32 accessor on the blob's end (morph offsets: VEC3 with the min/max glTF asks)."""
         data = np.ascontiguousarray(arr, np.float32)
         blob.extend(b"\0" * ((-len(blob)) % 4))
-        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes,
-                                             target=g.ARRAY_BUFFER))
+        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes, target=target))
         blob.extend(data.tobytes())
-        a2 = data.reshape(len(data), -1)
-        gltf.accessors.append(g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=g.FLOAT,
-                                         count=len(data), type=g.VEC3, min=a2.min(0).astype(float).tolist(),
-                                         max=a2.max(0).astype(float).tolist()))
+        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=g.FLOAT, count=len(data), type=atype)
+        if minmax:
+            a2 = data.reshape(len(data), -1)
+            acc.min, acc.max = a2.min(0).astype(float).tolist(), a2.max(0).astype(float).tolist()
+        gltf.accessors.append(acc)
         return len(gltf.accessors) - 1
 
-    names_out = mesh_names(gltf)
-    written = []
+    rd = _Reader(gltf, Path(source_path))  # the file's own weight animations, for padding
     for mi, shapes in edits.items():
         mesh = gltf.meshes[mi]
         L = np.asarray(matrices[mi], np.float64)[:3, :3]
         Linv = np.linalg.inv(L) if abs(np.linalg.det(L)) > 1e-30 else np.eye(3)
-        old = None
-        for extras in (mesh.extras, mesh.primitives[0].extras):
-            if isinstance(extras, dict) and extras.get("targetNames"):
-                old = [str(n) for n in extras["targetNames"]]
-                break
+        old = _target_names(mesh)
         n_old = len(mesh.primitives[0].targets or [])
         old = old if old is not None and len(old) == n_old else [f"target_{k}" for k in range(n_old)]
-        from .. import arkit
-
-        import warnings
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the reader already said which names are not ARKit's
             try:
@@ -525,7 +530,6 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                 prim.extras["targetNames"] = new_names
         grown = len(new_names) - n_old
         if grown:  # weight animations of this mesh: zero keys for the appended targets
-            rd = _Reader(gltf, Path(source_path))
             for anim in gltf.animations or []:
                 for ch in anim.channels:
                     if ch.target.path == "weights" and gltf.nodes[ch.target.node].mesh == mi:
@@ -533,19 +537,8 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                         w = rd.accessor(s.output).astype(np.float32).reshape(-1)
                         n_keys = len(w) // max(n_old, 1) if n_old else gltf.accessors[s.input].count
                         w = np.concatenate([w.reshape(n_keys, -1), np.zeros((n_keys, grown), np.float32)], 1)
-                        data = np.ascontiguousarray(w.reshape(-1))
-                        blob.extend(b"\0" * ((-len(blob)) % 4))
-                        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes))
-                        blob.extend(data.tobytes())
-                        gltf.accessors.append(g.Accessor(bufferView=len(gltf.bufferViews) - 1,
-                                                         componentType=g.FLOAT, count=len(data), type=g.SCALAR))
-                        s.output = len(gltf.accessors) - 1
-        written.append(names_out[mi])
+                        s.output = add(w.reshape(-1), g.SCALAR, target=None, minmax=False)
     gltf.buffers[0].byteLength = len(blob)
     gltf.buffers[0].uri = None
     gltf.set_binary_blob(bytes(blob))
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    gltf.save_binary(str(tmp))
-    os.replace(tmp, path)
-    return written
+    _save_glb(gltf, path)

@@ -130,8 +130,10 @@ class VAEExtractor(Extractor):
         """Bytes of the feature store, the model with its gradients and Adam's two moments, and
         a batch's activations with their gradients (measured at 26,719 vertices: 2.3 GB for
         the model and batch at the fast budget's widths, this says 2.4)."""
-        store = n_frames * n_vertices * channels
-        store *= 2 if 4 * store >= self.half_precision_bytes else 4
+        from framework.interfaces import FeatureStore
+
+        values = n_frames * n_vertices * channels
+        store = values * FeatureStore.storage_dtype(values, self.half_precision_bytes).itemsize
         conv = [int(c) for c in self.conv_channels]
         params = n_vertices * conv[-1] * self.hidden + self.hidden * n_vertices * channels
         params += sum(a * b * 2 for a, b in zip([channels] + conv[:-1], conv))
