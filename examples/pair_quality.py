@@ -5,7 +5,9 @@
 
 A pair (source frame i, target frame j) is scored by the relative error of the expression it
 claims to share: |w_s(i) - w_t(j)| / |w_s(i)| over ARKit weights (the source's sampled weights,
-the target's hidden-rig weights with their amplitudes). Printed beside it: the best any pair
+the target's hidden-rig weights with their amplitudes), and by geometry: |X_j - T(w_s(i))| /
+|T(w_s(i)) - N|, T the target's true shapes mixed by the source frame's weights (the only score
+for a miner that makes its target poses, ``transfer``). Printed beside it: the best any pair
 could do within the target's frames (oracle by weights) and random pairs. ``--picture`` draws,
 for the first case, the same six source frames beside the target frame each miner paired them with.
 """
@@ -23,12 +25,21 @@ sys.path.insert(0, str(REPO))
 
 from framework.dataset import sample_rig  # noqa: E402
 from framework.interfaces import FrameSet  # noqa: E402
-from framework.io import load_character  # noqa: E402
+from framework.io import load_character, load_shapes  # noqa: E402
 from framework.registry import create, load_plugins  # noqa: E402
 
 
 def relative_weight_error(Ws: np.ndarray, Wt: np.ndarray) -> np.ndarray:
     return np.linalg.norm(Ws - Wt, axis=1) / np.maximum(np.linalg.norm(Ws, axis=1), 1e-9)
+
+
+def geometric_pair_error(poses: np.ndarray, Ws: np.ndarray, names: list[str], truth: dict,
+                         neutral: np.ndarray) -> np.ndarray:
+    """|pose - T(w)| / |T(w) - N| per pair: T(w) is the target's true pose for the source frame's
+    ARKit weights w (its true shapes mixed by them), for pairs found or made alike."""
+    G = np.stack([truth[n] - neutral for n in names]).astype(np.float64)       # (K, V, 3)
+    T = np.tensordot(Ws, G, axes=1)                                           # (M, V, 3) true motion
+    return np.linalg.norm(poses - neutral - T, axis=(1, 2)) / np.maximum(np.linalg.norm(T, axis=(1, 2)), 1e-12)
 
 
 def main() -> None:
@@ -41,11 +52,13 @@ def main() -> None:
     ap.add_argument("--picture", default=None, help="PNG of six source frames and each miner's target frames")
     a = ap.parse_args()
     shown = {}
-    rows = ["| case | miner | pairs | mined pair error (median) | oracle (median) | random (median) |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| case | miner | pairs | pair error by weights (median) | oracle (median) | random (median) "
+            "| pair error by geometry (median) |",
+            "|---|---|---|---|---|---|---|"]
     for case in sorted(p for p in Path(a.cases).glob("*") if (p / "truth_weights.npz").exists()):
         src, tgt = load_character(case / "source"), load_character(case / "target")
         tw = np.load(case / "truth_weights.npz")
+        truth = load_shapes(case / "truth", tgt)
         ds = sample_rig(src, a.frames, seed=0, shapes="blendshapes")
         names = [n for n in tw["names"].tolist() if n in ds.names]
         Ws = ds.weights[:, [ds.names.index(n) for n in names]]
@@ -60,8 +73,11 @@ def main() -> None:
             kw = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.split(","))} if args else {}
             pairs = create("miner", name, **kw).mine(FrameSet(src, ds.frames), FrameSet(tgt, tgt.animation))
             keep = moving[pairs.source]
-            err = np.median(relative_weight_error(Ws[pairs.source[keep]], Wt[pairs.target[keep]]))
-            rows.append(f"| {case.name} | {spec} | {len(pairs)} | {err:.2f} | {oracle:.2f} | {rnd:.2f} |")
+            made = pairs.target_frames is not None  # poses the miner made have no weights of the target's rig
+            err = "-" if made else f"{np.median(relative_weight_error(Ws[pairs.source[keep]], Wt[pairs.target[keep]])):.2f}"
+            poses = pairs.target_frames if made else tgt.animation
+            geo = np.median(geometric_pair_error(poses[pairs.target[keep]], Ws[pairs.source[keep]], names, truth, tgt.neutral))
+            rows.append(f"| {case.name} | {spec} | {len(pairs)} | {err} | {oracle:.2f} | {rnd:.2f} | {geo:.2f} |")
             if a.picture and (not shown or shown["case"] == case.name):
                 shown.update(case=case.name, src=src, tgt=tgt, frames=ds.frames, Ws=Ws, Wt=Wt)
                 shown.setdefault("pairs", {})[spec] = pairs

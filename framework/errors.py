@@ -19,6 +19,11 @@ class ResourceError(BlendforgeError, RuntimeError):
     """A run would not fit this machine (memory); said before the long work, with what to change."""
 
 
+class TrainingError(BlendforgeError, RuntimeError):
+    """A model trained into something unusable (a latent space collapsed to the neutral): said
+    instead of writing shapes that barely move, with what to change."""
+
+
 class ShapeError(BlendforgeError, ValueError):
     """An array has the wrong shape for the call it was passed to."""
 

@@ -252,15 +252,19 @@ class Pairs:
 
     Attributes:
         source: (M,) int source frame ids.
-        target: (M,) int target frame ids.
+        target: (M,) int target frame ids: into ``target_frames`` where the miner made the
+            target's side of the pairs, else into the target's frames.
         distance: (M,) float32, the miner's distance of each kept pair.
         report: what the miner did (counts, thresholds, histograms), for logs.
+        target_frames: (K, V_t, 3) target poses the miner made (e.g. each source frame's
+            geometric transfer), or None when it picked frames of the target's own.
     """
 
     source: np.ndarray
     target: np.ndarray
     distance: np.ndarray
     report: dict[str, Any] = field(default_factory=dict)
+    target_frames: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(len(self.source))
@@ -277,8 +281,12 @@ class PairMiner:
         for side, fs in (("source", source), ("target", target)):
             _frames(self, f"mine ({side})", fs.frames, fs.character.n_vertices)
         pairs = self._mine(source, target)
-        for ids, fs, side in ((pairs.source, source, "source"), (pairs.target, target, "target")):
-            if len(ids) and (np.min(ids) < 0 or np.max(ids) >= len(fs.frames)):
+        made = pairs.target_frames
+        if made is not None:
+            _frames(self, "mine (made target frames)", made, target.character.n_vertices)
+        for ids, n, side in ((pairs.source, len(source.frames), "source"),
+                             (pairs.target, len(target.frames) if made is None else len(made), "target")):
+            if len(ids) and (np.min(ids) < 0 or np.max(ids) >= n):
                 raise AssertionError(f"{type(self).__name__} returned a {side} frame id out of range")
         return pairs
 

@@ -17,7 +17,7 @@ import numpy as np
 from . import arkit, parts
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
-from .errors import InputError, ResourceError
+from .errors import InputError, ResourceError, TrainingError
 from .evaluation import evaluate
 from .io import load_character, load_shapes
 from .processes import Timer
@@ -272,13 +272,14 @@ def cli_job(cfg) -> dict[str, Any]:
                 raise _no_truth(cfg.objective)  # before the run, not after minutes of it
             result = run(cfg)
             value = objective(cfg, result)
-    except (InputError, ResourceError) as e:
+    except (InputError, ResourceError, TrainingError) as e:
         if debug:
             raise
         print(f"blendforge: error: {e}", file=sys.stderr)
         if not multirun:
             raise SystemExit(2) from None
-        row = record_job(cfg, base, error=str(e), kind="input" if isinstance(e, InputError) else "resource",
+        row = record_job(cfg, base, error=str(e), kind="input" if isinstance(e, InputError) else
+                         "resource" if isinstance(e, ResourceError) else "training",
                          seconds=time.perf_counter() - t0)
         return objective(cfg, None) if cfg.get("objective") else row
     except KeyboardInterrupt:

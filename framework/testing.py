@@ -106,12 +106,19 @@ def check_converter(factory: Callable[[], Converter], d_source: int = 6, d_targe
 
 
 def check_miner(factory: Callable[[], PairMiner], character: Character, frames: np.ndarray) -> None:
-    """Mining a character against itself finds pairs, in range, mostly the identical frame."""
+    """Mining a character against itself finds pairs, in range, mostly the identical frame (a
+    miner that makes the target's side makes poses closer to the source frame than half its motion)."""
     m = factory()
     fs = FrameSet(character, frames)
     pairs = m.mine(fs, fs)
     assert len(pairs) > 0, "no pairs between a character and itself"
     assert pairs.source.shape == pairs.target.shape == pairs.distance.shape
-    same = float(np.mean(pairs.source == pairs.target))
+    if pairs.target_frames is None:
+        same = float(np.mean(pairs.source == pairs.target))
+    else:
+        want = frames[pairs.source]
+        err = np.linalg.norm(pairs.target_frames[pairs.target] - want, axis=(1, 2))
+        motion = np.linalg.norm(want - character.neutral[None], axis=(1, 2))
+        same = float(np.mean(err[motion > 0] < 0.5 * motion[motion > 0]))
     assert same > 0.5, f"only {same:.0%} of self-pairs are the identical frame"
     assert isinstance(pairs.report, dict)

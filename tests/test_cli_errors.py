@@ -274,3 +274,13 @@ def test_a_latent_run_that_would_not_fit_memory_says_so_before_training(tmp_path
     assert last.startswith("blendforge: error: backend=latent would take about")
     assert "backend.max_memory_gb allows 51 MB" in last and "backend.n_frames=" in last
     assert "Traceback" not in p.stderr and "epoch" not in p.stderr and not out.exists()  # no training began
+
+
+def test_a_collapsed_latent_space_is_an_error_not_shapes_that_barely_move(tmp_path):
+    out = tmp_path / "out"
+    p = run_cli("extractor=vae", "converter=mlp", "experiment=smoke", "backend.collapse=0.01",
+                f"output_dir={out}", "tracking=none", check=False)
+    last = p.stderr.strip().splitlines()[-1]
+    assert p.returncode == 2, p.stderr[-2000:]
+    assert last.startswith("blendforge: error: backend=latent: the target's VAEExtractor collapsed to the neutral"), last
+    assert "Traceback" not in p.stderr and not out.exists()

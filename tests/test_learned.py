@@ -53,7 +53,7 @@ def test_landmark_miner_threshold_and_budget(demo):
 def test_latent_vae_pipeline_end_to_end(demo):
     s, t, gt = demo
     s = s.replace(blendshapes={n: s.blendshapes[n] for n in ["jawOpen", "eyeBlinkLeft", "mouthSmileLeft"]})
-    b = create("backend", "latent", n_frames=90)
+    b = create("backend", "latent", n_frames=90, collapse=None)  # a 2-epoch VAE: plumbing, not quality
     b.use_components({"features": create("features", "dr"),
                       "extractor": create("extractor", "vae", epochs=2, conv_channels=[8, 4, 1], hidden=32,
                                           lr=1e-3),
@@ -180,3 +180,96 @@ def test_long_animations_are_capped_evenly(demo):
     ch = t.replace(animation=anim)
     np.testing.assert_array_equal(character_frames(ch, 10, cap_animation=True), anim[animation_frame_ids(50, 10)])
     assert len(character_frames(ch, 10)) == 50  # uncapped: all of it (rig_dictionary's use)
+
+
+def _offset_frames(s, n=200, k=10, seed=1):
+    names = list(s.blendshapes)[:k]
+    ch = s.replace(blendshapes={m: s.blendshapes[m] for m in names})
+    return ch, sample_rig(ch, n, seed=seed).frames
+
+
+def test_vae_pca_path_starts_at_pca_and_training_keeps_it(demo):
+    """The fast VAE's linear path: untrained it reconstructs exactly as PCA with as many codes;
+    a few epochs at the fast budget's settings keep the reconstruction near it."""
+    s, _, _ = demo
+    ch, X = _offset_frames(s)
+    pca = create("extractor", "pca", latent_dim=10)
+    pca.features = create("features", "offsets")
+    pca.fit(X, ch)
+    small = dict(conv_channels=[8, 4, 1], hidden=32, latent_dim=10, pca_path=True, loss="mse", kl_weight=1e-7)
+    untrained = create("extractor", "vae", epochs=0, **small)
+    untrained.features = create("features", "offsets")
+    untrained.fit(X, ch)
+    motion = np.linalg.norm(X - ch.neutral, axis=(1, 2)).mean()
+    err = lambda e: np.linalg.norm(e.decode(e.encode(X)) - X, axis=(1, 2)).mean() / motion  # noqa: E731
+    assert err(pca) < 1e-3 and err(untrained) < 1e-3, (err(pca), err(untrained))
+    trained = create("extractor", "vae", epochs=3, lr=1e-4, **small)
+    trained.features = create("features", "offsets")
+    trained.fit(X, ch)
+    assert err(trained) < 0.05, err(trained)
+    # the seed's VAE (L1, no linear path) at the same tiny budget does not come close
+    seed_vae = create("extractor", "vae", epochs=3, lr=1e-4, conv_channels=[8, 4, 1], hidden=32, latent_dim=10)
+    seed_vae.features = create("features", "offsets")
+    seed_vae.fit(X, ch)
+    assert err(seed_vae) > 0.5, err(seed_vae)
+
+
+def test_mlp_linear_path_maps_a_linear_map_exactly_outside_its_pairs():
+    """Pairs are mixes of many shapes; a code of one shape at weight 1 lies outside them: the
+    linear path maps it as the linear map does, the plain MLP does not."""
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(12, 9))
+    W = rng.uniform(0, 0.4, (400, 12)) * (rng.uniform(size=(400, 12)) < 0.5)
+    corners = np.eye(12)
+    lin = create("converter", "mlp", linear_path=True, epochs=20, lr=1e-3).fit(W @ A, (W @ A) @ np.eye(9)[:, ::-1])
+    want = (corners @ A) @ np.eye(9)[:, ::-1]
+    rel = np.linalg.norm(lin.predict((corners @ A).astype(np.float32)) - want) / np.linalg.norm(want)
+    assert rel < 0.05, rel
+    plain = create("converter", "mlp", epochs=20, lr=1e-3).fit(W @ A, (W @ A) @ np.eye(9)[:, ::-1])
+    rel_plain = np.linalg.norm(plain.predict((corners @ A).astype(np.float32)) - want) / np.linalg.norm(want)
+    assert rel_plain > 2 * rel, (rel, rel_plain)
+
+
+def test_transfer_miner_makes_each_source_frames_deformation_transfer(demo):
+    s, t, _ = demo
+    ch, X = _offset_frames(s, n=12, k=5)
+    pairs = create("miner", "transfer", chunk=5).mine(FrameSet(ch, X), FrameSet(t, t.neutral[None].repeat(3, 0)))
+    assert len(pairs) == 12 and pairs.target_frames.shape == (12, t.n_vertices, 3)
+    np.testing.assert_array_equal(pairs.source, np.arange(12))
+    dt = create("backend", "deformation_transfer").transfer_expressions(ch, t, {"f7": X[7]})["f7"]
+    np.testing.assert_allclose(pairs.target_frames[pairs.target[7]], dt, atol=1e-5 * t.diagonal)
+    few = create("miner", "transfer", n_pairs=4).mine(FrameSet(ch, X), FrameSet(t, t.neutral[None]))
+    assert len(few) == 4 and few.source[0] == 0 and few.source[-1] == 11
+
+
+@pytest.mark.slow
+def test_latent_leans_on_geometry_where_the_targets_space_cannot_hold_a_shape(demo):
+    """A target whose own frames move only the jaw: its latent space holds jawOpen (the learned
+    shape is used) and not eyeBlinkLeft (that shape is deformation transfer's, exactly)."""
+    s, t, gt = demo
+    s = s.replace(blendshapes={n: s.blendshapes[n] for n in ["jawOpen", "eyeBlinkLeft"]})
+    w = np.linspace(0, 1, 120)[:, None, None]
+    t_anim = t.replace(animation=(t.neutral[None] + w * (gt["jawOpen"] - t.neutral)[None]).astype(np.float32))
+    b = create("backend", "latent", n_frames=120, geometric="deformation_transfer")
+    b.use_components({"features": create("features", "offsets"),
+                      "extractor": create("extractor", "pca", latent_dim=4),
+                      "converter": create("converter", "mlp", linear_path=True, epochs=0),
+                      "miner": create("miner", "transfer")})
+    out = b.transfer(s, t_anim)
+    dt = create("backend", "deformation_transfer").transfer(s, t)
+    assert b.report_["learned_share/jawOpen"] == 1.0 and b.report_["learned_share/eyeBlinkLeft"] == 0.0
+    assert b.report_["explained/eyeBlinkLeft"] < 0.1 < 0.97 < b.report_["explained/jawOpen"]
+    np.testing.assert_allclose(out["eyeBlinkLeft"], dt["eyeBlinkLeft"], atol=1e-5 * t.diagonal)
+    # jawOpen: the geometric transfer projected on the target's one-dimensional jaw motion
+    d = (dt["jawOpen"] - t.neutral).ravel()
+    g = (gt["jawOpen"] - t.neutral).ravel()
+    proj = t.neutral + (d @ g / (g @ g) * g).reshape(-1, 3)
+    np.testing.assert_allclose(out["jawOpen"], proj, atol=2e-3 * t.diagonal)
+    assert b.report_["geometric/space_complete"] is False
+    # a target whose frames move both: its space holds every shape, every shape is the learned one
+    both = (gt["jawOpen"] - t.neutral, gt["eyeBlinkLeft"] - t.neutral)
+    W = np.random.default_rng(0).uniform(0, 1, (120, 2))
+    t_both = t.replace(animation=(t.neutral[None] + W[:, 0, None, None] * both[0] + W[:, 1, None, None] * both[1]).astype(np.float32))
+    out = b.transfer(s, t_both)
+    assert b.report_["geometric/space_complete"] is True
+    assert b.report_["learned_share/jawOpen"] == b.report_["learned_share/eyeBlinkLeft"] == 1.0

@@ -2,8 +2,10 @@
 
 frames of each character (its animation, else sampled from its rig / blendshapes) -> features
 (``features``: DR or offsets) -> one ``extractor`` per character (VAE or PCA latent space) ->
-``miner`` pairs matching frames -> ``converter`` maps source codes to target codes -> each source
-blendshape is encoded, converted and decoded into the target.
+``miner`` pairs matching frames (or makes the target's side: ``transfer``) -> ``converter`` maps
+source codes to target codes -> each source blendshape is encoded, converted and decoded into the
+target -> with ``geometric`` set (the fast budget), each shape leans on that backend's transfer
+where the target's latent space does not hold it.
 """
 from __future__ import annotations
 
@@ -37,6 +39,21 @@ class LatentBackend(Backend):
         max_memory_gb: the memory the run may take; null = what this machine has available.
             Before any frame is sampled or feature computed, the run estimates its peak (frames,
             features, the extractor's training) and stops with what to change if it is above.
+        geometric: a geometric backend (``deformation_transfer``) that each generated shape
+            leans on where the target's latent space does not hold it; null = the plain decode
+            (the seed's). Per shape, the share of that backend's transfer which the target's own
+            extractor reconstructs (encode, decode), between ``explained[0]`` and ``[1]``, says
+            how much of the learned shape is used (smoothly, 0 below, 1 above): a viseme rig's
+            latent space cannot make eyeLookIn, so that shape stays the geometric one.
+        explained: that share's two ends.
+        complete_at: when every shape keeps at least this share, the target's space holds every
+            ARKit motion (a full rig or an ARKit-like performance): every shape is the learned
+            one, since what it drops of the transfer is then the transfer's error (on the
+            benchmark the least-held shape keeps 0.45-0.90 on full rigs, 0.00-0.14 on viseme and
+            VRoid rigs).
+        collapse: stop with an error when the target's extractor reconstructs its own frames no
+            better than this relative error (a latent space collapsed to the neutral gives every
+            shape nearly no motion; 1 = the neutral itself; null = no check).
         seed: seed of the frame sampling.
     """
 
@@ -44,8 +61,14 @@ class LatentBackend(Backend):
     needs_landmarks = True
 
     def __init__(self, n_frames: int = 4800, emotion_fraction: float = 0.1,
-                 neutral_correction: bool = True, max_memory_gb: float | None = None, seed: int = 0):
+                 neutral_correction: bool = True, max_memory_gb: float | None = None,
+                 geometric: str | None = None, explained: list[float] = (0.8, 0.97),
+                 complete_at: float = 0.3, collapse: float | None = 0.9, seed: int = 0):
         self.n_frames = n_frames
+        self.geometric = geometric
+        self.explained = explained
+        self.complete_at = complete_at
+        self.collapse = collapse
         self.emotion_fraction = emotion_fraction
         self.neutral_correction = neutral_correction
         self.max_memory_gb = max_memory_gb
@@ -117,38 +140,83 @@ class LatentBackend(Backend):
         release_memory()  # the source's training memory, before the target's
         with timer("extractor_target"):
             ext_t = self._extractor(target, ft)
+            tgt_rec = _reconstruction(ext_t, ft[:: max(1, len(ft) // 200)], target.neutral)
         release_memory()
+        self._check_collapse(target, ext_t, tgt_rec)
         with timer("mining"):
             pairs = self._part("miner").mine(FrameSet(source, fs), FrameSet(target, ft))
         with timer("converter"):
             conv = copy.deepcopy(self._part("converter"))
             conv.log = self.log
-            conv.fit(ext_s.codes_[pairs.source], ext_t.codes_[pairs.target])
+            if pairs.target_frames is None:
+                zt = ext_t.codes_[pairs.target]
+            else:  # poses the miner made: their codes on the target's own latent manifold
+                zt = ext_t.encode(pairs.target_frames)[pairs.target]
+            conv.fit(ext_s.codes_[pairs.source], zt)
         self.fitted_ = (ext_s, ext_t, conv, source.neutral, target.neutral)
         self.fitted_for_ = (id(source), id(target))
         names = list(source.blendshapes)
         S = np.stack([source.neutral] + [source.blendshapes[n] for n in names])
         with timer("generate"):
-            z = ext_s.encode(S)
             X = self.generate(S[1:])
+        with timer("geometric"):
+            X, share = self._lean_on_geometry(source, target, names, S[1:], X)
         with timer("diagnostics"):  # how well each latent space holds what passes through it
-            S_back = ext_s.decode(z)
-            D = S[1:] - source.neutral
-            src_rec = np.linalg.norm(S_back[1:] - S[1:], axis=(1, 2)) / np.maximum(np.linalg.norm(D, axis=(1, 2)), 1e-12)
-            ft_sub = ft[:: max(1, len(ft) // 200)]
-            tgt_rec = np.concatenate([
-                np.linalg.norm(ext_t.decode(ext_t.encode(c)) - c, axis=(1, 2)) /
-                np.maximum(np.linalg.norm(c - target.neutral, axis=(1, 2)), 1e-12)
-                for c in np.array_split(ft_sub, max(1, len(ft_sub) // 32))])
+            src_rec = _reconstruction(ext_s, S[1:], source.neutral)
         self.report_.update({f"miner/{k}": v for k, v in pairs.report.items()})  # lists: histograms
         self.report_.update({
             "frames/source": int(len(fs)), "frames/target": int(len(ft)),
-            "extractor/source_shape_reconstruction_rel": float(np.median(src_rec)),
-            "extractor/target_frame_reconstruction_rel": float(np.median(tgt_rec[np.isfinite(tgt_rec)]))})
+            "extractor/source_shape_reconstruction_rel": _median(src_rec),
+            "extractor/target_frame_reconstruction_rel": _median(tgt_rec)})
+        if share is not None:
+            self.report_["geometric/backend"] = self.geometric
+            self.report_["geometric/learned_share_mean"] = float(np.mean(list(share.values())))
+            self.report_.update({f"learned_share/{n}": v for n, v in share.items()})
         self.report_.update({f"time/{k}": v for k, v in timer.seconds.items()})
         self.report_.update({f"memory/{k}_mb": v for k, v in timer.peak_mb.items()})
         self.pairs_ = pairs
         return {n: X[k] for k, n in enumerate(names)}
+
+    def _check_collapse(self, target, ext_t, rec):
+        from framework.errors import TrainingError
+
+        med = _median(rec)
+        self.report_["extractor/target_frame_reconstruction_rel"] = med
+        if self.collapse is not None and med >= self.collapse:
+            raise TrainingError(
+                f"backend=latent: the target's {type(ext_t).__name__} collapsed to the neutral: it "
+                f"reconstructs {target.name}'s own frames at {med:.2f} relative error (1 = the neutral; "
+                f"backend.collapse={self.collapse}), so every generated shape would barely move. Train it "
+                f"longer or at another rate (extractor.epochs=..., extractor.lr=...), use extractor=pca, "
+                f"or a geometric backend (backend=rig_regions)")
+
+    def _lean_on_geometry(self, source, target, names, poses, X, complete: bool | None = None):
+        """Blend each learned pose towards the geometric backend's transfer by how much of that
+        transfer the target's latent space holds (``geometric``, ``complete_at``); the poses are
+        judged together: ``complete`` None decides it from these poses (the ARKit shapes),
+        expressions take the ARKit shapes' verdict."""
+        if not self.geometric:
+            return X, None
+        load_plugins()
+        geo = create("backend", self.geometric)
+        out = geo.transfer_expressions(source, target, {n: poses[k] for k, n in enumerate(names)})
+        D = np.stack([out[n] for n in names])
+        ext_t = self.fitted_[1]
+        held = _reconstruction(ext_t, D, target.neutral)           # relative error of encode-decode
+        explained = 1.0 - np.minimum(np.nan_to_num(held, nan=0.0), 1.0) ** 2  # a still shape: nothing to lose
+        lo, hi = float(self.explained[0]), float(self.explained[1])
+        if complete is None:
+            complete = bool(explained.min() >= self.complete_at)
+            self.complete_ = complete
+        if complete:
+            w = np.ones(len(names))
+        else:
+            w = np.clip((explained - lo) / max(hi - lo, 1e-9), 0.0, 1.0)
+            w = w * w * (3 - 2 * w)
+        self.report_.update({f"explained/{n}": float(explained[k]) for k, n in enumerate(names)})
+        self.report_.update({"geometric/least_explained": float(explained.min()), "geometric/space_complete": complete})
+        Xb = D + w[:, None, None] * (X - D)
+        return Xb.astype(np.float32), {n: float(w[k]) for k, n in enumerate(names)}
 
     def generate(self, poses: np.ndarray) -> np.ndarray:
         """Source poses (K, V_s, 3) -> target poses (K, V_t, 3) through the fitted latent spaces."""
@@ -163,5 +231,25 @@ class LatentBackend(Backend):
         if getattr(self, "fitted_for_", None) != (id(source), id(target)):
             self._transfer(source, target)
         names = list(expressions)
-        X = self.generate(np.stack([expressions[n] for n in names]))
+        poses = np.stack([expressions[n] for n in names])
+        X, _ = self._lean_on_geometry(source, target, names, poses, self.generate(poses),
+                                      complete=getattr(self, "complete_", None))
         return {n: X[k] for k, n in enumerate(names)}
+
+
+def _reconstruction(ext, frames, neutral) -> np.ndarray:
+    """Relative error |decode(encode(x)) - x| / |x - neutral| per frame (32 at a time), the
+    neutral's own round trip subtracted as ``generate`` does; NaN for a frame that does not move."""
+    out = []
+    drift = ext.decode(ext.encode(neutral[None]))[0] - neutral   # as generate's neutral correction
+    for c in np.array_split(frames, max(1, len(frames) // 32)):
+        back = ext.decode(ext.encode(c)) - drift[None]
+        motion = np.linalg.norm(c - neutral, axis=(1, 2))
+        err = np.linalg.norm(back - c, axis=(1, 2))
+        out.append(np.where(motion > 0, err / np.maximum(motion, 1e-30), np.nan))
+    return np.concatenate(out) if out else np.full(1, np.nan)
+
+
+def _median(r: np.ndarray) -> float:
+    r = r[np.isfinite(r)]
+    return float(np.median(r)) if len(r) else float("nan")

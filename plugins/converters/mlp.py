@@ -20,13 +20,16 @@ class MLPConverter(Converter):
         lr: Adam learning rate (1e-4), times ``lr_gamma`` every ``lr_step`` epochs (0.6, 10).
         batch_size: pairs per step.
         weight_decay: L2 on the weights.
+        linear_path: fit the least-squares linear map first and train the MLP on what it leaves
+            (its last layer starts at zero): a code outside the training mixes (one shape at
+            weight 1, where the pairs are mixes of many) still maps as the linear part says.
         device: "cpu" or "cuda".
         seed: torch seed.
     """
 
     def __init__(self, hidden: int = 100, layers: int = 5, epochs: int = 50, lr: float = 1e-4,
                  lr_step: int = 10, lr_gamma: float = 0.6, batch_size: int = 30,
-                 weight_decay: float = 0.0, device: str = "cpu", seed: int = 0):
+                 weight_decay: float = 0.0, linear_path: bool = False, device: str = "cpu", seed: int = 0):
         self.hidden = hidden
         self.layers = layers
         self.epochs = epochs
@@ -35,6 +38,7 @@ class MLPConverter(Converter):
         self.lr_gamma = lr_gamma
         self.batch_size = batch_size
         self.weight_decay = weight_decay
+        self.linear_path = linear_path
         self.device = device
         self.seed = seed
 
@@ -47,13 +51,23 @@ class MLPConverter(Converter):
         self.in_ = (zs.mean(0), zs.std(0) + 1e-6)
         self.out_ = (zt.mean(0), zt.std(0) + 1e-6)
         X = torch.tensor((zs - self.in_[0]) / self.in_[1], dtype=torch.float32, device=self.device)
-        Y = torch.tensor((zt - self.out_[0]) / self.out_[1], dtype=torch.float32, device=self.device)
+        Xn, Yn = (zs - self.in_[0]) / self.in_[1], (zt - self.out_[0]) / self.out_[1]
+        self.linear_ = None
+        if self.linear_path:  # ridge, tiny: codes are standardised
+            X1 = np.hstack([Xn, np.ones((len(Xn), 1))]).astype(np.float64)
+            self.linear_ = np.linalg.solve(X1.T @ X1 + 1e-6 * len(X1) * np.eye(X1.shape[1]), X1.T @ Yn).astype(np.float32)
+            Yn = Yn - self._linear(Xn)
+        Y = torch.tensor(Yn, dtype=torch.float32, device=self.device)
         mods, d = [], zs.shape[1]
         for _ in range(self.layers):
             mods += [torch.nn.Linear(d, self.hidden), torch.nn.ReLU()]
             d = self.hidden
         mods.append(torch.nn.Linear(d, zt.shape[1]))
         self.net_ = torch.nn.Sequential(*mods).to(self.device)
+        if self.linear_path:
+            with torch.no_grad():
+                mods[-1].weight.zero_()
+                mods[-1].bias.zero_()
         opt = torch.optim.Adam(self.net_.parameters(), lr=self.lr, weight_decay=self.weight_decay)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, self.lr_step), gamma=self.lr_gamma)
         self.losses_ = []
@@ -78,4 +92,9 @@ class MLPConverter(Converter):
         with torch.no_grad():
             x = torch.tensor((zs - self.in_[0]) / self.in_[1], dtype=torch.float32, device=self.device)
             y = self.net_(x).cpu().numpy()
+        if self.linear_ is not None:
+            y = y + self._linear(x.cpu().numpy())
         return y * self.out_[1] + self.out_[0]
+
+    def _linear(self, x):
+        return (x @ self.linear_[:-1] + self.linear_[-1]).astype(np.float32)

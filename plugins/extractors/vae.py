@@ -46,7 +46,28 @@ def one_ring_operator(triangles: np.ndarray, n: int):
                                        torch.from_numpy(A.data.astype(np.float32)), (n, n))
 
 
-def _build(n_vertices: int, channels: int, conv: tuple[int, ...], hidden: int, latent: int):
+def principal_path(store, latent: int, max_frames: int = 1000):
+    """Whitened principal components of a feature store's normalised frames: (encoder (d, V*C),
+    decoder (d, V*C)) with codes of unit variance; from at most ``max_frames`` evenly spaced
+    frames (an initialisation: the layers it starts train with the rest)."""
+    N = len(store)
+    ids = np.unique(np.linspace(0, N - 1, min(N, max_frames)).round().astype(int))
+    X = np.stack([store.normalized(i).ravel() for i in ids]).astype(np.float32)
+    G = (X @ X.T).astype(np.float64)                    # frames x frames: cheap where V*C is large
+    w, U = np.linalg.eigh(G)
+    order = np.argsort(w)[::-1][:latent]
+    w, U = np.maximum(w[order], 1e-12), U[:, order]
+    S = np.sqrt(w)
+    comps = (U.T @ X) / S[:, None].astype(np.float32)  # (d, V*C) orthonormal rows
+    sd = (S / np.sqrt(len(ids))).astype(np.float32)     # each code's standard deviation
+    if len(order) < latent:                              # fewer frames than codes: pad with nothing
+        pad = latent - len(order)
+        comps = np.concatenate([comps, np.zeros((pad, comps.shape[1]), np.float32)])
+        sd = np.concatenate([sd, np.ones(pad, np.float32)])
+    return comps / sd[:, None], comps * sd[:, None]
+
+
+def _build(n_vertices: int, channels: int, conv: tuple[int, ...], hidden: int, latent: int, principal=None):
     torch = _torch()
     nn = torch.nn
 
@@ -79,17 +100,36 @@ def _build(n_vertices: int, channels: int, conv: tuple[int, ...], hidden: int, l
             self.dec1 = nn.Linear(latent, hidden)
             self.dec2 = nn.Linear(hidden, n_vertices * channels)
             self.act = nn.Tanh()
+            self.lin_enc = self.lin_dec = None
+            if principal is not None:  # linear path: starts as whitened PCA, the rest adds to it
+                enc, dec = (torch.from_numpy(np.ascontiguousarray(a)) for a in principal)
+                self.lin_enc = nn.Linear(n_vertices * channels, latent, bias=False)
+                self.lin_dec = nn.Linear(latent, n_vertices * channels, bias=False)
+                with torch.no_grad():
+                    self.lin_enc.weight.copy_(enc)
+                    self.lin_dec.weight.copy_(dec.T)
+                    for layer in (self.mu, self.dec2, self.logvar):
+                        layer.weight.zero_()
+                        layer.bias.zero_()
+                    self.logvar.bias.fill_(-6.0)  # samples 0.05 code deviations apart: a code's spread is 1
 
         def encode(self, x, A):
+            x0 = x
             for k, c in enumerate(self.convs):
                 x = c(x, A)
                 if k < len(self.convs) - 1:
                     x = self.act(x)
             h = self.act(self.enc(x.reshape(x.shape[0], -1)))
-            return self.mu(h), self.logvar(h)
+            mu = self.mu(h)
+            if self.lin_enc is not None:
+                mu = mu + self.lin_enc(x0.reshape(x0.shape[0], -1))
+            return mu, self.logvar(h)
 
         def decode(self, z):
-            return self.dec2(self.act(self.dec1(z))).reshape(z.shape[0], n_vertices, channels)
+            out = self.dec2(self.act(self.dec1(z)))
+            if self.lin_dec is not None:
+                out = out + self.lin_dec(z)
+            return out.reshape(z.shape[0], n_vertices, channels)
 
     return MeshVAE()
 
@@ -105,7 +145,14 @@ class VAEExtractor(Extractor):
         epochs: training epochs (80 in the seed).
         lr: Adam learning rate (1e-4), multiplied by ``lr_gamma`` every ``lr_step`` epochs (0.5, 10).
         batch_size: frames per step (30).
-        kl_weight: weight of the KL term against the L1 reconstruction.
+        kl_weight: weight of the KL term against the reconstruction.
+        loss: reconstruction loss, "l1" (the seed's) or "mse". On mostly still vertices L1's
+            optimum per value is its median, the rest pose: the fast budget's L1 VAE collapsed to
+            the neutral (0.97 relative error on its own frames); MSE did not.
+        pca_path: a linear path beside the graph-convolutional one (encoder and decoder layers
+            started at the training frames' whitened principal components; the other branch's
+            output layers start at zero and learn what it leaves): the VAE starts at PCA's
+            reconstruction and trains from there.
         device: "cpu" or "cuda".
         seed: torch seed (same seed, same model).
     """
@@ -113,7 +160,7 @@ class VAEExtractor(Extractor):
     def __init__(self, latent_dim: int = 25, conv_channels: list[int] = (128, 64, 64, 64, 1),
                  hidden: int = 300, epochs: int = 80, lr: float = 1e-4, lr_step: int = 10,
                  lr_gamma: float = 0.5, batch_size: int = 30, kl_weight: float = 1e-4,
-                 device: str = "cpu", seed: int = 0):
+                 loss: str = "l1", pca_path: bool = False, device: str = "cpu", seed: int = 0):
         self.latent_dim = latent_dim
         self.conv_channels = conv_channels
         self.hidden = hidden
@@ -123,6 +170,8 @@ class VAEExtractor(Extractor):
         self.lr_gamma = lr_gamma
         self.batch_size = batch_size
         self.kl_weight = kl_weight
+        self.loss = loss
+        self.pca_path = pca_path
         self.device = device
         self.seed = seed
 
@@ -138,7 +187,11 @@ class VAEExtractor(Extractor):
         params = n_vertices * conv[-1] * self.hidden + self.hidden * n_vertices * channels
         params += sum(a * b * 2 for a, b in zip([channels] + conv[:-1], conv))
         activations = 2 * 4 * self.batch_size * n_vertices * (2 * channels + sum(conv))
-        return int(store + 16 * params + activations)
+        principal = 0
+        if self.pca_path:  # the linear path's two layers, and the frames its start is computed from
+            params += 2 * n_vertices * channels * int(self.latent_dim)
+            principal = 4 * min(n_frames, 1000) * n_vertices * channels
+        return int(store + 16 * params + activations + principal)
 
     def _fit_store(self, store, character):
         torch = _torch()
@@ -151,7 +204,8 @@ class VAEExtractor(Extractor):
         self.mean_, self.scale_ = store.mean, store.scale
         N, V, C = store.data.shape
         self.A_ = one_ring_operator(character.triangles, V).to(self.device)
-        self.net_ = _build(V, C, tuple(self.conv_channels), self.hidden, self.latent_dim).to(self.device)
+        principal = principal_path(store, self.latent_dim) if self.pca_path else None
+        self.net_ = _build(V, C, tuple(self.conv_channels), self.hidden, self.latent_dim, principal).to(self.device)
         opt = torch.optim.Adam(self.net_.parameters(), lr=self.lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, self.lr_step), gamma=self.lr_gamma)
 
@@ -168,7 +222,8 @@ class VAEExtractor(Extractor):
                 xb = batch(np.sort(perm[s:s + self.batch_size]))
                 mu, logvar = self.net_.encode(xb, self.A_)
                 z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
-                rec = (self.net_.decode(z) - xb).abs().mean()
+                err = self.net_.decode(z) - xb
+                rec = err.abs().mean() if self.loss == "l1" else (err ** 2).mean()
                 kl = -0.5 * torch.mean(torch.sum(1 + logvar - mu ** 2 - logvar.exp(), dim=1))
                 loss = rec + self.kl_weight * kl
                 opt.zero_grad()
