@@ -5,9 +5,9 @@
                                     [--set extractor.epochs=8 ...]
 
 The source is ICT FaceKit's 11,248-vertex face and head with its shapes (what a user points the
-tool at). Targets: a stylized ICT identity (``cartoon`` warp of identity 37) remeshed to about
-2k and 6k vertices, its face and head (11,248) and its full head (26,719: mouth, teeth, eyes),
-each with a 1,000-frame performance of its own (sparse random mixes of its shapes) and its true
+tool at). Targets: a stylized ICT identity that no benchmark case and no tuning used (``anime``
+warp of identity 73 by default: ``--identity``, ``--preset``) remeshed to about 2k and 6k
+vertices, its face and head (11,248) and its full head (26,719: mouth, teeth, eyes), each with a 1,000-frame performance of its own (sparse random mixes of its shapes) and its true
 shapes for scoring. Each variant runs ``run.py`` in its own process; the table has the run's
 seconds per latent stage (timings.json), the process's peak resident memory (getrusage), the
 per-shape mean relative error and, beside it, deformation transfer's. Needs ../shared/data.
@@ -41,7 +41,7 @@ VARIANTS = {
 STAGES = ("frames", "extractor_source", "extractor_target", "mining", "converter", "generate", "geometric", "diagnostics")
 
 
-def make_case(folder: Path, size: str, frames: int, seed: int = 0) -> Path:
+def make_case(folder: Path, size: str, frames: int, seed: int = 0, identity: int = 73, preset: str = "anime") -> Path:
     """source/, target/ (neutral, landmarks, animation) and truth/ under ``folder``."""
     from framework.io import save_character_folder, write_obj
     from framework.synth import apply_warp, load_ict, remesh, stylization_warp
@@ -50,9 +50,9 @@ def make_case(folder: Path, size: str, frames: int, seed: int = 0) -> Path:
     case = folder / size
     src = load_ict(ICT, face_head_only=True)
     src.name = "ict_face_head"
-    ident = load_ict(ICT, identity=37, face_head_only=face_only)
-    styl = apply_warp(ident, stylization_warp(ident.neutral, ident.landmarks, "cartoon"), name=f"cartoon_{size}")
-    tgt = remesh(styl, edge, name=f"cartoon_{size}")[0] if edge else styl
+    ident = load_ict(ICT, identity=identity, face_head_only=face_only)
+    styl = apply_warp(ident, stylization_warp(ident.neutral, ident.landmarks, preset), name=f"{preset}_{size}")
+    tgt = remesh(styl, edge, name=f"{preset}_{size}")[0] if edge else styl
     names = list(tgt.blendshapes)
     D = np.stack([tgt.blendshapes[n] - tgt.neutral for n in names])
     rng = np.random.default_rng(seed)
@@ -90,13 +90,15 @@ def main():
     ap.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES))
     ap.add_argument("--variants", nargs="+", default=["deformation_transfer", "vae+mlp"], choices=list(VARIANTS))
     ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--identity", type=int, default=73, help="ICT identity seed of the target")
+    ap.add_argument("--preset", default="anime", help="stylization (framework.synth.STYLE_PRESETS)")
     ap.add_argument("--set", nargs="*", default=[], help="extra overrides for the latent runs")
     a = ap.parse_args()
     rows = ["| target | vertices | variant | mean rel. error | run s | " + " | ".join(STAGES) + " | peak MB |",
             "|---|---|---|---|---|" + "---|" * len(STAGES) + "---|"]
     with tempfile.TemporaryDirectory() as tmp:
         for size in a.sizes:
-            case = make_case(Path(tmp), size, a.frames)
+            case = make_case(Path(tmp), size, a.frames, identity=a.identity, preset=a.preset)
             from framework.io import load_character
             nv = load_character(case / "target").n_vertices
             for v in a.variants:

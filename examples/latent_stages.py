@@ -1,6 +1,6 @@
 """The learned pipeline one change at a time: per stage, how well it works.
 
-    python examples/latent_stages.py [--cases ict_anime mpfb_hm08] [--bench bench_cases] [--steps 0 3 7]
+    python examples/latent_stages.py [--cases ict_anime ...] [--bench bench_cases] [--steps 0 3 7]
 
 Each step is the fast budget's latent pipeline (``extractor=vae converter=mlp``) with the changes
 up to it: step 0 is the seed's layout at the old fast budget, the last is today's default. Per step
@@ -26,12 +26,13 @@ sys.path.insert(0, str(REPO))
 #: each step undoes one fewer of today's changes
 _OLD = {"loss": ["extractor.loss=l1", "extractor.kl_weight=1e-4"],
         "latent": ["extractor.latent_dim=25"],
-        "pca": ["extractor.pca_path=false", "extractor.epochs=12", "extractor.lr=1e-3"],
+        "pca": ["extractor.pca_path=false", "extractor.keep_best=false", "extractor.epochs=12", "extractor.lr=1e-3",
+                "extractor.conv_channels=[64,32,32,32,1]"],
         "features": ["features=dr"], "miner": ["miner=landmark"],
         "linear": ["converter.linear_path=false"], "geometric": ["backend.geometric=null"]}
 _ORDER = ["loss", "latent", "pca", "features", "miner", "linear", "geometric"]
 _LABELS = ["the seed's layout, old fast budget (L1, 25 codes, 12 epochs at 1e-3, DR, landmark pairs)",
-           "+ MSE reconstruction, KL weight 1e-7", "+ 64 codes", "+ linear path from PCA (4 epochs at 1e-4)",
+           "+ MSE reconstruction, KL weight 1e-7", "+ 64 codes", "+ fixed linear path from PCA, best epoch kept (quarter-width convolutions, 4 epochs at 1e-4)",
            "+ offset features", "+ pairs made by deformation transfer (miner=transfer)",
            "+ converter's linear path", "+ lean on the geometric transfer where the target's space does not hold a shape (today's default)"]
 STEPS = [(label, [o for key in _ORDER[k:] for o in _OLD[key]]) for k, label in enumerate(_LABELS)]
@@ -55,7 +56,7 @@ def main() -> None:
 
     load_plugins()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cases", nargs="+", default=["ict_anime", "mpfb_hm08"])
+    ap.add_argument("--cases", nargs="+", default=["ict_anime"])
     ap.add_argument("--bench", default=str(REPO / "bench_cases"))
     ap.add_argument("--out", default=str(REPO / "bench_out" / "stages"))
     ap.add_argument("--steps", nargs="*", type=int, default=list(range(len(STEPS))))

@@ -207,6 +207,12 @@ def test_vae_pca_path_starts_at_pca_and_training_keeps_it(demo):
     trained.features = create("features", "offsets")
     trained.fit(X, ch)
     assert err(trained) < 0.05, err(trained)
+    # keep_best: the weights of the best check, the start included (here training only adds noise)
+    best = create("extractor", "vae", epochs=3, lr=1e-3, keep_best=True, **small)
+    best.features = create("features", "offsets")
+    best.fit(X, ch)
+    assert len(best.checks_) == 4 and best.checks_[best.best_epoch_] == min(best.checks_)
+    assert err(best) <= err(untrained) + 1e-3, (err(best), err(untrained))
     # the seed's VAE (L1, no linear path) at the same tiny budget does not come close
     seed_vae = create("extractor", "vae", epochs=3, lr=1e-4, conv_channels=[8, 4, 1], hidden=32, latent_dim=10)
     seed_vae.features = create("features", "offsets")

@@ -168,6 +168,9 @@ class LatentBackend(Backend):
             "frames/source": int(len(fs)), "frames/target": int(len(ft)),
             "extractor/source_shape_reconstruction_rel": _median(src_rec),
             "extractor/target_frame_reconstruction_rel": _median(tgt_rec)})
+        for side, ext in (("source", ext_s), ("target", ext_t)):
+            if getattr(ext, "best_epoch_", None) is not None:  # keep_best: 0 = training did not improve on the start
+                self.report_[f"extractor/{side}_best_epoch"] = int(ext.best_epoch_)
         if share is not None:
             self.report_["geometric/backend"] = self.geometric
             self.report_["geometric/learned_share_mean"] = float(np.mean(list(share.values())))

@@ -6,6 +6,8 @@ sample; FC 300; output 9|V|. Loss: L1 reconstruction + KL.
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -112,6 +114,11 @@ def _build(n_vertices: int, channels: int, conv: tuple[int, ...], hidden: int, l
                         layer.weight.zero_()
                         layer.bias.zero_()
                     self.logvar.bias.fill_(-6.0)  # samples 0.05 code deviations apart: a code's spread is 1
+                # fixed: Adam moves every weight by about the rate per step, which on 30k+ small
+                # PCA weights is noise (one epoch at 1e-4 took an 11k-vertex head from 0.00 to
+                # 0.30 relative error); the graph branch learns what the path leaves
+                self.lin_enc.weight.requires_grad_(False)
+                self.lin_dec.weight.requires_grad_(False)
 
         def encode(self, x, A):
             x0 = x
@@ -152,7 +159,10 @@ class VAEExtractor(Extractor):
         pca_path: a linear path beside the graph-convolutional one (encoder and decoder layers
             started at the training frames' whitened principal components; the other branch's
             output layers start at zero and learn what it leaves): the VAE starts at PCA's
-            reconstruction and trains from there.
+            reconstruction and trains from there (the path itself stays fixed).
+        keep_best: after each epoch, reconstruct a fixed subset of the frames (codes = means) and
+            keep the weights that did best, the untrained start included: training that only
+            adds noise (the graph branch on a linear rig at a CPU budget) is not used.
         device: "cpu" or "cuda".
         seed: torch seed (same seed, same model).
     """
@@ -160,7 +170,8 @@ class VAEExtractor(Extractor):
     def __init__(self, latent_dim: int = 25, conv_channels: list[int] = (128, 64, 64, 64, 1),
                  hidden: int = 300, epochs: int = 80, lr: float = 1e-4, lr_step: int = 10,
                  lr_gamma: float = 0.5, batch_size: int = 30, kl_weight: float = 1e-4,
-                 loss: str = "l1", pca_path: bool = False, device: str = "cpu", seed: int = 0):
+                 loss: str = "l1", pca_path: bool = False, keep_best: bool = False,
+                 device: str = "cpu", seed: int = 0):
         self.latent_dim = latent_dim
         self.conv_channels = conv_channels
         self.hidden = hidden
@@ -172,6 +183,7 @@ class VAEExtractor(Extractor):
         self.kl_weight = kl_weight
         self.loss = loss
         self.pca_path = pca_path
+        self.keep_best = keep_best
         self.device = device
         self.seed = seed
 
@@ -206,13 +218,29 @@ class VAEExtractor(Extractor):
         self.A_ = one_ring_operator(character.triangles, V).to(self.device)
         principal = principal_path(store, self.latent_dim) if self.pca_path else None
         self.net_ = _build(V, C, tuple(self.conv_channels), self.hidden, self.latent_dim, principal).to(self.device)
-        opt = torch.optim.Adam(self.net_.parameters(), lr=self.lr)
+        opt = torch.optim.Adam([p for p in self.net_.parameters() if p.requires_grad], lr=self.lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, self.lr_step), gamma=self.lr_gamma)
 
         def batch(index):  # normalised on the fly: no normalised copy of the whole store
             return torch.from_numpy(store.normalized(index)).to(self.device)
 
-        self.losses_ = []
+        held_out = np.unique(np.linspace(0, N - 1, min(N, 96)).round().astype(int))
+
+        def check():  # deterministic reconstruction (codes = means) of a fixed subset of frames
+            self.net_.eval()
+            with torch.no_grad():
+                tot = 0.0
+                for s in range(0, len(held_out), _ENCODE_FRAMES):
+                    xb = batch(held_out[s:s + _ENCODE_FRAMES])
+                    err = self.net_.decode(self.net_.encode(xb, self.A_)[0]) - xb
+                    tot += float((err.abs().mean() if self.loss == "l1" else (err ** 2).mean()).item()) * len(xb)
+            return tot / len(held_out)
+
+        self.losses_, self.checks_ = [], []
+        best = None
+        if self.keep_best:
+            self.checks_.append(check())
+            best = (0, copy.deepcopy(self.net_.state_dict()))
         bar = tqdm(range(self.epochs), desc=f"VAE {character.name}", leave=False, unit="epoch")
         for epoch in bar:
             perm = rng.permutation(N)
@@ -236,6 +264,14 @@ class VAEExtractor(Extractor):
             self.log(f"vae/{character.name}/loss", tot / N, epoch)
             self.log(f"vae/{character.name}/l1", rec_tot / N, epoch)
             bar.set_postfix(l1=f"{rec_tot / N:.4f}")
+            if self.keep_best:
+                self.checks_.append(check())
+                if self.checks_[-1] < min(self.checks_[:-1]):
+                    best = (epoch + 1, copy.deepcopy(self.net_.state_dict()))
+        if best is not None:
+            self.best_epoch_ = best[0]
+            self.net_.load_state_dict(best[1])
+            self.log(f"vae/{character.name}/best_epoch", best[0])
         self.net_.eval()
         self.latent_dim_ = self.latent_dim
         with torch.no_grad():

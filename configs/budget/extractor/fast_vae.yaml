@@ -1,11 +1,12 @@
-# CPU budget: the seed's layout with half-width graph convolutions and, beside it, a linear path
-# started at the frames' principal components (the graph branch starts at zero and learns what
-# that path leaves); codes sized above a rig's rank (51 ARKit shapes), MSE (L1 on mostly still
-# vertices pulls every output to the neutral: the fast VAE collapsed), a KL weight that leaves
-# the reconstruction in charge, 4 epochs at the seed's rate
-conv_channels: [64, 32, 32, 32, 1]
+# CPU budget: the seed's layout at quarter-width graph convolutions and, beside it, a fixed linear
+# path from the frames' principal components (the graph branch starts at zero and learns what
+# that path leaves; the weights of the best epoch are kept, the start included); codes sized
+# above a rig's rank (51 ARKit shapes); MSE (L1 on mostly still vertices pulls every output to the
+# neutral: the old fast VAE collapsed); a KL weight that leaves the reconstruction in charge
+conv_channels: [32, 16, 16, 16, 1]
 latent_dim: 64
 pca_path: true
+keep_best: true
 loss: mse
 kl_weight: 1.0e-7
 epochs: 4
