@@ -154,8 +154,11 @@ def test_an_interrupted_run_leaves_nothing_and_a_killed_mlflow_run(tmp_path, sig
     out, db = tmp_path / "out", tmp_path / "mlruns.db"
     args = [f"output_dir={out}", "tracking=mlflow", f"tracking.uri=sqlite:///{db}",
             f"tracking.artifact_location={tmp_path / 'art'}"]
+    # a shell's background job (CI started with `&`) ignores SIGINT, and a child inherits that:
+    # the run gets SIGINT's default disposition back, as in a terminal
     pr = subprocess.Popen([sys.executable, str(REPO / "run.py"), "backend=rig_regions", *args], cwd=REPO,
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     for line in pr.stdout:  # wait until the transfer has started (the tracked run is open)
         if line.startswith("blendforge: rig_regions:"):
             break
