@@ -166,8 +166,7 @@ class LatentBackend(Backend):
         self.report_.update({f"miner/{k}": v for k, v in pairs.report.items()})  # lists: histograms
         self.report_.update({
             "frames/source": int(len(fs)), "frames/target": int(len(ft)),
-            "extractor/source_shape_reconstruction_rel": _median(src_rec),
-            "extractor/target_frame_reconstruction_rel": _median(tgt_rec)})
+            "extractor/source_shape_reconstruction_rel": _median(src_rec)})  # the target's: _check_collapse
         for side, ext in (("source", ext_s), ("target", ext_t)):
             if getattr(ext, "best_epoch_", None) is not None:  # keep_best: 0 = training did not improve on the start
                 self.report_[f"extractor/{side}_best_epoch"] = int(ext.best_epoch_)
@@ -207,13 +206,13 @@ class LatentBackend(Backend):
         ext_t = self.fitted_[1]
         held = _reconstruction(ext_t, D, target.neutral)           # relative error of encode-decode
         explained = 1.0 - np.minimum(np.nan_to_num(held, nan=0.0), 1.0) ** 2  # a still shape: nothing to lose
-        lo, hi = float(self.explained[0]), float(self.explained[1])
         if complete is None:
             complete = bool(explained.min() >= self.complete_at)
             self.complete_ = complete
         if complete:
             w = np.ones(len(names))
         else:
+            lo, hi = float(self.explained[0]), float(self.explained[1])
             w = np.clip((explained - lo) / max(hi - lo, 1e-9), 0.0, 1.0)
             w = w * w * (3 - 2 * w)
         self.report_.update({f"explained/{n}": float(explained[k]) for k, n in enumerate(names)})

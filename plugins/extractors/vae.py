@@ -11,6 +11,7 @@ import copy
 import numpy as np
 import scipy.sparse as sp
 
+from framework.dataset import animation_frame_ids
 from framework.interfaces import Extractor
 from framework.registry import register
 
@@ -53,7 +54,7 @@ def principal_path(store, latent: int, max_frames: int = 1000):
     decoder (d, V*C)) with codes of unit variance; from at most ``max_frames`` evenly spaced
     frames (an initialisation: the layers it starts train with the rest)."""
     N = len(store)
-    ids = np.unique(np.linspace(0, N - 1, min(N, max_frames)).round().astype(int))
+    ids = animation_frame_ids(N, max_frames)
     X = np.stack([store.normalized(i).ravel() for i in ids]).astype(np.float32)
     G = (X @ X.T).astype(np.float64)                    # frames x frames: cheap where V*C is large
     w, U = np.linalg.eigh(G)
@@ -224,7 +225,10 @@ class VAEExtractor(Extractor):
         def batch(index):  # normalised on the fly: no normalised copy of the whole store
             return torch.from_numpy(store.normalized(index)).to(self.device)
 
-        held_out = np.unique(np.linspace(0, N - 1, min(N, 96)).round().astype(int))
+        held_out = animation_frame_ids(N, 96)
+
+        def reconstruction(err):  # the training loss's reconstruction term
+            return err.abs().mean() if self.loss == "l1" else (err ** 2).mean()
 
         def check():  # deterministic reconstruction (codes = means) of a fixed subset of frames
             self.net_.eval()
@@ -233,7 +237,7 @@ class VAEExtractor(Extractor):
                 for s in range(0, len(held_out), _ENCODE_FRAMES):
                     xb = batch(held_out[s:s + _ENCODE_FRAMES])
                     err = self.net_.decode(self.net_.encode(xb, self.A_)[0]) - xb
-                    tot += float((err.abs().mean() if self.loss == "l1" else (err ** 2).mean()).item()) * len(xb)
+                    tot += float(reconstruction(err).item()) * len(xb)
             return tot / len(held_out)
 
         self.losses_, self.checks_ = [], []
@@ -251,7 +255,7 @@ class VAEExtractor(Extractor):
                 mu, logvar = self.net_.encode(xb, self.A_)
                 z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
                 err = self.net_.decode(z) - xb
-                rec = err.abs().mean() if self.loss == "l1" else (err ** 2).mean()
+                rec = reconstruction(err)
                 kl = -0.5 * torch.mean(torch.sum(1 + logvar - mu ** 2 - logvar.exp(), dim=1))
                 loss = rec + self.kl_weight * kl
                 opt.zero_grad()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from tqdm.auto import tqdm
 
+from framework.dataset import animation_frame_ids
 from framework.interfaces import Pairs, PairMiner
 from framework.registry import create, load_plugins, register
 
@@ -37,9 +38,7 @@ class TransferPairMiner(PairMiner):
         load_plugins()
         geo = create("backend", self.backend)
         N = len(source.frames)
-        ids = np.arange(N)
-        if self.n_pairs and self.n_pairs < N:
-            ids = np.unique(np.linspace(0, N - 1, self.n_pairs).round().astype(int))
+        ids = animation_frame_ids(N, self.n_pairs or N)
         made = np.empty((len(ids), target.character.n_vertices, 3), np.float32)
         for s in tqdm(range(0, len(ids), self.chunk), desc=f"pairs by {self.backend}", leave=False, unit="chunk"):
             block = ids[s:s + self.chunk]
