@@ -13,8 +13,8 @@ class DRFeatures(Features):
     """Deformation Representation: log R (3) and symmetric S (6) per vertex.
 
     Args:
-        refine: least-squares refinement steps of the inverse after the seed's solve (0 = the
-            seed's inverse alone; see framework/geometry/dr.py).
+        refine: least-squares solves of the inverse (0 = the seed's inverse alone; see
+            framework/geometry/dr.py).
     """
 
     channels = 9
