@@ -45,25 +45,51 @@ def source_weights(src, frames: np.ndarray, names: list[str]) -> np.ndarray:
     return np.linalg.lstsq(B.T, Y.T, rcond=None)[0].T
 
 
+def scored_pairs(backend, src, tgt, truth: dict):
+    """The latent ``backend``'s miner's pairs on its frames of ``src`` and ``tgt`` (renders and
+    model outputs come from the cache), and each pair's error by geometry (see
+    examples/pair_quality.py), over the pairs whose source frame moves."""
+    from examples.pair_quality import geometric_pair_error
+    from framework.interfaces import FrameSet
+
+    fs, ft = backend.frames(src, use_blendshapes=True), backend.frames(tgt, use_blendshapes=False)
+    pairs = backend._part("miner").mine(FrameSet(src, fs), FrameSet(tgt, ft))
+    names = [n for n in src.blendshapes if n in truth]
+    W = source_weights(src, fs[pairs.source], names)
+    poses = ft if pairs.target_frames is None else pairs.target_frames
+    moving = np.linalg.norm(W, axis=1) > 1e-6
+    return pairs, geometric_pair_error(poses[pairs.target][moving], W[moving], names, truth, tgt.neutral)
+
+
+def case_parser(doc: str, cases: list[str]) -> argparse.ArgumentParser:
+    """A command line with ``--cases`` (default ``cases``) and ``--bench`` (the cases' folder)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cases", nargs="+", default=cases)
+    ap.add_argument("--bench", default=str(REPO / "bench_cases"))
+    return ap
+
+
+def ensure_cases(bench: Path, cases: list[str]) -> Path:
+    """``bench``, where the benchmark's cases are built from ../shared/data when one is missing."""
+    from framework.benchmark import build_cases
+
+    if not all((bench / c).exists() for c in cases):
+        build_cases(REPO.parent / "shared" / "data", bench)
+    return bench
+
+
 def main() -> None:
     from examples.benchmark import _config
-    from examples.pair_quality import geometric_pair_error
-    from framework.benchmark import build_cases
-    from framework.interfaces import FrameSet
     from framework.io import load_character, load_shapes
     from framework.pipeline import _to_dict, make_backend, run
     from framework.registry import load_plugins
 
     load_plugins()
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cases", nargs="+", default=["ict_anime"])
-    ap.add_argument("--bench", default=str(REPO / "bench_cases"))
+    ap = case_parser(__doc__, ["ict_anime"])
     ap.add_argument("--out", default=str(REPO / "bench_out" / "stages"))
     ap.add_argument("--steps", nargs="*", type=int, default=list(range(len(STEPS))))
     a = ap.parse_args()
-    bench = Path(a.bench)
-    if not all((bench / c).exists() for c in a.cases):
-        build_cases(REPO.parent / "shared" / "data", bench)
+    bench = ensure_cases(Path(a.bench), a.cases)
     rows = ["| step | case | source shapes through its space | target frames through its space | pair error (geometry) | final mean rel. error | seconds |",
             "|---|---|---|---|---|---|---|"]
     for k in a.steps:
@@ -78,17 +104,8 @@ def main() -> None:
             seconds = time.perf_counter() - t0
             rep = result["report"]
             # the pairs again, scored against the target's true shapes (the run keeps no frames)
-            b = make_backend(_to_dict(cfg))
             src, tgt = load_character(bench / case / "source"), load_character(bench / case / "target")
-            fs, ft = b.frames(src, use_blendshapes=True), b.frames(tgt, use_blendshapes=False)
-            pairs = b._part("miner").mine(FrameSet(src, fs), FrameSet(tgt, ft))
-            names = [n for n in src.blendshapes]
-            truth = load_shapes(bench / case / "truth", tgt)
-            names = [n for n in names if n in truth]
-            W = source_weights(src, fs[pairs.source], names)
-            poses = ft if pairs.target_frames is None else pairs.target_frames
-            moving = np.linalg.norm(W, axis=1) > 1e-6
-            pe = geometric_pair_error(poses[pairs.target][moving], W[moving], names, truth, tgt.neutral)
+            _, pe = scored_pairs(make_backend(_to_dict(cfg)), src, tgt, load_shapes(bench / case / "truth", tgt))
             rows.append(f"| {k}: {label} | {case} | {rep['extractor/source_shape_reconstruction_rel']:.3f} | "
                         f"{rep['extractor/target_frame_reconstruction_rel']:.3f} | {np.median(pe):.3f} | "
                         f"{result['summary']['all']['rel_mean']:.3f} | {seconds:.0f} |")

@@ -10,6 +10,12 @@ the target's hidden-rig weights with their amplitudes), and by geometry: |X_j - 
 for a miner that makes its target poses, ``transfer``). Printed beside it: the best any pair
 could do within the target's frames (oracle by weights) and random pairs. ``--picture`` draws,
 for the first case, the same six source frames beside the target frame each miner paired them with.
+
+``--looks grey painted`` runs each miner on grey renders (the benchmark's heads have no
+materials) and on "painted" ones: a base-colour texture made here from each head's landmarks
+(skin, red lips, dark brows and lash lines, on frontal-projection UVs) and two eyeballs (white,
+dark iris) behind the lids, as an artist's textured head with eyes would render; the emotion
+miner's renders then go through the textured path (framework.render.Look).
 """
 from __future__ import annotations
 
@@ -50,13 +56,18 @@ def main() -> None:
     ap.add_argument("--miners", nargs="+", default=["landmark", "landmark:normalize=scale"],
                     help="miner names, optionally with ':key=value,...' arguments")
     ap.add_argument("--picture", default=None, help="PNG of six source frames and each miner's target frames")
+    ap.add_argument("--looks", nargs="+", default=["grey"], choices=["grey", "painted"])
+    ap.add_argument("--only", nargs="*", default=None, help="case names to run (default: every case)")
     a = ap.parse_args()
     shown = {}
     rows = ["| case | miner | pairs | pair error by weights (median) | oracle (median) | random (median) "
             "| pair error by geometry (median) |",
             "|---|---|---|---|---|---|---|"]
     for case in sorted(p for p in Path(a.cases).glob("*") if (p / "truth_weights.npz").exists()):
-        src, tgt = load_character(case / "source"), load_character(case / "target")
+        if a.only and case.name not in a.only:
+            continue
+        src0, tgt0 = load_character(case / "source"), load_character(case / "target")
+        src, tgt = src0, tgt0
         tw = np.load(case / "truth_weights.npz")
         truth = load_shapes(case / "truth", tgt)
         ds = sample_rig(src, a.frames, seed=0, shapes="blendshapes")
@@ -67,7 +78,10 @@ def main() -> None:
         d = np.linalg.norm(Ws[:, None] - Wt[None], axis=2) / np.maximum(np.linalg.norm(Ws, axis=1), 1e-9)[:, None]
         oracle = np.median(d.min(1)[moving])
         rnd = np.median(relative_weight_error(Ws[moving], Wt[np.random.default_rng(0).integers(0, len(Wt), moving.sum())]))
-        for spec in a.miners:
+        renders = ("emotion_landmark", "expression")   # the miners that look at renders
+        for spec, look in [(m, k) for k in a.looks for m in a.miners
+                           if k == a.looks[0] or m.split(":")[0] in renders]:
+            src, tgt = (src0, tgt0) if look == "grey" else (painted(src0), painted(tgt0))
             name, _, args = spec.partition(":")
             # values as YAML reads them, as on the command line of run.py (top_k=300 is an int)
             kw = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.split(","))} if args else {}
@@ -77,7 +91,10 @@ def main() -> None:
             err = "-" if made else f"{np.median(relative_weight_error(Ws[pairs.source[keep]], Wt[pairs.target[keep]])):.2f}"
             poses = pairs.target_frames if made else tgt.animation
             geo = np.median(geometric_pair_error(poses[pairs.target[keep]], Ws[pairs.source[keep]], names, truth, tgt.neutral))
-            rows.append(f"| {case.name} | {spec} | {len(pairs)} | {err} | {oracle:.2f} | {rnd:.2f} | {geo:.2f} |")
+            classes = {k: v for k, v in pairs.report.items() if k.startswith("emotion_top_class_counts")}
+            shown_look = f" ({look})" if spec.split(":")[0] in renders else ""
+            rows.append(f"| {case.name} | {spec}{shown_look} | {len(pairs)} | {err} | {oracle:.2f} | {rnd:.2f} | {geo:.2f} |"
+                        + (f" top classes {list(classes.values())}" if classes else ""))
             if a.picture and (not shown or shown["case"] == case.name):
                 shown.update(case=case.name, src=src, tgt=tgt, frames=ds.frames, Ws=Ws, Wt=Wt)
                 shown.setdefault("pairs", {})[spec] = pairs
@@ -85,6 +102,42 @@ def main() -> None:
     print("\n".join(rows))
     if a.picture and shown:
         pairs_picture(shown, a.picture)
+
+
+def painted(ch):
+    """``ch`` with a landmark-made base-colour texture and two eyeballs (see the module docstring)."""
+    import trimesh
+    from PIL import Image, ImageDraw
+
+    from framework.appearance import Appearance, Material, Piece
+
+    V = ch.neutral.astype(np.float64)
+    lo, hi = V[:, :2].min(0), V[:, :2].max(0)
+    uv = ((V[:, :2] - lo) / (hi - lo)).astype(np.float32)
+    size = 1024
+    L = V[ch.landmarks]
+    px = lambda ids: [(float(u * size), float((1 - v) * size)) for u, v in (L[ids, :2] - lo) / (hi - lo)]  # noqa: E731
+    im = Image.new("RGB", (size, size), (238, 200, 178))
+    d = ImageDraw.Draw(im)
+    eye_w = float(np.linalg.norm(L[39] - L[36]) / (hi - lo)[0] * size)
+    d.polygon(px(range(48, 60)), fill=(196, 72, 82))                       # lips
+    for brow in (range(17, 22), range(22, 27)):
+        d.line(px(brow), fill=(70, 45, 35), width=max(2, int(0.22 * eye_w)), joint="curve")
+    for eye in (range(36, 42), range(42, 48)):
+        d.line(px(list(eye) + [eye[0]]), fill=(30, 20, 20), width=max(2, int(0.08 * eye_w)))
+    pieces, mats = [], [Material("skin", np.ones(3, np.float32), np.asarray(im)),
+                        Material("sclera", np.array([0.97, 0.97, 0.97], np.float32)),
+                        Material("iris", np.array([0.18, 0.12, 0.08], np.float32))]
+    for side, eye in (("EyeRight", range(36, 42)), ("EyeLeft", range(42, 48))):
+        c = L[eye].mean(0)
+        r = 0.55 * float(np.linalg.norm(L[eye[3]] - L[eye[0]]))
+        s = trimesh.creation.icosphere(subdivisions=3, radius=r)
+        P = np.asarray(s.vertices) + c - [0, 0, 0.75 * r]
+        T = np.asarray(s.faces)
+        front = (np.asarray(s.vertices)[T].mean(1) @ [0, 0, 1]) / r > 0.8  # the iris: a cap facing +Z
+        pieces.append(Piece(side, P.astype(np.float32), T.astype(np.int32), None, np.where(front, 2, 1)))
+    look = Appearance(mats, np.zeros(len(ch.polygons), np.int32), pieces)
+    return ch.replace(texcoords=uv, face_texcoords=ch.polygons, appearance=look)
 
 
 def pairs_picture(shown: dict, path: str, n: int = 6) -> None:

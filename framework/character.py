@@ -62,6 +62,8 @@ class Character:
             ``primitive_sizes``), so that an output can put shapes back into a copy of the file.
         groups: (name, first polygon) of an OBJ's objects (``o`` / ``g``), kept in outputs and
             naming the parts.
+        appearance: its materials and base-colour textures
+            (:class:`framework.appearance.Appearance`), or None: renders are then grey.
     """
 
     name: str
@@ -78,6 +80,7 @@ class Character:
     meshes: list = field(default_factory=list)
     file_mesh: dict = field(default_factory=dict)
     groups: list = field(default_factory=list)
+    appearance: object = None
 
     @property
     def n_vertices(self) -> int:
@@ -144,6 +147,9 @@ class Character:
             if a.ndim != 3 or a.shape[1:] != (V, 3):
                 raise InputError(where, f"animation frames must be (N, {V}, 3), got {a.shape}")
             self.animation = _finite(a, where, "animation")
+        if self.appearance is not None and len(self.appearance.face_materials) != len(self.polygons):
+            raise InputError(where, f"the appearance names materials for {len(self.appearance.face_materials)} "
+                                    f"faces but the mesh has {len(self.polygons)}")
         if self.landmarks is not None:
             lm = np.asarray(self.landmarks, dtype=np.int64)
             if lm.shape != (N_LANDMARKS,):

@@ -27,6 +27,7 @@ makes the skin's chin motion, when that mix explains at least 80% of it.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,6 +58,8 @@ class Mesh:
         index: the mesh's index in the file (where the output puts its shapes back).
         matrix: (4, 4) its node's world transform (the file's targets are in mesh space).
         primitive_sizes: vertex counts of its primitives, in order (their concatenation is ``neutral``).
+        uv: (V, 2) its UVs (v up) or None; triangle_materials: (T,) ids into its character's
+            ``appearance.materials`` (-1: none), or None: how it renders.
     """
 
     name: str
@@ -67,6 +70,8 @@ class Mesh:
     index: int = -1
     matrix: np.ndarray = field(default_factory=lambda: np.eye(4))
     primitive_sizes: list[int] = field(default_factory=list)
+    uv: np.ndarray | None = None
+    triangle_materials: np.ndarray | None = None
 
 
 @dataclass
@@ -329,7 +334,34 @@ def find_parts(ch: Character, kinds: dict[str, str] | None = None) -> Head:
             c, _, _ = fit_sphere(P)
             for p in eye:
                 p.centre = c
+    if ch.appearance is not None and any(p.kind == "eye" for p in parts):
+        look = ch.appearance if skin is ch else skin.appearance
+        eyes = [_render_piece(ch, p) for p in parts if p.kind == "eye"]
+        skin = skin.replace(appearance=dataclasses.replace(look, pieces=[e for e in eyes if e is not None]))
     return Head(ch, skin, skin_ids, parts, frame)
+
+
+def _render_piece(ch: Character, part: Part):
+    """A part as a static :class:`framework.appearance.Piece` (drawn with the skin in renders)."""
+    from .appearance import Piece, triangle_looks
+
+    if part.mesh is None:
+        T = ch.triangles
+        uv_all, mat_all = triangle_looks(ch.polygons, ch.face_texcoords, ch.texcoords, ch.appearance)
+        V = ch.neutral
+    else:
+        m = _meshes(ch)[part.mesh]
+        if m.triangle_materials is None:
+            return None
+        T, V, mat_all = m.triangles, m.neutral, m.triangle_materials
+        uv_all = None if m.uv is None else m.uv[T]
+    inside = np.zeros(len(V), bool)
+    inside[part.ids] = True
+    keep = inside[T].all(1)
+    remap = np.full(len(V), -1, np.int64)
+    remap[part.ids] = np.arange(len(part.ids))
+    return Piece(part.name, V[part.ids], remap[T[keep]].astype(np.int32),
+                 None if uv_all is None else uv_all[keep], mat_all[keep])
 
 
 def _piece_names(ch: Character, labels: np.ndarray) -> list[str]:
@@ -412,11 +444,15 @@ def _subset(ch: Character, ids: np.ndarray) -> Character:
         tree = cKDTree(ch.neutral[ids])
         lm = np.array([-1 if v < 0 else (remap[v] if remap[v] >= 0 else tree.query(ch.neutral[v])[1])
                        for v in ch.landmarks], np.int32)
+    look = None if ch.appearance is None else dataclasses.replace(
+        ch.appearance, face_materials=ch.appearance.face_materials[keep], pieces=[])
     return ch.replace(neutral=ch.neutral[ids], polygons=polys,
                       blendshapes={n: s[ids] for n, s in ch.blendshapes.items()},
                       rig={n: s[ids] for n, s in ch.rig.items()},
                       animation=None if ch.animation is None else _take_vertices(ch.animation, ids),
-                      landmarks=lm, texcoords=None, face_texcoords=None, meshes=[], groups=[])
+                      landmarks=lm, texcoords=ch.texcoords,
+                      face_texcoords=None if ch.face_texcoords is None else ch.face_texcoords[keep],
+                      meshes=[], groups=[], appearance=look)
 
 
 def _take_vertices(frames: np.ndarray, ids: np.ndarray, chunk: int = 256) -> np.ndarray:

@@ -244,6 +244,10 @@ def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: in
                    cache: Cache | None = None, desc: str = "") -> FrameAnalysis:
     """Render ``frames`` of ``character`` (camera fitted to its face) and run the models.
 
+    A character with an ``appearance`` (materials, base-colour textures, its eyes: read from its
+    OBJ + MTL or glTF) renders in colour through :class:`framework.render.Look`; one without
+    renders grey.
+
     Args:
         character: the character (triangles, landmarks frame the camera).
         frames: (N, V, 3) absolute positions.
@@ -252,12 +256,14 @@ def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: in
         cache: where renders and outputs are kept (the default cache when None).
         desc: progress bar label.
     """
-    from .render import Camera, render_frames
+    from .render import Camera, Look, render_frames
 
     cache = cache if cache is not None else Cache()
     frames = np.asarray(frames, np.float32)
     camera = Camera.fit_face(character.neutral, character.landmarks, size)
-    key = content_key(frames, character.triangles, camera.center, camera.half_extent, size, "grey-v1")
+    look = Look(character) if getattr(character, "appearance", None) is not None else None
+    key = content_key(frames, character.triangles, camera.center, camera.half_extent, size,
+                      "grey-v1" if look is None else "look-v1", *([] if look is None else character.appearance.key()))
     out = FrameAnalysis()
     images = None
 
@@ -265,7 +271,7 @@ def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: in
         nonlocal images
         if images is None:
             images = render_frames(frames, character.triangles, camera, cache=cache, key=key,
-                                   desc=f"render {desc}".strip())
+                                   desc=f"render {desc}".strip(), look=look)
         return images
 
     def outputs_of(output: str, model_name: str, name: str, label: str, collect):

@@ -70,7 +70,8 @@ def _o3d():
 
 
 def _shade(vertices: np.ndarray, triangles: np.ndarray, camera: Camera):
-    """Cast the camera's rays: (hit mask, hit triangle ids, barycentrics, Lambert shade)."""
+    """Cast the camera's rays: (hit mask, hit triangles' corners, barycentrics, Lambert shade,
+    hit triangle ids (0 where nothing is hit))."""
     o3d = _o3d()
     V = np.ascontiguousarray(vertices, np.float32)
     T = np.ascontiguousarray(triangles, np.uint32)
@@ -89,7 +90,8 @@ def _shade(vertices: np.ndarray, triangles: np.ndarray, camera: Camera):
     ok = np.isfinite(hit["t_hit"].numpy())
     prim = hit["primitive_ids"].numpy()
     uv = hit["primitive_uvs"].numpy()
-    tri = T[np.where(ok, prim, 0)].astype(np.int64)
+    prim = np.where(ok, prim, 0).astype(np.int64)
+    tri = T[prim].astype(np.int64)
     w = np.stack([1 - uv[..., 0] - uv[..., 1], uv[..., 0], uv[..., 1]], -1)
     from .geometry.registration import vertex_normals
 
@@ -98,7 +100,7 @@ def _shade(vertices: np.ndarray, triangles: np.ndarray, camera: Camera):
     nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
     light = np.array([0.25, 0.35, 1.0]) / np.linalg.norm([0.25, 0.35, 1.0])
     shade = np.abs(nrm @ light)  # abs so that back faces seen through holes still shade
-    return ok, tri, w, 0.12 + 0.88 * shade
+    return ok, tri, w, 0.12 + 0.88 * shade, prim
 
 
 def render(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
@@ -115,7 +117,7 @@ def render(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
     Returns:
         (size, size, 3) uint8 image.
     """
-    ok, tri, w, shade = _shade(vertices, triangles, camera)
+    ok, tri, w, shade, _ = _shade(vertices, triangles, camera)
     n = camera.size
     img = np.full((n, n, 3), background, np.float32)
     if colors is not None:
@@ -129,15 +131,69 @@ def render(vertices: np.ndarray, triangles: np.ndarray, camera: Camera,
 
 def render_grey(vertices: np.ndarray, triangles: np.ndarray, camera: Camera) -> np.ndarray:
     """One grey shaded image (size, size) uint8 on white: what the face models see."""
-    ok, _, _, shade = _shade(vertices, triangles, camera)
+    ok, _, _, shade, _ = _shade(vertices, triangles, camera)
     img = np.ones(ok.shape, np.float32)
     img[ok] = shade[ok] * 0.83
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
+class Look:
+    """A character's appearance made ready to render: per triangle of the character's fan split
+    followed by its static pieces' triangles, the corner UVs and the material; frames then only
+    supply the character's own vertex positions."""
+
+    def __init__(self, character):
+        from .appearance import triangle_looks
+
+        look = character.appearance
+        self.materials = look.materials
+        uv, mat = triangle_looks(character.polygons, character.face_texcoords, character.texcoords, look)
+        n_tri = len(mat)
+        uvs = [uv if uv is not None else np.zeros((n_tri, 3, 2), np.float32)]
+        mats, tris, verts = [mat], [character.triangles], []
+        offset = character.n_vertices
+        for p in look.pieces:
+            tris.append(p.triangles + offset)
+            verts.append(p.vertices)
+            uvs.append(p.uv if p.uv is not None else np.zeros((len(p.triangles), 3, 2), np.float32))
+            mats.append(p.material)
+            offset += len(p.vertices)
+        self.triangles = np.concatenate(tris).astype(np.int64)
+        self.static = np.concatenate(verts).astype(np.float32) if verts else np.zeros((0, 3), np.float32)
+        self.uv = np.concatenate(uvs).astype(np.float32)
+        self.material = np.concatenate(mats).astype(np.int64)
+
+    def render(self, vertices: np.ndarray, camera: Camera) -> np.ndarray:
+        """(size, size, 3) uint8: the frame ``vertices`` (the character's own) with its pieces,
+        each pixel its material's colour times its texture at the pixel's UV, Lambert shaded."""
+        V = np.concatenate([np.asarray(vertices, np.float32), self.static])
+        ok, _, w, shade, prim = _shade(V, self.triangles, camera)
+        n = camera.size
+        img = np.ones((n, n, 3), np.float32)
+        col = np.full((n, n, 3), 0.82, np.float32)
+        mat = np.where(ok, self.material[prim], -1)
+        uv = (self.uv[prim] * w[..., None]).sum(-2)                   # (n, n, 2)
+        for k, m in enumerate(self.materials):
+            sel = ok & (mat == k)
+            if not sel.any():
+                continue
+            c = np.asarray(m.color, np.float32)[None]
+            if m.texture is not None:
+                H, W = m.texture.shape[:2]
+                u = np.mod(uv[sel, 0], 1.0)
+                v = np.mod(uv[sel, 1], 1.0)
+                px = np.clip((u * W).astype(np.int64), 0, W - 1)
+                py = np.clip(((1.0 - v) * H).astype(np.int64), 0, H - 1)
+                c = c * (m.texture[py, px].astype(np.float32) / 255.0)
+            col[sel] = c
+        img[ok] = shade[ok, None] * col[ok]
+        return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
 def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cache=None,
-                  key: str | None = None, desc: str = "render") -> np.ndarray:
-    """Grey renders of many frames of one mesh, (N, size, size) uint8, with a progress bar.
+                  key: str | None = None, desc: str = "render", look: Look | None = None) -> np.ndarray:
+    """Renders of many frames of one mesh, with a progress bar: grey (N, size, size) uint8, or
+    with ``look`` (the character's materials and textures) colour (N, size, size, 3) uint8.
 
     With a :class:`framework.cache.Cache`, the renders are stored under a content hash of the
     frames, triangles and camera (or ``key``) and a second call reads them back instead.
@@ -147,16 +203,17 @@ def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cac
     frames = np.asarray(frames, np.float32)
     if frames.ndim != 3 or frames.shape[2] != 3:
         raise ValueError(f"frames must be (N, V, 3), got {frames.shape}")
+    shape = (len(frames), camera.size, camera.size) + ((3,) if look is not None else ())
     if cache is not None:
         key = key or content_key(frames, np.asarray(triangles), camera.center, camera.half_extent,
-                                 camera.size, "grey-v1")
+                                 camera.size, "grey-v1" if look is None else "look-v1")
         got = cache.get(f"render-{key}")
-        if got is not None and got["images"].shape == (len(frames), camera.size, camera.size):
+        if got is not None and got["images"].shape == shape:
             return got["images"]
     from tqdm.auto import tqdm
 
-    images = np.stack([render_grey(f, triangles, camera)
-                       for f in tqdm(frames, desc=desc, leave=False, unit="frame", mininterval=1.0)])
+    one = (lambda f: render_grey(f, triangles, camera)) if look is None else (lambda f: look.render(f, camera))
+    images = np.stack([one(f) for f in tqdm(frames, desc=desc, leave=False, unit="frame", mininterval=1.0)])
     if cache is not None:
         cache.put(f"render-{key}", images=images)
     return images

@@ -292,3 +292,28 @@ def test_landmarks_are_found_on_the_head_with_its_eyes_and_teeth(avatar, demo):
     eye = np.linalg.norm(t.neutral[t.landmarks[36]] - t.neutral[t.landmarks[45]])
     err = lambda x: np.linalg.norm(t.neutral[x] - t.neutral[t.landmarks], axis=1).mean() / eye  # noqa: E731
     assert err(ids) <= err(bare) + 0.01 and ra["rays_missed"] < rb["rays_missed"]
+
+
+def test_a_textured_avatar_renders_its_eyes_with_the_skin(avatar):
+    """The eyes of a textured file are drawn with the skin (the emotion miner's renders): the
+    skin's appearance gets the eye parts as static pieces, in their own material."""
+    from framework.appearance import Appearance, Material
+    from framework.render import Camera, Look
+
+    ch = load_character(avatar[0])
+    ch = ch.replace(appearance=Appearance([Material("skin", np.array([0.9, 0.7, 0.6], np.float32)),
+                                           Material("iris", np.array([0.05, 0.05, 0.3], np.float32))],
+                                          np.zeros(len(ch.polygons), np.int32)))
+    for m in ch.meshes:
+        m.triangle_materials = np.ones(len(m.triangles), np.int32)
+    head = P.find_parts(ch)
+    assert sorted(p.name for p in head.skin.appearance.pieces) == ["EyeLeft", "EyeRight", "IrisRight"]
+    cam = Camera.fit_face(head.skin.neutral, head.skin.landmarks, 128)
+    img = Look(head.skin).render(head.skin.neutral, cam).astype(int)
+    f = P.face_frame(ch.neutral, ch.landmarks)
+    c, r = cam.project(f.eyes["Right"][None])[0].astype(int)
+    assert img[r, c, 2] > 2 * img[r, c, 0], img[r, c]            # the iris cap, bulging out of the face: blue
+    c, r = cam.project(f.origin[None])[0].astype(int)
+    assert img[r, c, 0] > img[r, c, 2], img[r, c]                # the skin between: skin colour
+    untextured = P.find_parts(load_character(avatar[0]))
+    assert untextured.skin.appearance is None

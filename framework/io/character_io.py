@@ -23,6 +23,7 @@ from .. import arkit
 from ..character import LANDMARK_SCHEME, N_LANDMARKS, Character
 from ..errors import InputError
 from ..processes import pid_alive
+from ..appearance import Appearance, obj_appearance
 from .gltf import read_gltf, write_glb
 from .obj import read_obj, write_obj
 
@@ -165,7 +166,8 @@ def read_character_folder(path) -> Character:
         units = read_units(path / "character.json")
     return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig, groups=obj.groups,
                      animation=anim, landmarks=lm, units=units, texcoords=obj.texcoords,
-                     face_texcoords=obj.face_texcoords, source=str(path)).validate()
+                     face_texcoords=obj.face_texcoords, source=str(path),
+                     appearance=obj_appearance(path / "neutral.obj", obj.mtllib, obj.face_materials)).validate()
 
 
 def read_facekit_folder(path) -> Character:
@@ -193,7 +195,9 @@ def read_facekit_folder(path) -> Character:
     bs, rig = split_named_shapes(N, deltas, str(path))
     return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig,
                      landmarks=lm, units="cm", texcoords=obj.texcoords,
-                     face_texcoords=obj.face_texcoords, source=str(path)).validate()
+                     face_texcoords=obj.face_texcoords, source=str(path),
+                     appearance=obj_appearance(path / "generic_neutral_mesh.obj", obj.mtllib,
+                                               obj.face_materials)).validate()
 
 
 def read_gltf_character(path, head: str | None = None) -> Character:
@@ -216,9 +220,14 @@ def read_gltf_character(path, head: str | None = None) -> Character:
     for o in g.others:
         obs, orig = split_named_shapes(o.vertices, dict(zip(o.target_names, o.target_deltas)), f"{path} ({o.name})")
         meshes.append(Mesh(name=o.name, neutral=o.vertices, triangles=o.triangles, blendshapes=obs, rig=orig,
-                           index=o.index, matrix=o.matrix, primitive_sizes=o.primitive_sizes))
+                           index=o.index, matrix=o.matrix, primitive_sizes=o.primitive_sizes,
+                           uv=o.uv, triangle_materials=o.triangle_materials if g.materials else None))
+    look = Appearance(g.materials, g.triangle_materials) if g.materials else None
+    uv = None if g.uv is None else (g.uv, g.triangles)
     return Character(name=path.stem, neutral=g.vertices, polygons=g.triangles, blendshapes=bs,
                      rig=rig, animation=anim, landmarks=lm, source=str(path), meshes=meshes,
+                     texcoords=None if uv is None else uv[0], face_texcoords=None if uv is None else uv[1],
+                     appearance=look,
                      file_mesh={"name": g.name, "index": g.index, "matrix": g.matrix,
                                 "primitive_sizes": g.primitive_sizes}).validate()
 
@@ -319,8 +328,8 @@ def load_character(path, head: str | None = None) -> Character:
     if suffix == ".obj":
         obj = read_obj(path)
         return Character(name=path.stem, neutral=obj.vertices, polygons=obj.polygons, groups=obj.groups,
-                         texcoords=obj.texcoords, face_texcoords=obj.face_texcoords,
-                         source=str(path)).validate()
+                         texcoords=obj.texcoords, face_texcoords=obj.face_texcoords, source=str(path),
+                         appearance=obj_appearance(path, obj.mtllib, obj.face_materials)).validate()
     raise InputError(path, f"unknown character format '{suffix}'; use one of: "
                            f"{', '.join(CHARACTER_FORMATS)}")
 

@@ -43,6 +43,10 @@ class GltfMesh:
     matrix: np.ndarray | None = None
     primitive_sizes: list[int] = field(default_factory=list)
     others: list["GltfMesh"] = field(default_factory=list)
+    uv: np.ndarray | None = None                 # (V, 2) TEXCOORD_0, v up (OBJ's convention)
+    primitive_materials: list = field(default_factory=list)   # material index per primitive (or None)
+    triangle_materials: np.ndarray | None = None  # (T,) material index per triangle, -1 none
+    materials: list = field(default_factory=list)  # the file's materials (framework.appearance.Material)
 
 
 class _Reader:
@@ -272,6 +276,51 @@ def _read_meshes(gltf, path: Path, head: str | None) -> GltfMesh:
                 raise
             other.name = names[i]
             out.others.append(other)
+    if any(m is not None for g in [out] + out.others for m in g.primitive_materials):
+        out.materials = _materials(gltf, rd, path)
+    return out
+
+
+def _materials(gltf, rd: _Reader, path: Path) -> list:
+    """The file's materials: base colour factor and base-colour texture (decoded image)."""
+    from ..appearance import Material, load_image
+
+    images: dict[int, np.ndarray | None] = {}
+
+    def image(ti):
+        textures = gltf.textures or []
+        if not isinstance(ti, int) or not 0 <= ti < len(textures) or textures[ti].source is None:
+            return None
+        si = textures[ti].source
+        if si not in images:
+            im = (gltf.images or [])[si] if 0 <= si < len(gltf.images or []) else None
+            data = None
+            if im is not None and im.bufferView is not None:
+                data = rd._view(im.bufferView, 0, (gltf.bufferViews[im.bufferView].byteLength or 0),
+                                np.uint8, 1).tobytes()
+            elif im is not None and isinstance(im.uri, str) and im.uri.startswith("data:"):
+                data = base64.b64decode(im.uri.split(",", 1)[1], validate=False)
+            elif im is not None and isinstance(im.uri, str):
+                f = path.parent / im.uri
+                try:
+                    data = f.read_bytes()
+                except OSError:
+                    raise InputError(path, f"image {si} refers to '{im.uri:.80}', which is missing or "
+                                           f"unreadable") from None
+            images[si] = load_image(data, f"{path} (image {si})") if data else None
+        return images[si]
+
+    out = []
+    for k, m in enumerate(gltf.materials or []):
+        pbr = m.pbrMetallicRoughness
+        factor = np.ones(4, np.float32)
+        tex = None
+        if pbr is not None:
+            if pbr.baseColorFactor is not None and len(pbr.baseColorFactor) >= 3:
+                factor[:len(pbr.baseColorFactor)] = np.asarray(pbr.baseColorFactor, np.float32)[:4]
+            if pbr.baseColorTexture is not None:
+                tex = image(pbr.baseColorTexture.index)
+        out.append(Material(m.name or f"material{k}", np.clip(factor[:3], 0, 1), tex))
     return out
 
 
@@ -294,7 +343,7 @@ def _save_glb(gltf, path) -> None:
 def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     mesh = gltf.meshes[mi]
     where = f"mesh {mi}{f' ({mesh.name})' if mesh.name else ''}: " if len(gltf.meshes) > 1 else ""
-    verts, tris, deltas = [], [], []
+    verts, tris, deltas, uvs, mats = [], [], [], [], []
     n_targets = None
     offset = 0
     for pi, prim in enumerate(mesh.primitives):
@@ -330,6 +379,12 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
                                            f"{len(P)} vertices")
                 D[k] = T
         verts.append(P)
+        uv = None
+        if getattr(prim.attributes, "TEXCOORD_0", None) is not None:
+            uv = rd.accessor(prim.attributes.TEXCOORD_0, "VEC2").astype(np.float32)
+            uv = uv if len(uv) == len(P) and np.isfinite(uv).all() else None
+        uvs.append(uv)
+        mats.append(prim.material if isinstance(prim.material, int) else None)
         tris.append(idx.reshape(-1, 3) + offset)
         deltas.append(D)
         offset += len(P)
@@ -349,7 +404,12 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     if not np.isfinite(V).all() or not np.isfinite(D).all():
         raise InputError(path, f"{where}positions or morph targets hold NaN or infinite values")
     out = GltfMesh(V, np.concatenate(tris).astype(np.int32), names, D, index=mi, matrix=M,
-                   primitive_sizes=[len(v) for v in verts])
+                   primitive_sizes=[len(v) for v in verts], primitive_materials=mats,
+                   triangle_materials=np.repeat(np.array([-1 if m is None else m for m in mats], np.int32),
+                                                [len(t) for t in tris]))
+    if any(u is not None for u in uvs):
+        out.uv = np.concatenate([np.zeros((len(v), 2), np.float32) if u is None else u for u, v in zip(uvs, verts)])
+        out.uv[:, 1] = 1.0 - out.uv[:, 1]
     # first animation that drives this mesh's weights
     for anim in gltf.animations or []:
         for ch in anim.channels:

@@ -20,6 +20,7 @@ class ObjMesh:
         texcoords: (T, 2) float32 or None.
         face_texcoords: (F, K) int32 or None.
         mtllib: the ``mtllib`` line's argument, or None.
+        face_materials: the ``usemtl`` name in force at each face (None before any).
         groups: (name, first polygon) of each ``o`` / ``g`` line that starts a run of faces, in
             order: the file's objects (a head's skin, teeth, eyes ...).
     """
@@ -30,6 +31,7 @@ class ObjMesh:
     face_texcoords: np.ndarray | None = None
     mtllib: str | None = None
     groups: list = None
+    face_materials: list = None
 
 
 def _pad(rows: list[list[int]]) -> np.ndarray:
@@ -64,6 +66,8 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
     ftex: list[list[int]] = []
     has_tex = True
     mtllib = None
+    usemtl = None
+    fmat: list[str | None] = []
     groups: list[tuple[str, int, str]] = []
     for lineno, line in enumerate(text.splitlines(), 1):
         if not line or line[0] == "#":
@@ -91,12 +95,15 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
             if max(map(abs, fv)) >= 2**31 - 1 or (ft and max(map(abs, ft)) >= 2**31 - 1):
                 raise InputError(path, f"line {lineno}: a face index is out of range ('{line.strip()[:80]}')")
             faces.append(fv)
+            fmat.append(usemtl)
             if len(ft) == len(fv):
                 ftex.append(ft)
             else:
                 has_tex = False
         elif tag == "mtllib":
             mtllib = rest.strip()
+        elif tag == "usemtl":
+            usemtl = rest.strip() or None
         elif tag in ("o", "g") and rest.strip():
             if groups and groups[-1][1] == len(faces):
                 if tag == "o" or groups[-1][2] == "g":  # an object's name wins over its first group's
@@ -131,7 +138,7 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
         if (FT >= len(T)).any():
             T = FT = None  # broken UVs: keep the geometry, drop the UVs
     groups = [(n, f) for n, f, _ in groups if f < len(faces)]
-    return ObjMesh(V, P, T, FT, mtllib, groups if len(groups) > 1 else [])
+    return ObjMesh(V, P, T, FT, mtllib, groups if len(groups) > 1 else [], fmat)
 
 
 def _fmt_vertices(V: np.ndarray, tag: str) -> str:
