@@ -36,6 +36,7 @@ VARIANTS = {
     "deformation_transfer": ["backend=deformation_transfer"],
     "rig_dictionary": ["backend=rig_dictionary"],
     "rig_regions": ["backend=rig_regions"],
+    "blend": ["backend=blend"],
     "latent vae+mlp": ["backend=latent", "extractor=vae", "converter=mlp"],
     "latent vae+rbf": ["backend=latent", "extractor=vae", "converter=rbf"],
     "latent pca+mlp": ["backend=latent", "extractor=pca", "converter=mlp"],

@@ -221,6 +221,12 @@ def _print_summary(m: dict[str, Any]) -> None:
     elif rep.get("dictionary/taken"):
         print(f"  the target's animation uses {rep['dictionary/atoms_used']:.0%} of the ARKit shapes: "
               f"shapes refined by its dictionary (per shape: shape_sources.json)")
+    if rep.get("blend/latent_skipped"):
+        print(f"  the learned member did not run ({rep['blend/latent_skipped'][:240]}): the shapes are "
+              f"rig_regions' alone")
+    elif rep.get("blend/latent_weight"):
+        w = rep["blend/latent_weight"]
+        print(f"  each shape (but the target's own): {1 - w:.2f} x rig_regions + {w:.2f} x the learned pipeline")
     missing = [n for n in arkit.ARKIT_NAMES if n not in m["shapes"]]
     if missing:
         shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")

@@ -16,7 +16,8 @@ def small_pair():
 
 
 #: built-in backends that train get a CPU-seconds budget here; everything else runs with its defaults
-SMALL = {"latent": {"n_frames": 120}, "rig_dictionary": {"n_frames": 200, "iterations": 2}}
+SMALL = {"latent": {"n_frames": 120}, "rig_dictionary": {"n_frames": 200, "iterations": 2},
+         "blend": {"latent": {"n_frames": 120}}}
 SMALL_PARTS = {"extractor": ("pca", {"latent_dim": 8}), "converter": ("rbf", {}),
                "miner": ("landmark", {"n_pairs": 60}), "features": ("offsets", {})}
 

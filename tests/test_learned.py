@@ -279,3 +279,40 @@ def test_latent_leans_on_geometry_where_the_targets_space_cannot_hold_a_shape(de
     out = b.transfer(s, t_both)
     assert b.report_["geometric/space_complete"] is True
     assert b.report_["learned_share/jawOpen"] == b.report_["learned_share/eyeBlinkLeft"] == 1.0
+
+
+def _cheap_latent_parts():
+    return {"features": create("features", "offsets"), "extractor": create("extractor", "pca", latent_dim=20),
+            "converter": create("converter", "rbf"), "miner": create("miner", "transfer", n_pairs=60)}
+
+
+@pytest.mark.slow
+def test_blend_is_the_mean_of_its_members_and_keeps_the_targets_own_shapes(demo):
+    s, t, truth = demo
+    t = t.replace(blendshapes={"eyeBlinkLeft": truth["eyeBlinkLeft"]})   # an ARKit shape the artist made
+    lat_args = {"n_frames": 120, "geometric": "deformation_transfer"}
+    b = create("backend", "blend", latent=lat_args)
+    b.use_components(_cheap_latent_parts())
+    out = b.transfer(s, t)
+    rig = create("backend", "rig_regions").transfer(s, t)
+    lat = create("backend", "latent", **lat_args)
+    lat.use_components(_cheap_latent_parts())
+    learned = lat.transfer(s, t)
+    np.testing.assert_array_equal(out["eyeBlinkLeft"], truth["eyeBlinkLeft"])
+    for n in ("jawOpen", "mouthSmileLeft", "browInnerUp"):
+        np.testing.assert_allclose(out[n], 0.5 * (rig[n] + learned[n]), atol=1e-5)
+        assert np.abs(rig[n] - learned[n]).max() > 1e-4            # the members differ: the mean is a third shape
+    assert b.report_["blend/latent_weight"] == 0.5
+    assert "the learned pipeline" in b.report_["sources"]["jawOpen"]
+    assert b.report_["sources"]["eyeBlinkLeft"].startswith("the target's own")
+    # a target the learned member cannot learn from (no rig, no animation): rig_regions' shapes, said so
+    bare = t.replace(animation=None, rig={}, blendshapes={})
+    b2 = create("backend", "blend", latent=lat_args)
+    b2.use_components(_cheap_latent_parts())
+    out2 = b2.transfer(s, bare)
+    ref = create("backend", "rig_regions").transfer(s, bare)
+    for n in ref:
+        np.testing.assert_array_equal(out2[n], ref[n])
+    assert b2.report_["blend/latent_weight"] == 0.0 and b2.report_["blend/latent_skipped"]
+    with pytest.raises(ValueError, match="latent_weight must lie in"):
+        create("backend", "blend", latent_weight=1.5)

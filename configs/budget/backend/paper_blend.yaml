@@ -1,0 +1,2 @@
+latent:
+  n_frames: 4800

@@ -1,0 +1,3 @@
+latent:
+  n_frames: 80
+  collapse: null

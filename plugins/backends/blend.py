@@ -1,0 +1,106 @@
+"""Backend ``blend``: the mean of the rig-based and the learned transfer, shape by shape.
+
+``rig_regions`` (the target's own rig, where it holds) and ``latent`` (the seed's learned
+pipeline, leaning on deformation transfer where the target's latent space does not hold a shape)
+err in different places: the first where its unmixing of the rig is off, the second where its
+converter is. Their mean is below both on every benchmark case (``python examples/benchmark.py
+--variants blend``; README *Benchmark*). Shapes the target already has (ARKit-named shapes of its
+own) stay as the artist made them, as ``rig_regions`` keeps them. Where the learned member cannot
+run on a target (no rig or animation to learn from, a latent space that collapsed, too little
+memory, or any other failure of it) the run prints why, its report keeps it
+(``blend/latent_skipped``) and the rig-based member's shapes are the result.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from framework.errors import InputError, TrainingError
+from framework.interfaces import Backend
+from framework.registry import create, register
+
+from .latent import LatentBackend
+
+
+@register("backend", "blend")
+class BlendBackend(Backend):
+    """Weighted mean of ``rig_regions`` and ``latent`` (its parts: the ``features``,
+    ``extractor``, ``converter`` and ``miner`` config groups, as for ``backend=latent``).
+
+    Args:
+        latent_weight: the learned member's share of each shape (0: ``rig_regions`` alone, 1:
+            ``latent`` alone, but for the target's own ARKit shapes, which are kept).
+        rig: arguments of the ``rig_regions`` member (its defaults when empty).
+        latent: arguments of the ``latent`` member (configs/budget/backend/<experiment>_blend.yaml
+            sets the budget's, as ``<experiment>_latent.yaml`` does for ``backend=latent``).
+        seed: seed of both members.
+    """
+
+    components = LatentBackend.components
+    needs_landmarks = True
+
+    def __init__(self, latent_weight: float = 0.5, rig: dict = {}, latent: dict = {}, seed: int = 0):  # noqa: B006
+        if not 0.0 <= float(latent_weight) <= 1.0:
+            raise ValueError(f"backend.latent_weight must lie in [0, 1], got {latent_weight}")
+        self.latent_weight = float(latent_weight)
+        self.rig = dict(rig or {})
+        self.latent = dict(latent or {})
+        self.seed = seed
+
+    def _members(self):
+        rig = create("backend", "rig_regions", **{"seed": self.seed, **self.rig})
+        lat = create("backend", "latent", **{"seed": self.seed, **self.latent})
+        lat.use_components({k: getattr(self, k) for k in self.components if getattr(self, k, None) is not None})
+        for m in (rig, lat):
+            m.log = self.log
+        return rig, lat
+
+    def _transfer(self, source, target):
+        rig, lat = self._members()
+        a = rig.transfer(source, target)
+        self.report_.update(rig.report_)
+        b, why = None, None
+        if self.latent_weight > 0:
+            try:
+                b = lat.transfer(source, target)
+            except (InputError, TrainingError, MemoryError) as e:   # it cannot learn this target
+                why = str(e)
+            except Exception as e:  # noqa: BLE001  the rig member's shapes stand; the run says why
+                why = f"{type(e).__name__}: {e}"
+        self.members_ = (rig, lat if b is not None else None)
+        for k, v in (lat.report_ if b is not None else {}).items():
+            if k.startswith(("time/", "memory/")):
+                self.report_[f"{k.split('/', 1)[0]}/latent_{k.split('/', 1)[1]}"] = v
+            else:
+                self.report_[f"latent/{k}"] = v
+        return self._mix(a, b, why, target)
+
+    def _mix(self, a: dict, b: dict | None, why: str | None, target, report: bool = True) -> dict:
+        w = self.latent_weight
+        if b is None:
+            if report:
+                self.report_["blend/latent_weight"] = 0.0
+                self.report_["blend/latent_skipped"] = why or "latent_weight is 0"
+            return a
+        own = set(target.blendshapes)
+        out = {}
+        for n, x in a.items():
+            if n in b and n not in own:
+                out[n] = ((1.0 - w) * np.asarray(x, np.float64) + w * np.asarray(b[n], np.float64)).astype(np.float32)
+            else:
+                out[n] = x
+        if report:
+            self.report_["blend/latent_weight"] = w
+            src = self.report_.get("sources")
+            if isinstance(src, dict):
+                self.report_["sources"] = {n: s if n in own or n not in b else
+                                           f"{1 - w:.2f} x ({s}) + {w:.2f} x the learned pipeline's"
+                                           for n, s in src.items()}
+        return out
+
+    def _transfer_expressions(self, source, target, expressions):
+        if getattr(self, "members_", None) is None:
+            self._transfer(source, target)
+        rig, lat = self.members_
+        a = rig.transfer_expressions(source, target, expressions)
+        b = lat.transfer_expressions(source, target, expressions) if lat is not None else None
+        return self._mix(a, b, None, target.replace(blendshapes={}), report=False)
