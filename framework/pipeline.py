@@ -240,7 +240,7 @@ LATENT_PARTS = ("extractor", "converter", "miner", "features")
 def latent_parts_mean_latent(argv: list[str]) -> list[str]:
     """Command-line overrides with ``backend=latent`` added when they choose a part of the
     latent pipeline (``extractor=vae converter=mlp``, the design card's command) or the seed's
-    ``experiment=paper`` without choosing a backend; the default backend is ``rig_regions``.
+    ``experiment=paper`` without choosing a backend; the default backend is ``blend``.
     """
     keys = [a.split("=", 1)[0].lstrip("+~") for a in argv if "=" in a and not a.startswith("-")]
     if "backend" in keys:

@@ -172,7 +172,7 @@ def test_experiments_set_their_budgets_and_the_command_line_wins():
         assert list(paper.extractor.conv_channels) == [128, 64, 64, 64, 1]
         assert (paper.converter.epochs, paper.converter.lr, paper.converter.lr_gamma) == (50, 1e-4, 0.6)
         assert paper.miner.n_pairs == 900
-        assert compose("config").backend._name_ == "rig_regions"  # the default: most accurate measured
+        assert compose("config").backend._name_ == "blend"  # the default: most accurate measured
         fast = compose("config", overrides=["backend=latent"])
         assert fast.backend._name_ == "latent" and fast.extractor._name_ == "vae"
         assert fast.backend.n_frames < 4800 and fast.extractor.epochs < 80
@@ -198,7 +198,7 @@ def test_ablation_sweep_runs_the_four_combinations(tmp_path):
 
 def test_latent_parts_on_the_command_line_choose_the_latent_pipeline():
     """``python run.py extractor=vae converter=mlp`` (the design card's command) runs the seed's
-    pipeline although the default backend is rig_regions; an explicit backend= always wins."""
+    pipeline although the default backend is blend; an explicit backend= always wins."""
     from framework.pipeline import latent_parts_mean_latent as f
 
     assert f([]) == []
@@ -209,7 +209,7 @@ def test_latent_parts_on_the_command_line_choose_the_latent_pipeline():
     assert f(["experiment=fast"]) == ["experiment=fast"]
     assert f(["backend=rig_dictionary", "miner=landmark"]) == ["backend=rig_dictionary", "miner=landmark"]
     assert f(["backend.support=0.2"]) == ["backend.support=0.2"]
-    for args, want in ((["extractor=pca", "converter=rbf"], "latent"), ([], "rig_regions")):
+    for args, want in ((["extractor=pca", "converter=rbf"], "latent"), ([], "blend")):
         p = run_cli(*args, "--cfg", "job")
         cfg = __import__("yaml").safe_load(p.stdout)
         assert cfg["backend"]["_name_"] == want, (args, p.stdout[:300])

@@ -37,7 +37,8 @@ bl_info = {
 }
 
 BACKENDS = [
-    ("rig_regions", "rig_regions (most accurate)", "The target's own shape keys where they hold, geometry elsewhere"),
+    ("blend", "blend (most accurate)", "Mean of rig_regions and the learned pipeline, shape by shape (about a minute)"),
+    ("rig_regions", "rig_regions (fast)", "The target's own shape keys where they hold, geometry elsewhere"),
     ("rig_dictionary", "rig_dictionary", "Refines a geometric transfer with the target's own shape keys"),
     ("deformation_transfer", "deformation_transfer", "Sumner-Popovic deformation transfer"),
     ("wrap", "wrap", "Surface wrap of the source's offsets"),
@@ -221,7 +222,7 @@ class BlendforgeProps(bpy.types.PropertyGroup):
     source_path: bpy.props.StringProperty(
         name="Source", subtype="FILE_PATH", default="",
         description="A head with the 52 ARKit shapes (.glb, .npz, character folder); empty: the ICT FaceKit head that ships")
-    backend: bpy.props.EnumProperty(name="Backend", items=BACKENDS, default="rig_regions")
+    backend: bpy.props.EnumProperty(name="Backend", items=BACKENDS, default="blend")
     progress: bpy.props.FloatProperty(default=0.0, min=0.0, max=1.0)
     status: bpy.props.StringProperty(default="")
     running: bpy.props.BoolProperty(default=False)

@@ -92,8 +92,12 @@ class BlendBackend(Backend):
             self.report_["blend/latent_weight"] = w
             src = self.report_.get("sources")
             if isinstance(src, dict):
+                def learned(n):   # how much of the learned member's shape is its own (the rest: the transfer)
+                    share = self.report_.get(f"latent/learned_share/{n}")
+                    return "" if share is None else f" ({share:.2f} learned, the rest deformation transfer)"
+
                 self.report_["sources"] = {n: s if n in own or n not in b else
-                                           f"{1 - w:.2f} x ({s}) + {w:.2f} x the learned pipeline's"
+                                           f"{1 - w:.2f} x ({s}) + {w:.2f} x the learned pipeline's{learned(n)}"
                                            for n, s in src.items()}
         return out
 
