@@ -133,3 +133,32 @@ def test_gltf_base_colour_texture_with_flipped_v(tmp_path):
     gltf.save_binary(str(tmp_path / "head2.glb"))
     ch2 = load_character(tmp_path / "head2.glb")
     assert (ch2.appearance.materials[0].texture == ch.appearance.materials[0].texture).all()
+
+
+@pytest.mark.slow
+def test_the_emotion_miner_renders_a_textured_target_in_colour_from_the_command_line(demo, tmp_path):
+    """``python run.py target.path=<folder with neutral.obj + MTL + PNG> miner=emotion_landmark``:
+    the target's renders (in the run's cache) are colour, the untextured source's grey."""
+    from framework.io.character_io import save_character_folder
+    from test_pipeline import run_cli
+
+    _, t, _ = demo
+    d = tmp_path / "target"
+    save_character_folder(t, d)
+    lo, hi = t.neutral[:, :2].min(0), t.neutral[:, :2].max(0)
+    uv = (t.neutral[:, :2] - lo) / (hi - lo)
+    (d / "skin.png").write_bytes(_png(_halves()))
+    (d / "look.mtl").write_text("newmtl skin\nmap_Kd skin.png\n")
+    lines = ["mtllib look.mtl"] + [f"v {a:.6f} {b:.6f} {c:.6f}" for a, b, c in t.neutral]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in uv] + ["usemtl skin"]
+    lines += ["f " + " ".join(f"{i + 1}/{i + 1}" for i in q if i >= 0) for q in t.polygons]
+    (d / "neutral.obj").write_text("\n".join(lines) + "\n")
+    cache = tmp_path / "cache"
+    run_cli(f"target.path={d}", "backend=latent", "miner=emotion_landmark", "experiment=smoke", "tracking=none",
+            f"output_dir={tmp_path / 'out'}", f"cache_dir={cache}")
+    shapes = sorted(np.load(f)["images"].shape for f in cache.glob("render-*.npz"))
+    assert len(shapes) == 2 and len(shapes[0]) == 3 and shapes[1][-1] == 3, shapes   # grey source, colour target
+    colour = next(np.load(f)["images"] for f in cache.glob("render-*.npz") if np.load(f)["images"].ndim == 4)
+    left, right = colour[0][:, :100].reshape(-1, 3), colour[0][:, 156:].reshape(-1, 3)
+    assert (left[:, 0] > 2 * left[:, 2] + 20).mean() > 0.2      # the texture's red half on the face's left ...
+    assert (right[:, 2] > 2 * right[:, 0] + 20).mean() > 0.2    # ... and its blue half on the right
