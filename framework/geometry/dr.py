@@ -21,8 +21,8 @@ import os
 
 import numpy as np
 import scipy.sparse as sp
-import torch
 import scipy.sparse.linalg as spla
+import torch
 
 from ..errors import ShapeError
 
@@ -65,11 +65,16 @@ def _threads():
         torch.set_num_threads(before)
 
 
+def _cofactor(x):
+    """The cofactor matrix (det X times X^{-T}) of 3x3 matrices stored as a grid of tensors."""
+    return [[x[(a + 1) % 3][(b + 1) % 3] * x[(a + 2) % 3][(b + 2) % 3]
+             - x[(a + 1) % 3][(b + 2) % 3] * x[(a + 2) % 3][(b + 1) % 3] for b in range(3)] for a in range(3)]
+
+
 def _polar_step(x, eps):
     """One scaled Newton step X <- (g X + X^{-T} / g) / 2 on a 3x3 grid of tensors; returns the
     new grid, det X and the largest entry change."""
-    c = [[x[(a + 1) % 3][(b + 1) % 3] * x[(a + 2) % 3][(b + 2) % 3]
-          - x[(a + 1) % 3][(b + 2) % 3] * x[(a + 2) % 3][(b + 1) % 3] for b in range(3)] for a in range(3)]
+    c = _cofactor(x)
     det = x[0][0] * c[0][0] + x[0][1] * c[0][1] + x[0][2] * c[0][2]
     det = torch.where(det.abs() < eps, torch.full_like(det, eps), det)
     g = det.abs().pow(-1.0 / 3.0)
@@ -220,13 +225,10 @@ class DeformationRepresentation:
         # A one-ring is nearly flat, so its edges say little about the normal direction (and
         # nothing at all at low-valence boundary corners): add the unit vertex normal as a fourth
         # "edge" (as deformation transfer does), weighted like an average edge of the ring.
-        F = np.asarray(triangles, dtype=np.int64)
-        self._faces = F
-        self._faces_t = torch.from_numpy(F)
+        self._faces_t = torch.from_numpy(np.asarray(triangles, dtype=np.int64))
         self._n0 = self._normals(V0[None])[0]
         self._wn = np.trace(Bs, axis1=1, axis2=2) / 3.0
         Bs += self._wn[:, None, None] * np.einsum("va,vb->vab", self._n0, self._n0)
-        self._B = Bs
         Binv = np.linalg.inv(Bs)
 
         def column(a):  # a per-vertex (V,) quantity as a (V, 1) tensor that broadcasts over frames
@@ -238,8 +240,8 @@ class DeformationRepresentation:
         self._wn_n0 = [column(self._wn * self._n0[:, k]) for k in range(3)]
         # refinement operator: min_p sum_i |A_i(p) - A_i^target|^2 / tr(B_i), A linear in p
         wts = sp.diags(1.0 / np.maximum(np.trace(Bs, axis1=1, axis2=2), 1e-30))
-        M = sum(W.T @ wts @ W for W in self._W)
         self._WTw = [(W.T @ wts).tocsr() for W in self._W]
+        M = sum(WTw @ W for WTw, W in zip(self._WTw, self._W))
         # inverse: b_i = 1/2 (T_i h_i + sum_j c_ij T_j e_ij), h_i = sum_j c_ij e_ij
         h = np.zeros((n, 3))
         np.add.at(h, i, c[:, None] * e)
@@ -349,8 +351,9 @@ class DeformationRepresentation:
         errors of a few 1e-3 of the mesh size. ``refine >= 1`` instead solves, ``refine`` times, the
         linear least squares min_p sum_i |A_i(p) - T_i B_i + w_i n_i n0_i^T|^2 / tr B_i, where
         A_i(p) = sum_j c_ij (p_i - p_j) e_ij^T is linear in p and only the deformed normal n_i is
-        held fixed: at the first solve it is T_i n0_i (the gradient maps the rest normal, as it
-        does in the forward), then the normal of the previous solve. Features of a real mesh are
+        held fixed: at the first solve it is the rest normal carried by the gradient (as a linear
+        map carries normals: cofactor(T_i) n0_i, normalised), then the normal of the previous
+        solve. Features of a real mesh are
         its fixed point, so a round trip becomes exact.
 
         Args:
@@ -395,9 +398,7 @@ class DeformationRepresentation:
                     out[s:s + n_f] = sol.reshape(n, n_f, 3).transpose(1, 0, 2)
                     continue
                 TB = [[sum(T[r][k] * self._B_t[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
-                cof = [[T[(a + 1) % 3][(b + 1) % 3] * T[(a + 2) % 3][(b + 2) % 3]
-                        - T[(a + 1) % 3][(b + 2) % 3] * T[(a + 2) % 3][(b + 1) % 3] for b in range(3)]
-                       for a in range(3)]
+                cof = _cofactor(T)
                 nrm = torch.stack([sum(cof[r][c] * self._n0_t[c] for c in range(3)) for r in range(3)], -1)
                 nrm = nrm / nrm.norm(dim=2, keepdim=True).clamp_min(1e-30)
                 for step in range(refine):
