@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cache import Cache, content_key
+from .cache import Cache
 
 #: the classifier's output order (ours; each model's own order is mapped onto it)
 EMOTION_CLASSES = ["angry", "disgusted", "fearful", "happy", "sad", "surprised", "neutral"]
@@ -256,14 +256,13 @@ def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: in
         cache: where renders and outputs are kept (the default cache when None).
         desc: progress bar label.
     """
-    from .render import Camera, Look, render_frames
+    from .render import Camera, Look, render_frames, render_key
 
     cache = cache if cache is not None else Cache()
     frames = np.asarray(frames, np.float32)
     camera = Camera.fit_face(character.neutral, character.landmarks, size)
     look = Look(character) if getattr(character, "appearance", None) is not None else None
-    key = content_key(frames, character.triangles, camera.center, camera.half_extent, size,
-                      "grey-v1" if look is None else "look-v1", *([] if look is None else character.appearance.key()))
+    key = render_key(frames, character.triangles, camera, look)
     out = FrameAnalysis()
     images = None
 

@@ -162,6 +162,7 @@ class Look:
         self.static = np.concatenate(verts).astype(np.float32) if verts else np.zeros((0, 3), np.float32)
         self.uv = np.concatenate(uvs).astype(np.float32)
         self.material = np.concatenate(mats).astype(np.int64)
+        self.key_parts = look.key()
 
     def render(self, vertices: np.ndarray, camera: Camera) -> np.ndarray:
         """(size, size, 3) uint8: the frame ``vertices`` (the character's own) with its pieces,
@@ -190,6 +191,14 @@ class Look:
         return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
+def render_key(frames: np.ndarray, triangles: np.ndarray, camera: Camera, look: Look | None = None) -> str:
+    """The content hash that renders of ``frames`` are cached under (grey, or with ``look``)."""
+    from .cache import content_key
+
+    parts = [np.asarray(frames, np.float32), np.asarray(triangles), camera.center, camera.half_extent, camera.size]
+    return content_key(*parts, "grey-v1") if look is None else content_key(*parts, "look-v1", *look.key_parts)
+
+
 def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cache=None,
                   key: str | None = None, desc: str = "render", look: Look | None = None) -> np.ndarray:
     """Renders of many frames of one mesh, with a progress bar: grey (N, size, size) uint8, or
@@ -198,15 +207,12 @@ def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cac
     With a :class:`framework.cache.Cache`, the renders are stored under a content hash of the
     frames, triangles and camera (or ``key``) and a second call reads them back instead.
     """
-    from .cache import content_key
-
     frames = np.asarray(frames, np.float32)
     if frames.ndim != 3 or frames.shape[2] != 3:
         raise ValueError(f"frames must be (N, V, 3), got {frames.shape}")
     shape = (len(frames), camera.size, camera.size) + ((3,) if look is not None else ())
     if cache is not None:
-        key = key or content_key(frames, np.asarray(triangles), camera.center, camera.half_extent,
-                                 camera.size, "grey-v1" if look is None else "look-v1")
+        key = key or render_key(frames, triangles, camera, look)
         got = cache.get(f"render-{key}")
         if got is not None and got["images"].shape == shape:
             return got["images"]
