@@ -51,8 +51,8 @@ class Appearance:
     face_materials: np.ndarray
     pieces: list[Piece] = field(default_factory=list)
 
-    def key(self) -> list:
-        """What a render cache key needs to tell two appearances apart."""
+    def key(self) -> str:
+        """What a render cache key needs to tell two appearances apart (a content hash)."""
         from .cache import content_key
 
         parts = [self.face_materials]
@@ -60,7 +60,7 @@ class Appearance:
             parts += [np.asarray(m.color, np.float32), m.texture if m.texture is not None else np.zeros(0)]
         for p in self.pieces:
             parts += [p.vertices, p.triangles, p.material, p.uv if p.uv is not None else np.zeros(0)]
-        return [content_key(*parts)]
+        return content_key(*parts)
 
 
 def load_image(data: bytes, where) -> np.ndarray:
@@ -98,7 +98,7 @@ def read_mtl(path: Path) -> dict[str, Material]:
                 raise InputError(path, f"line {lineno}: Kd needs three numbers, got '{rest[:60]}'") from None
         elif tag == "map_Kd" and rest:
             name = rest.split()[-1]
-            f = (path.parent / name)
+            f = path.parent / name
             try:
                 cur.texture = load_image(f.read_bytes(), f)
             except OSError:
@@ -108,26 +108,26 @@ def read_mtl(path: Path) -> dict[str, Material]:
     return out
 
 
-def obj_appearance(obj_path: Path, mtllib: str | None, face_material_names: list[str | None]) -> Appearance | None:
-    """The appearance of an OBJ whose faces name materials of its ``mtllib`` (None without one)."""
-    if not mtllib or not any(face_material_names):
+def obj_appearance(obj_path: Path, obj) -> Appearance | None:
+    """The appearance of the OBJ read from ``obj_path`` (a :class:`framework.io.obj.ObjMesh`)
+    whose faces name materials of its ``mtllib`` (None without one)."""
+    if not obj.mtllib or not any(obj.face_materials or []):
         return None
-    lib = read_mtl(Path(obj_path).parent / mtllib)
+    lib = read_mtl(Path(obj_path).parent / obj.mtllib)
     names = list(lib)
     index = {n: i for i, n in enumerate(names)}
-    fm = np.array([index.get(n, -1) if n else -1 for n in face_material_names], np.int32)
+    fm = np.array([index.get(n, -1) if n else -1 for n in obj.face_materials], np.int32)
     return Appearance([lib[n] for n in names], fm)
 
 
-def triangle_looks(polygons: np.ndarray, face_texcoords: np.ndarray | None, texcoords: np.ndarray | None,
-                   look: Appearance) -> tuple[np.ndarray | None, np.ndarray]:
-    """Per triangle of the fan split (as :func:`framework.character.triangulate`): corner UVs
-    (T, 3, 2) or None, and material ids (T,)."""
+def triangle_looks(character) -> tuple[np.ndarray | None, np.ndarray]:
+    """Per triangle of a character with an appearance (in the order of its ``triangles``, the
+    fan split of its polygons): corner UVs (T, 3, 2) or None, and material ids (T,)."""
     from .character import triangulate
 
-    counts = (np.asarray(polygons) >= 0).sum(1)
-    mat = np.repeat(look.face_materials, counts - 2)
+    counts = (np.asarray(character.polygons) >= 0).sum(1)
+    mat = np.repeat(character.appearance.face_materials, counts - 2)
     uv = None
-    if texcoords is not None and face_texcoords is not None:
-        uv = np.asarray(texcoords, np.float32)[triangulate(face_texcoords)]
+    if character.texcoords is not None and character.face_texcoords is not None:
+        uv = np.asarray(character.texcoords, np.float32)[triangulate(character.face_texcoords)]
     return uv, mat

@@ -335,9 +335,8 @@ def find_parts(ch: Character, kinds: dict[str, str] | None = None) -> Head:
             for p in eye:
                 p.centre = c
     if ch.appearance is not None and any(p.kind == "eye" for p in parts):
-        look = ch.appearance if skin is ch else skin.appearance
         eyes = [_render_piece(ch, p) for p in parts if p.kind == "eye"]
-        skin = skin.replace(appearance=dataclasses.replace(look, pieces=[e for e in eyes if e is not None]))
+        skin = skin.replace(appearance=dataclasses.replace(skin.appearance, pieces=[e for e in eyes if e is not None]))
     return Head(ch, skin, skin_ids, parts, frame)
 
 
@@ -347,7 +346,7 @@ def _render_piece(ch: Character, part: Part):
 
     if part.mesh is None:
         T = ch.triangles
-        uv_all, mat_all = triangle_looks(ch.polygons, ch.face_texcoords, ch.texcoords, ch.appearance)
+        uv_all, mat_all = triangle_looks(ch)
         V = ch.neutral
     else:
         m = _meshes(ch)[part.mesh]

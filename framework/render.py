@@ -147,7 +147,7 @@ class Look:
 
         look = character.appearance
         self.materials = look.materials
-        uv, mat = triangle_looks(character.polygons, character.face_texcoords, character.texcoords, look)
+        uv, mat = triangle_looks(character)
         n_tri = len(mat)
         uvs = [uv if uv is not None else np.zeros((n_tri, 3, 2), np.float32)]
         mats, tris, verts = [mat], [character.triangles], []
@@ -162,7 +162,7 @@ class Look:
         self.static = np.concatenate(verts).astype(np.float32) if verts else np.zeros((0, 3), np.float32)
         self.uv = np.concatenate(uvs).astype(np.float32)
         self.material = np.concatenate(mats).astype(np.int64)
-        self.key_parts = look.key()
+        self.key = look.key()
 
     def render(self, vertices: np.ndarray, camera: Camera) -> np.ndarray:
         """(size, size, 3) uint8: the frame ``vertices`` (the character's own) with its pieces,
@@ -196,7 +196,7 @@ def render_key(frames: np.ndarray, triangles: np.ndarray, camera: Camera, look: 
     from .cache import content_key
 
     parts = [np.asarray(frames, np.float32), np.asarray(triangles), camera.center, camera.half_extent, camera.size]
-    return content_key(*parts, "grey-v1") if look is None else content_key(*parts, "look-v1", *look.key_parts)
+    return content_key(*parts, "grey-v1") if look is None else content_key(*parts, "look-v1", look.key)
 
 
 def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cache=None,

@@ -167,7 +167,7 @@ def read_character_folder(path) -> Character:
     return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig, groups=obj.groups,
                      animation=anim, landmarks=lm, units=units, texcoords=obj.texcoords,
                      face_texcoords=obj.face_texcoords, source=str(path),
-                     appearance=obj_appearance(path / "neutral.obj", obj.mtllib, obj.face_materials)).validate()
+                     appearance=obj_appearance(path / "neutral.obj", obj)).validate()
 
 
 def read_facekit_folder(path) -> Character:
@@ -196,8 +196,7 @@ def read_facekit_folder(path) -> Character:
     return Character(name=path.name, neutral=N, polygons=obj.polygons, blendshapes=bs, rig=rig,
                      landmarks=lm, units="cm", texcoords=obj.texcoords,
                      face_texcoords=obj.face_texcoords, source=str(path),
-                     appearance=obj_appearance(path / "generic_neutral_mesh.obj", obj.mtllib,
-                                               obj.face_materials)).validate()
+                     appearance=obj_appearance(path / "generic_neutral_mesh.obj", obj)).validate()
 
 
 def read_gltf_character(path, head: str | None = None) -> Character:
@@ -223,10 +222,9 @@ def read_gltf_character(path, head: str | None = None) -> Character:
                            index=o.index, matrix=o.matrix, primitive_sizes=o.primitive_sizes,
                            uv=o.uv, triangle_materials=o.triangle_materials if g.materials else None))
     look = Appearance(g.materials, g.triangle_materials) if g.materials else None
-    uv = None if g.uv is None else (g.uv, g.triangles)
     return Character(name=path.stem, neutral=g.vertices, polygons=g.triangles, blendshapes=bs,
                      rig=rig, animation=anim, landmarks=lm, source=str(path), meshes=meshes,
-                     texcoords=None if uv is None else uv[0], face_texcoords=None if uv is None else uv[1],
+                     texcoords=g.uv, face_texcoords=None if g.uv is None else g.triangles,
                      appearance=look,
                      file_mesh={"name": g.name, "index": g.index, "matrix": g.matrix,
                                 "primitive_sizes": g.primitive_sizes}).validate()
@@ -329,7 +327,7 @@ def load_character(path, head: str | None = None) -> Character:
         obj = read_obj(path)
         return Character(name=path.stem, neutral=obj.vertices, polygons=obj.polygons, groups=obj.groups,
                          texcoords=obj.texcoords, face_texcoords=obj.face_texcoords, source=str(path),
-                         appearance=obj_appearance(path, obj.mtllib, obj.face_materials)).validate()
+                         appearance=obj_appearance(path, obj)).validate()
     raise InputError(path, f"unknown character format '{suffix}'; use one of: "
                            f"{', '.join(CHARACTER_FORMATS)}")
 
