@@ -72,34 +72,32 @@ class BlendBackend(Backend):
                 self.report_[f"{k.split('/', 1)[0]}/latent_{k.split('/', 1)[1]}"] = v
             else:
                 self.report_[f"latent/{k}"] = v
-        return self._mix(a, b, why, target)
-
-    def _mix(self, a: dict, b: dict | None, why: str | None, target, report: bool = True) -> dict:
-        w = self.latent_weight
-        if b is None:
-            if report:
-                self.report_["blend/latent_weight"] = 0.0
-                self.report_["blend/latent_skipped"] = why or "latent_weight is 0"
-            return a
         own = set(target.blendshapes)
-        out = {}
-        for n, x in a.items():
-            if n in b and n not in own:
-                out[n] = ((1.0 - w) * np.asarray(x, np.float64) + w * np.asarray(b[n], np.float64)).astype(np.float32)
-            else:
-                out[n] = x
-        if report:
-            self.report_["blend/latent_weight"] = w
-            src = self.report_.get("sources")
-            if isinstance(src, dict):
-                def learned(n):   # how much of the learned member's shape is its own (the rest: the transfer)
-                    share = self.report_.get(f"latent/learned_share/{n}")
-                    return "" if share is None else f" ({share:.2f} learned, the rest deformation transfer)"
+        if b is None:
+            self.report_["blend/latent_weight"] = 0.0
+            self.report_["blend/latent_skipped"] = why or "latent_weight is 0"
+            return a
+        w = self.report_["blend/latent_weight"] = self.latent_weight
+        src = self.report_.get("sources")
+        if isinstance(src, dict):
+            def learned(n):   # how much of the learned member's shape is its own (the rest: the transfer)
+                share = self.report_.get(f"latent/learned_share/{n}")
+                return "" if share is None else f" ({share:.2f} learned, the rest deformation transfer)"
 
-                self.report_["sources"] = {n: s if n in own or n not in b else
-                                           f"{1 - w:.2f} x ({s}) + {w:.2f} x the learned pipeline's{learned(n)}"
-                                           for n, s in src.items()}
-        return out
+            self.report_["sources"] = {n: s if n in own or n not in b else
+                                       f"{1 - w:.2f} x ({s}) + {w:.2f} x the learned pipeline's{learned(n)}"
+                                       for n, s in src.items()}
+        return self._mix(a, b, own)
+
+    def _mix(self, a: dict, b: dict | None, keep: set) -> dict:
+        """``a`` and ``b`` mixed by ``latent_weight`` shape by shape; ``a``'s where ``b`` has none or
+        the name is in ``keep`` (the target's own shapes)."""
+        if b is None:
+            return a
+        w = self.latent_weight
+        return {n: x if n in keep or n not in b else
+                ((1.0 - w) * np.asarray(x, np.float64) + w * np.asarray(b[n], np.float64)).astype(np.float32)
+                for n, x in a.items()}
 
     def _transfer_expressions(self, source, target, expressions):
         if getattr(self, "members_", None) is None:
@@ -107,4 +105,4 @@ class BlendBackend(Backend):
         rig, lat = self.members_
         a = rig.transfer_expressions(source, target, expressions)
         b = lat.transfer_expressions(source, target, expressions) if lat is not None else None
-        return self._mix(a, b, None, target.replace(blendshapes={}), report=False)
+        return self._mix(a, b, keep=set())
