@@ -32,7 +32,7 @@ sys.path.insert(0, str(REPO))
 from framework.dataset import sample_rig  # noqa: E402
 from framework.interfaces import FrameSet  # noqa: E402
 from framework.io import load_character, load_shapes  # noqa: E402
-from framework.registry import create, load_plugins  # noqa: E402
+from framework.registry import create, get, load_plugins  # noqa: E402
 
 
 def relative_weight_error(Ws: np.ndarray, Wt: np.ndarray) -> np.ndarray:
@@ -78,9 +78,7 @@ def main() -> None:
         d = np.linalg.norm(Ws[:, None] - Wt[None], axis=2) / np.maximum(np.linalg.norm(Ws, axis=1), 1e-9)[:, None]
         oracle = np.median(d.min(1)[moving])
         rnd = np.median(relative_weight_error(Ws[moving], Wt[np.random.default_rng(0).integers(0, len(Wt), moving.sum())]))
-        renders = ("emotion_landmark", "expression")   # the miners that look at renders
-        for spec, look in [(m, k) for k in a.looks for m in a.miners
-                           if k == a.looks[0] or m.split(":")[0] in renders]:
+        for spec, look in [(m, k) for k in a.looks for m in a.miners if k == a.looks[0] or renders(m)]:
             src, tgt = (src0, tgt0) if look == "grey" else (painted(src0), painted(tgt0))
             name, _, args = spec.partition(":")
             # values as YAML reads them, as on the command line of run.py (top_k=300 is an int)
@@ -92,7 +90,7 @@ def main() -> None:
             poses = pairs.target_frames if made else tgt.animation
             geo = np.median(geometric_pair_error(poses[pairs.target[keep]], Ws[pairs.source[keep]], names, truth, tgt.neutral))
             classes = {k: v for k, v in pairs.report.items() if k.startswith("emotion_top_class_counts")}
-            shown_look = f" ({look})" if spec.split(":")[0] in renders else ""
+            shown_look = f" ({look})" if renders(spec) else ""
             rows.append(f"| {case.name} | {spec}{shown_look} | {len(pairs)} | {err} | {oracle:.2f} | {rnd:.2f} | {geo:.2f} |"
                         + (f" top classes {list(classes.values())}" if classes else ""))
             if a.picture and (not shown or shown["case"] == case.name):
@@ -102,6 +100,11 @@ def main() -> None:
     print("\n".join(rows))
     if a.picture and shown:
         pairs_picture(shown, a.picture)
+
+
+def renders(spec: str) -> bool:
+    """Whether the miner ``name[:args]`` looks at renders (it names the face-model outputs it reads)."""
+    return bool(getattr(get("miner", spec.partition(":")[0]), "outputs", ()))
 
 
 def painted(ch):
