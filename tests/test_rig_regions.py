@@ -106,6 +106,38 @@ def test_one_sided_shapes_split_from_two_sided_rig_and_beat_the_transfer(demo_vr
     assert rr.report_["dictionary/taken"] is False  # a VRoid rig is not ARKit in disguise
 
 
+def test_a_shape_one_controller_makes_alone_grows_to_that_controllers_size():
+    """Growth = how far the largest controller that explains the shape alone moves along it;
+    smaller controllers, controllers of other motions and unexplained shapes leave it as it is."""
+    rng = np.random.default_rng(2)
+    b = rng.normal(size=90)
+    other = rng.normal(size=90)
+    rr = create("backend", "rig_regions")           # controller_size 0.95
+    grow = rr._controller_growth
+    assert grow(np.stack([2.0 * b, 0.5 * b, other], 1), b, e=1.0) == pytest.approx(2.0)
+    assert grow(np.stack([0.5 * b, other], 1), b, e=1.0) == 1.0          # never shrinks
+    assert grow(np.stack([2.0 * b + 3.0 * other], 1), b, e=1.0) == 1.0   # not this motion alone
+    assert grow(np.stack([2.0 * b], 1), b, e=0.9) == 1.0                 # the rig's mix explains too little
+    off = create("backend", "rig_regions", controller_size=1.1)
+    assert off._controller_growth(np.stack([2.0 * b], 1), b, e=1.0) == 1.0
+
+
+def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_result):
+    """Fcl_EYE_Close_L is the whole left blink (no jitter): eyeBlinkLeft moves as far as it, where
+    the transfer stops short of it; the report says so."""
+    s, t, truth, _ = demo_vroid
+    dt, rr, out = demo_vroid_result
+    size = lambda x: float(np.linalg.norm(x - t.neutral))  # noqa: E731
+    assert size(dt["eyeBlinkLeft"]) < 0.9 * size(truth["eyeBlinkLeft"])
+    assert size(out["eyeBlinkLeft"]) == pytest.approx(size(truth["eyeBlinkLeft"]), rel=0.1)
+    assert "at its controller's size" in rr.report_["sources"]["eyeBlinkLeft"]
+    assert rr.report_["rig/shapes_controller_size"] >= 2
+    same = create("backend", "rig_regions", controller_size=1.1)
+    off = same.transfer(s, t)
+    e_on, e_off = (evaluate(x, truth, t)["per_shape"]["eyeBlinkLeft"]["rel"] for x in (out, off))
+    assert e_on < 0.7 * e_off, (e_on, e_off)
+
+
 def test_what_the_rig_cannot_make_stays_geometric(demo_vroid, demo_vroid_result):
     """A VRoid rig has no eye turns: eyeLook* keep the (unmixed) geometric transfer."""
     dt, rr, out = demo_vroid_result

@@ -25,7 +25,8 @@ ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlink
 visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
 A target with an animation but no rig controllers uses its frames as the rig (a sample of the
 most different ones). ``report_["sources"]`` says where each shape came from, e.g.
-``eyeBlinkLeft: 0.96 from Fcl_EYE_Close_L (left half)``.
+``eyeBlinkLeft: 0.96 from Fcl_EYE_Close_L (left half)``; ``report_["rig/share"]`` gives, per
+shape made in its region, the rig mix's share there (the blend weight below: 0 = the transfer).
 """
 from __future__ import annotations
 
@@ -180,6 +181,14 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         unmix_prior: pull of the unmixed shapes towards their transfers (0: no unmixing).
         rescale: give the rig's mix the transfer's size in the region (the rig says how a shape
             moves; its controllers' sizes are the artist's, not this shape's).
+        controller_size: a shape that rig controllers make alone (one controller, or one half of
+            it, explains at least this share of it, as a "Blink" or "Fcl_EYE_Close_L" an
+            eyeBlinkLeft) moves at least as far as the largest of them (above 1: never): ARKit's weight 1 is the
+            motion's extreme, so a controller of that motion alone does not go beyond it, while a
+            transfer onto a stylized eye often stops half-way. Only ever grows a shape (a
+            controller smaller than the transfer says nothing about the extreme). Controllers
+            only: a frame of a performance can mix several controllers that each close the eye
+            (Fcl_EYE_Close with Fcl_ALL_Joy), beyond a whole blink.
         max_atoms: at most this many rig shapes make one ARKit shape (few controllers that
             explain a shape are evidence; a dense mix of many explains anything a little);
             0: any number (one NNLS mix of all).
@@ -194,7 +203,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  init: str = "deformation_transfer", support: float = 0.1, one_sided: float = 0.7,
                  split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01,
-                 rescale: bool = True, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0):
+                 rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -205,6 +214,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.dictionary_min_used = dictionary_min_used
         self.unmix_prior = unmix_prior
         self.rescale = rescale
+        self.controller_size = float(controller_size)
         self.max_atoms = max_atoms
         self.max_frames = max_frames
         self.n_frames = n_frames
@@ -267,6 +277,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         x0, unit = mid_plane(target)
         hp = half_weights(target.neutral[:, 0], x0, self.split_width * unit)    # +x half
         halves = {"+x": hp, "-x": 1.0 - hp}
+        controllers = bool(target.rig or target.blendshapes)
+        sized: dict[str, float] = {}
+        share: dict[str, float] = {}
         for k, n in enumerate(names):
             if n in out:
                 continue
@@ -291,15 +304,21 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             res = float(((P @ c - b) ** 2).sum())
             e = 1.0 - res / max(gb, 1e-30)
             explained[n] = e
+            grow = self._controller_growth(P, b, e) if controllers else 1.0
             if self.rescale:
                 nm = float(np.linalg.norm(mix * w))
                 if nm > 1e-30:
-                    mix = mix * (np.sqrt(gb) / nm)
+                    mix = mix * (np.sqrt(gb) * grow / nm)
+                if grow > 1.0:
+                    sized[n] = grow
             beta = float(np.clip((e - self.explained_low) /
                                  max(self.explained_high - self.explained_low, 1e-9), 0, 1))
             d = g + beta * m[:, None] * (mix - g)
             out[n] = (N0 + d).astype(np.float32)
             sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
+            share[n] = beta
+            if n in sized:
+                sources[n] += f", at its controller's size ({sized[n]:.2f} x the transfer's)"
         self.report_.update({
             "rig/atoms": len(A), "rig/kind": "controllers" if (target.rig or target.blendshapes) else
             ("animation frames" if len(A) else "none"),
@@ -307,10 +326,26 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/shapes_blended": int(sum(1 for n in names if self.explained_low < explained.get(n, 0)
                                           < self.explained_high)),
             "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= self.explained_low)),
+            "rig/shapes_controller_size": len(sized),
             "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
+            "rig/share": share,
             "sources": sources,
         })
         return out
+
+    def _controller_growth(self, P: np.ndarray, b: np.ndarray, e: float) -> float:
+        """How much farther than the transfer b the largest controller (column of P) that
+        explains b alone (at least ``controller_size``) moves along it; 1.0 when none moves
+        farther or the rig's mix explains less than that (``e``)."""
+        if e < self.controller_size:
+            return 1.0
+        ab = P.T @ b                                   # (K,)
+        aa = np.maximum((P ** 2).sum(0), 1e-30)
+        bb = max(float(b @ b), 1e-30)
+        alone = (ab > 0) & (ab ** 2 / (aa * bb) >= self.controller_size)
+        if not alone.any():
+            return 1.0
+        return float(max(1.0, (ab[alone] / bb).max()))   # how far along b, in b's units
 
     def _dictionary(self, base, target):
         """``rig_dictionary``'s refinement and its unused atoms when its premise holds (it uses
