@@ -218,6 +218,9 @@ def _print_summary(m: dict[str, Any]) -> None:
     if "rig/shapes_from_rig" in rep:
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
               f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")
+        if rep.get("rig/grown"):
+            print(f"  at their controller's size (farther than the transfer): "
+                  + ", ".join(f"{n} x{g:.2f}" for n, g in rep["rig/grown"].items()))
     elif rep.get("dictionary/taken"):
         print(f"  the target's animation uses {rep['dictionary/atoms_used']:.0%} of the ARKit shapes: "
               f"shapes refined by its dictionary (per shape: shape_sources.json)")
@@ -226,7 +229,10 @@ def _print_summary(m: dict[str, Any]) -> None:
               f"rig_regions' alone")
     elif rep.get("blend/latent_weight"):
         w = rep["blend/latent_weight"]
-        print(f"  each shape (but the target's own): {1 - w:.2f} x rig_regions + {w:.2f} x the learned pipeline")
+        alone = [n for n, v in (rep.get("blend/latent_weights") or {}).items() if v <= 0]
+        print(f"  each shape: {1 - w:.2f} x rig_regions + {w:.2f} x the learned pipeline"
+              + (f", but {len(alone)} rig_regions' alone (the target's own, or at their controller's size)"
+                 if alone else ""))
     missing = [n for n in arkit.ARKIT_NAMES if n not in m["shapes"]]
     if missing:
         shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")

@@ -286,6 +286,45 @@ def _cheap_latent_parts():
             "converter": create("converter", "rbf"), "miner": create("miner", "transfer", n_pairs=60)}
 
 
+def test_blend_trusts_the_rig_where_the_rig_member_grew_a_shape_to_its_controller():
+    """The learned member's weight per shape: 0 for the target's own shapes and, with trust_rig,
+    for the shapes at their controller's size; latent_weight elsewhere; the mix is exactly
+    (1 - w) a + w b."""
+    a = {n: np.zeros((4, 3), np.float32) for n in ("jawOpen", "mouthSmileLeft", "eyeBlinkRight", "eyeBlinkLeft")}
+    b = {n: np.ones((4, 3), np.float32) for n in a}
+    b.pop("mouthSmileLeft")
+    w = create("backend", "blend", latent_weight=0.4).weights(a, b, {"eyeBlinkLeft"}, {"eyeBlinkRight"})
+    assert w == pytest.approx({"jawOpen": 0.4, "mouthSmileLeft": 0.0, "eyeBlinkRight": 0.0, "eyeBlinkLeft": 0.0})
+    plain = create("backend", "blend", trust_rig=False).weights(a, b, {"eyeBlinkLeft"}, {"eyeBlinkRight"})
+    assert plain == pytest.approx({"jawOpen": 0.5, "mouthSmileLeft": 0.0, "eyeBlinkRight": 0.5, "eyeBlinkLeft": 0.0})
+    out = create("backend", "blend")._mix(a, b, plain)
+    assert [float(out[n][0, 0]) for n in a] == pytest.approx([0.5, 0.0, 0.5, 0.0])
+
+
+@pytest.mark.slow
+def test_blend_keeps_the_shapes_grown_to_their_controllers_size(demo):
+    """On a VRoid rig (no jitter), the shapes rig_regions grew to their controller's size are its
+    own in the blend, exactly; the others are the mean of the members."""
+    from framework.rigs import realistic_rig, style_shapes
+
+    s, t, truth = demo
+    rigged, _ = realistic_rig(t, style_shapes(t.neutral, truth, seed=3), "vroid", seed=0, jitter=0.0)
+    rigged = rigged.replace(animation=None)
+    lat_args = {"n_frames": 120, "geometric": "deformation_transfer"}
+    b = create("backend", "blend", latent=lat_args)
+    b.use_components(_cheap_latent_parts())
+    out = b.transfer(s, rigged)
+    rig = create("backend", "rig_regions").transfer(s, rigged)
+    grown = b.report_["rig/grown"]
+    assert "eyeBlinkLeft" in grown
+    for n in grown:
+        np.testing.assert_array_equal(out[n], rig[n])
+        assert b.report_["blend/latent_weights"][n] == 0.0
+    rest = [n for n in out if n not in grown]
+    assert rest and all(b.report_["blend/latent_weights"][n] == 0.5 for n in rest)
+    assert not np.allclose(out[rest[0]], rig[rest[0]], atol=1e-6)
+
+
 @pytest.mark.slow
 def test_blend_is_the_mean_of_its_members_and_keeps_the_targets_own_shapes(demo):
     s, t, truth = demo

@@ -131,7 +131,7 @@ def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_res
     assert size(dt["eyeBlinkLeft"]) < 0.9 * size(truth["eyeBlinkLeft"])
     assert size(out["eyeBlinkLeft"]) == pytest.approx(size(truth["eyeBlinkLeft"]), rel=0.1)
     assert "at its controller's size" in rr.report_["sources"]["eyeBlinkLeft"]
-    assert rr.report_["rig/shapes_controller_size"] >= 2
+    assert len(rr.report_["rig/grown"]) >= 2 and rr.report_["rig/grown"]["eyeBlinkLeft"] > 1.0
     same = create("backend", "rig_regions", controller_size=1.1)
     off = same.transfer(s, t)
     e_on, e_off = (evaluate(x, truth, t)["per_shape"]["eyeBlinkLeft"]["rel"] for x in (out, off))

@@ -29,6 +29,10 @@ class BlendBackend(Backend):
     Args:
         latent_weight: the learned member's share of each shape (0: ``rig_regions`` alone, 1:
             ``latent`` alone, but for the target's own ARKit shapes, which are kept).
+        trust_rig: a shape the rig member grew to its controller's size (``rig/grown``:
+            eyeBlinkLeft as far as "Fcl_EYE_Close_L" closes the lid) is the rig member's alone:
+            the learned member's is at the transfer's size, and the mean would undo half of the
+            growth. Elsewhere the weighted mean (the members err in different places).
         rig: arguments of the ``rig_regions`` member (its defaults when empty).
         latent: arguments of the ``latent`` member (configs/budget/backend/<experiment>_blend.yaml
             sets the budget's, as ``<experiment>_latent.yaml`` does for ``backend=latent``).
@@ -38,10 +42,12 @@ class BlendBackend(Backend):
     components = LatentBackend.components
     needs_landmarks = True
 
-    def __init__(self, latent_weight: float = 0.5, rig: dict = {}, latent: dict = {}, seed: int = 0):  # noqa: B006
+    def __init__(self, latent_weight: float = 0.5, trust_rig: bool = True, rig: dict = {},  # noqa: B006
+                 latent: dict = {}, seed: int = 0):  # noqa: B006
         if not 0.0 <= float(latent_weight) <= 1.0:
             raise ValueError(f"backend.latent_weight must lie in [0, 1], got {latent_weight}")
         self.latent_weight = float(latent_weight)
+        self.trust_rig = bool(trust_rig)
         self.rig = dict(rig or {})
         self.latent = dict(latent or {})
         self.seed = seed
@@ -77,26 +83,35 @@ class BlendBackend(Backend):
             self.report_["blend/latent_weight"] = 0.0
             self.report_["blend/latent_skipped"] = why or "latent_weight is 0"
             return a
-        w = self.report_["blend/latent_weight"] = self.latent_weight
+        self.report_["blend/latent_weight"] = self.latent_weight
+        wts = self.weights(a, b, own, set(self.report_.get("rig/grown") or ()))
+        self.report_["blend/latent_weights"] = {n: round(v, 4) for n, v in wts.items()}
         src = self.report_.get("sources")
         if isinstance(src, dict):
             def learned(n):   # how much of the learned member's shape is its own (the rest: the transfer)
                 share = self.report_.get(f"latent/learned_share/{n}")
                 return "" if share is None else f" ({share:.2f} learned, the rest deformation transfer)"
 
-            self.report_["sources"] = {n: s if n in own or n not in b else
-                                       f"{1 - w:.2f} x ({s}) + {w:.2f} x the learned pipeline's{learned(n)}"
+            self.report_["sources"] = {n: s if wts.get(n, 0.0) <= 0 else
+                                       f"{1 - wts[n]:.2f} x ({s}) + {wts[n]:.2f} x the learned pipeline's{learned(n)}"
                                        for n, s in src.items()}
-        return self._mix(a, b, own)
+        return self._mix(a, b, wts)
 
-    def _mix(self, a: dict, b: dict | None, keep: set) -> dict:
-        """``a`` and ``b`` mixed by ``latent_weight`` shape by shape; ``a``'s where ``b`` has none or
-        the name is in ``keep`` (the target's own shapes)."""
+    def weights(self, a: dict, b: dict, keep: set, grown: set) -> dict[str, float]:
+        """The learned member's weight per shape of ``a``: 0 where ``b`` has none, the name is in
+        ``keep`` (the target's own shapes) or, with ``trust_rig``, in ``grown`` (shapes at their
+        controller's size); ``latent_weight`` elsewhere."""
+        return {n: 0.0 if n in keep or n not in b or (self.trust_rig and n in grown) else self.latent_weight
+                for n in a}
+
+    @staticmethod
+    def _mix(a: dict, b: dict | None, weights: dict[str, float]) -> dict:
+        """Per shape (1 - w) a + w b with w from ``weights`` (``a``'s where w is 0 or absent)."""
         if b is None:
             return a
-        w = self.latent_weight
-        return {n: x if n in keep or n not in b else
-                ((1.0 - w) * np.asarray(x, np.float64) + w * np.asarray(b[n], np.float64)).astype(np.float32)
+        return {n: x if weights.get(n, 0.0) <= 0 else
+                ((1.0 - weights[n]) * np.asarray(x, np.float64) + weights[n] * np.asarray(b[n], np.float64)
+                 ).astype(np.float32)
                 for n, x in a.items()}
 
     def _transfer_expressions(self, source, target, expressions):
@@ -105,4 +120,4 @@ class BlendBackend(Backend):
         rig, lat = self.members_
         a = rig.transfer_expressions(source, target, expressions)
         b = lat.transfer_expressions(source, target, expressions) if lat is not None else None
-        return self._mix(a, b, keep=set())
+        return self._mix(a, b, dict.fromkeys(b or (), self.latent_weight))

@@ -25,8 +25,8 @@ ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlink
 visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
 A target with an animation but no rig controllers uses its frames as the rig (a sample of the
 most different ones). ``report_["sources"]`` says where each shape came from, e.g.
-``eyeBlinkLeft: 0.96 from Fcl_EYE_Close_L (left half)``; ``report_["rig/share"]`` gives, per
-shape made in its region, the rig mix's share there (the blend weight below: 0 = the transfer).
+``eyeBlinkLeft: 0.96 from Fcl_EYE_Close_L (left half)``; ``report_["rig/grown"]`` lists the
+shapes grown to their controller's size (``controller_size``) and by how much.
 """
 from __future__ import annotations
 
@@ -279,7 +279,6 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         halves = {"+x": hp, "-x": 1.0 - hp}
         controllers = bool(target.rig or target.blendshapes)
         sized: dict[str, float] = {}
-        share: dict[str, float] = {}
         for k, n in enumerate(names):
             if n in out:
                 continue
@@ -316,7 +315,6 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             d = g + beta * m[:, None] * (mix - g)
             out[n] = (N0 + d).astype(np.float32)
             sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
-            share[n] = beta
             if n in sized:
                 sources[n] += f", at its controller's size ({sized[n]:.2f} x the transfer's)"
         self.report_.update({
@@ -326,9 +324,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/shapes_blended": int(sum(1 for n in names if self.explained_low < explained.get(n, 0)
                                           < self.explained_high)),
             "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= self.explained_low)),
-            "rig/shapes_controller_size": len(sized),
             "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
-            "rig/share": share,
+            "rig/grown": {n: round(v, 4) for n, v in sized.items()},
             "sources": sources,
         })
         return out
