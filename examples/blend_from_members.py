@@ -1,0 +1,83 @@
+"""Score ``backend=blend`` from its members' saved runs, with the backend's own mixing.
+
+    python examples/benchmark.py --variants rig_regions "latent vae+mlp" --out OUT [--only ...]
+    python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight 0.5] [--no-trust-rig]
+
+``blend`` is, per shape, a mix of ``rig_regions``' and ``latent``'s shapes (the same members it
+runs, with the same defaults); this mixes the shapes the two runs wrote (OUT/<case>/rig_regions,
+OUT/<case>/latent_vae-mlp) with :meth:`BlendBackend.weights` and :meth:`BlendBackend._mix`, so
+that mixing rules are compared on the same members without running them again. The shapes
+rig_regions grew to their controller's size come from its ``metrics.json`` (``rig/grown``), or
+for older runs from its ``shape_sources.json`` ("at its controller's size"). Prints, per case,
+per-shape mean / global relative error / mean cosine of each member and of the blend, then the
+means.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from framework.evaluation import evaluate  # noqa: E402
+from framework.io import load_character, load_shapes, read_obj  # noqa: E402
+from framework.registry import create, load_plugins  # noqa: E402
+
+
+def _shapes(run: Path) -> dict[str, np.ndarray]:
+    return {p.stem: read_obj(p, vertices_only=True).vertices for p in sorted((run / "blendshapes").glob("*.obj"))}
+
+
+def _grown(run: Path) -> set[str]:
+    rep = json.loads((run / "metrics.json").read_text()).get("report", {})
+    if "rig/grown" in rep:
+        return set(rep["rig/grown"])
+    src = run / "shape_sources.json"
+    sources = json.loads(src.read_text()) if src.exists() else {}
+    return {n for n, s in sources.items() if "at its controller's size" in str(s)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True, help="the benchmark's output folder holding both members' runs")
+    ap.add_argument("--cases", default=str(REPO / "bench_cases"))
+    ap.add_argument("--latent-weight", type=float, default=0.5)
+    ap.add_argument("--no-trust-rig", action="store_true")
+    a = ap.parse_args(argv)
+    load_plugins()
+    blend = create("backend", "blend", latent_weight=a.latent_weight, trust_rig=not a.no_trust_rig)
+    cols = ("rig_regions", "latent vae+mlp", "blend")
+    rows = []
+    print("| case | " + " | ".join(cols) + " | shapes at their controller's size |")
+    print("|---" * (len(cols) + 2) + "|")
+    for cdir in sorted(Path(a.out).iterdir()):
+        rr, lat = cdir / "rig_regions", cdir / "latent_vae-mlp"
+        if not ((rr / "metrics.json").exists() and (lat / "metrics.json").exists()):
+            continue
+        case = Path(a.cases) / cdir.name
+        target = load_character(case / "target")
+        truth = load_shapes(case / "truth", target)
+        A, B = _shapes(rr), _shapes(lat)
+        grown = _grown(rr)
+        mixed = blend._mix(A, B, blend.weights(A, B, set(target.blendshapes), grown))
+        r = []
+        for shapes in (A, B, mixed):
+            s = evaluate(shapes, truth, target)["summary"]["all"]
+            r.append((s["rel_mean"], s["rel_global"], s["cos_mean"]))
+        rows.append(r)
+        print(f"| {cdir.name} | " + " | ".join(f"{m:.3f} / {g:.3f} / {c:.3f}" for m, g, c in r) + f" | {len(grown)} |",
+              flush=True)
+    if rows:
+        R = np.array(rows)   # (cases, members, 3)
+        print(f"| mean ({len(rows)} cases) | " + " | ".join(" / ".join(f"{v:.3f}" for v in R[:, k].mean(0))
+                                                    for k in range(len(cols))) + " | |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
