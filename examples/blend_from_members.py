@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     load_plugins()
     blend = create("backend", "blend", latent_weight=a.latent_weight, trust_rig=not a.no_trust_rig)
     cols = ("rig_regions", "latent vae+mlp", "blend")
-    rows = []
+    rows, kinds = [], []
     print("| case | " + " | ".join(cols) + " | shapes at their controller's size |")
     print("|---" * (len(cols) + 2) + "|")
     for cdir in sorted(Path(a.out).iterdir()):
@@ -69,6 +69,9 @@ def main(argv=None) -> int:
         for shapes in (A, B, mixed):
             s = evaluate(shapes, truth, target)["summary"]["all"]
             r.append((s["rel_mean"], s["rel_global"], s["cos_mean"]))
+        info = json.loads((case / "case.json").read_text()) if (case / "case.json").exists() else {}
+        kinds.append(f"{info.get('rig', '?')} ({'animation only' if info.get('given') == 'animation' else 'rig given'})"
+                     f", {'artist' if info.get('kind') == 'artist' else 'synthetic'}")
         rows.append(r)
         print(f"| {cdir.name} | " + " | ".join(f"{m:.3f} / {g:.3f} / {c:.3f}" for m, g, c in r) + f" | {len(grown)} |",
               flush=True)
@@ -76,6 +79,10 @@ def main(argv=None) -> int:
         R = np.array(rows)   # (cases, members, 3)
         print(f"| mean ({len(rows)} cases) | " + " | ".join(" / ".join(f"{v:.3f}" for v in R[:, k].mean(0))
                                                     for k in range(len(cols))) + " | |")
+        for kind in sorted(set(kinds)):
+            sel = R[[i for i, k in enumerate(kinds) if k == kind]]
+            print(f"| {kind} ({len(sel)}) | " + " | ".join(" / ".join(f"{v:.3f}" for v in sel[:, k].mean(0))
+                                                         for k in range(len(cols))) + " | |")
     return 0
 
 

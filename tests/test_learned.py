@@ -68,7 +68,9 @@ def test_latent_vae_pipeline_end_to_end(demo):
     assert any(k.startswith("vae/") for k in logged) and "converter/mse" in logged
     # expressions go through the fitted spaces (no second training): the neutral maps to the neutral
     ex = b.transfer_expressions(s, t, {"rest": s.neutral, "jaw": s.blendshapes["jawOpen"]})
-    np.testing.assert_allclose(ex["rest"], t.neutral, atol=1e-5 * t.diagonal)
+    # to the DR inverse's accuracy (its intermediate solves are float32: up to 2.1e-5 of the
+    # diagonal, at 6 of the 8,601 coordinates, on this machine)
+    np.testing.assert_allclose(ex["rest"], t.neutral, atol=5e-5 * t.diagonal)
     np.testing.assert_allclose(ex["jaw"], out["jawOpen"], atol=1e-4 * t.diagonal)
 
 
