@@ -183,7 +183,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             moves; its controllers' sizes are the artist's, not this shape's).
         controller_size: a shape that rig controllers make alone (one controller, or one half of
             it, explains at least this share of it, as a "Blink" or "Fcl_EYE_Close_L" an
-            eyeBlinkLeft) moves at least as far as the largest of them (above 1: never): ARKit's weight 1 is the
+            eyeBlinkLeft) moves at least as far as the largest of them (above 1: never; with
+            ``rescale``, which sets the mix's size): ARKit's weight 1 is the
             motion's extreme, so a controller of that motion alone does not go beyond it, while a
             transfer onto a stylized eye often stops half-way. Only ever grows a shape (a
             controller smaller than the transfer says nothing about the extreme). Controllers
@@ -303,8 +304,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             res = float(((P @ c - b) ** 2).sum())
             e = 1.0 - res / max(gb, 1e-30)
             explained[n] = e
-            grow = self._controller_growth(P, b, e) if controllers else 1.0
             if self.rescale:
+                grow = self._controller_growth(P, b, e) if controllers else 1.0
                 nm = float(np.linalg.norm(mix * w))
                 if nm > 1e-30:
                     mix = mix * (np.sqrt(gb) * grow / nm)
@@ -318,7 +319,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             if n in sized:
                 sources[n] += f", at its controller's size ({sized[n]:.2f} x the transfer's)"
         self.report_.update({
-            "rig/atoms": len(A), "rig/kind": "controllers" if (target.rig or target.blendshapes) else
+            "rig/atoms": len(A), "rig/kind": "controllers" if controllers else
             ("animation frames" if len(A) else "none"),
             "rig/shapes_from_rig": int(sum(1 for n in names if explained.get(n, 0) >= self.explained_high)),
             "rig/shapes_blended": int(sum(1 for n in names if self.explained_low < explained.get(n, 0)
