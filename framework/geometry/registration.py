@@ -153,6 +153,44 @@ def surface_map(points: np.ndarray, normals: np.ndarray | None, V: np.ndarray, F
     return SurfaceMap(face, bary, dist, valid)
 
 
+def harmonic_fill(values: np.ndarray, known: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Values at the vertices not ``known`` replaced by the harmonic interpolation of their
+    neighbours' (uniform Laplacian, Dirichlet on the known ones).
+
+    Args:
+        values: (..., V, C) per-vertex values.
+        known: (V,) bool, the vertices whose values stay.
+        triangles: (T, 3) the mesh whose edges define the neighbours.
+
+    Returns:
+        A copy of ``values``; an unknown vertex with no path to a known one gets 0.
+    """
+    import scipy.sparse.linalg as spla
+
+    vals = np.asarray(values, np.float64)
+    n = vals.shape[-2]
+    known = np.asarray(known, bool)
+    u, k = np.nonzero(~known)[0], np.nonzero(known)[0]
+    out = vals.copy()
+    if len(u) == 0:
+        return out
+    T = np.asarray(triangles, np.int64)
+    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
+    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    A = ((A + A.T) > 0).astype(np.float64)
+    L = (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
+    # a tiny diagonal keeps islands without a known vertex solvable (they get 0)
+    solve = spla.factorized((L[u][:, u] + 1e-9 * sp.eye(len(u))).tocsc())
+    Luk = L[u][:, k]
+    flat = vals.reshape(-1, n, vals.shape[-1])
+    res = out.reshape(-1, n, vals.shape[-1])
+    for s in range(len(flat)):
+        rhs = -(Luk @ flat[s, k])
+        res[s, u] = np.stack([solve(rhs[:, c]) for c in range(rhs.shape[1])], 1)
+    return res.reshape(vals.shape)
+
+
 @dataclass
 class Registration:
     """The source neutral deformed onto the target's surface, and the maps between them.
