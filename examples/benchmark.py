@@ -34,6 +34,7 @@ from framework.registry import load_plugins  # noqa: E402
 VARIANTS = {
     "wrap": ["backend=wrap"],
     "deformation_transfer": ["backend=deformation_transfer"],
+    "hybrid": ["backend=hybrid"],
     "rig_dictionary": ["backend=rig_dictionary"],
     "rig_regions": ["backend=rig_regions"],
     "blend": ["backend=blend"],

@@ -215,6 +215,11 @@ def _print_summary(m: dict[str, Any]) -> None:
         print(f"  {kind:7s} rel_mean {s['rel_mean']:.3f}  rel_global {s['rel_global']:.3f}  cos_mean {s['cos_mean']:.3f}"
               f"  ({s['n_shapes']} shapes moving it)")
     rep = m.get("report", {})
+    if "hybrid/wrap_share" in rep:
+        w, ex = rep["hybrid/wrap_share"], rep.get("hybrid/explained") or {}
+        print(f"  geometric transfer: {w:.2f} x wrap + {1 - w:.2f} x deformation transfer ("
+              + (f"the mix that explains most of {rep['hybrid/evidence']}; explained at each wrap share: "
+                 + ", ".join(f"{k}: {v:.3f}" for k, v in ex.items()) if ex else f"evidence: {rep['hybrid/evidence']}") + ")")
     if "rig/shapes_from_rig" in rep:
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
               f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")

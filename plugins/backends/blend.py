@@ -90,7 +90,8 @@ class BlendBackend(Backend):
         if isinstance(src, dict):
             def learned(n):   # how much of the learned member's shape is its own (the rest: the transfer)
                 share = self.report_.get(f"latent/learned_share/{n}")
-                return "" if share is None else f" ({share:.2f} learned, the rest deformation transfer)"
+                geo = self.report_.get("latent/geometric/backend") or "the geometric transfer"
+                return "" if share is None else f" ({share:.2f} learned, the rest {geo})"
 
             self.report_["sources"] = {n: s if wts.get(n, 0.0) <= 0 else
                                        f"{1 - wts[n]:.2f} x ({s}) + {wts[n]:.2f} x the learned pipeline's{learned(n)}"

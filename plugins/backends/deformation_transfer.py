@@ -53,10 +53,15 @@ class DeformationTransferBackend(WrapBackend):
         self.prior_weight = prior_weight
 
     def _transfer(self, source, target):
-        import igl
-
         reg = self.registration(source, target)
         names, Dwrap = self.wrapped_offsets(source, target, reg)
+        return self.gradient_solve(source, target, reg, names, Dwrap)
+
+    def gradient_solve(self, source, target, reg, names: list[str], Dwrap: np.ndarray) -> dict[str, np.ndarray]:
+        """The shapes ``names`` solved from the source's deformation gradients, pulled weakly
+        towards the wrapped offsets ``Dwrap`` (K, V_t, 3) of the same names."""
+        import igl
+
         Fs, Ft = source.triangles.astype(np.int64), target.triangles.astype(np.int64)
         X0 = target.neutral.astype(np.float64)
         # which source triangle each target triangle lies on

@@ -10,7 +10,8 @@ unmixed: each controller's ARKit recipe is estimated by non-negative least squar
 transfers, and the transfers are corrected (each only in its own region, at its own size) so
 that the recipes reproduce the rig. Then, for each ARKit shape:
 
-1. takes the geometric transfer g (deformation transfer by default) and its region: a soft
+1. takes the geometric transfer g (``hybrid`` by default: wrap and deformation transfer mixed
+   as the rig says) and its region: a soft
    mask where g moves, widened by one ring;
 2. splits the rig across the face's mid-plane when g is one-sided (eyeBlinkLeft out of a
    two-sided "Blink", as artists split shapes), with a smooth falloff across the middle;
@@ -158,6 +159,26 @@ def distinct_frames(F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     return keep[np.array(chosen)]
 
 
+def rig_atoms(target, max_frames: int = 200, seed: int = 0) -> tuple[list[str], np.ndarray]:
+    """(names, (K, V, 3) offsets): the target's rig controllers and its own ARKit shapes; with
+    neither, the ``max_frames`` most different frames of its animation; else none."""
+    N0 = target.neutral.astype(np.float64)
+    names, shapes = [], []
+    for n, s in list(target.rig.items()) + list(target.blendshapes.items()):
+        names.append(n)
+        shapes.append(s.astype(np.float64) - N0)
+    if not names and target.animation is not None and len(target.animation):
+        F = frame_offsets(target.animation, N0)
+        ids = distinct_frames(F, max_frames, seed)
+        del F
+        return [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0
+    if not names:
+        return [], np.zeros((0, target.n_vertices, 3))
+    D = np.stack(shapes)
+    big = np.linalg.norm(D.reshape(len(D), -1), axis=1) > 1e-9 * target.diagonal
+    return [n for n, b in zip(names, big) if b], D[big]
+
+
 @register("backend", "rig_regions")
 class RigRegionsBackend(MixedExpressions, WrapBackend):
     """Per ARKit shape, the target's own rig where it explains the transfer, the transfer elsewhere.
@@ -167,7 +188,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         stiffness: non-rigid ICP Laplacian weights, relaxed in this order.
         icp_iterations: ICP iterations at each stiffness.
         max_distance: ICP rejects closest points farther than this (share of the target diagonal).
-        init: the geometric backend giving each shape's transfer ("deformation_transfer" or "wrap").
+        init: the geometric backend giving each shape's transfer ("hybrid": wrap and deformation
+            transfer at the mix the rig explains best; "deformation_transfer", "wrap").
         support: a vertex is in a shape's region when its transfer moves more than this share of
             the shape's largest motion (smoothly below, widened by one ring).
         one_sided: a transfer with more than this share of its motion on one side of the
@@ -201,7 +223,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
                  icp_iterations: int = 3, max_distance: float = 0.05,
-                 init: str = "deformation_transfer", support: float = 0.1, one_sided: float = 0.7,
+                 init: str = "hybrid", support: float = 0.1, one_sided: float = 0.7,
                  split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01,
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0):
@@ -223,23 +245,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
 
     # -- the target's rig shapes ------------------------------------------------------------
     def rig_atoms(self, target) -> tuple[list[str], np.ndarray]:
-        """(names, (K, V, 3) offsets): the rig controllers and the target's own ARKit shapes;
-        with neither, the most different frames of its animation."""
-        N0 = target.neutral.astype(np.float64)
-        names, shapes = [], []
-        for n, s in list(target.rig.items()) + list(target.blendshapes.items()):
-            names.append(n)
-            shapes.append(s.astype(np.float64) - N0)
-        if not names and target.animation is not None and len(target.animation):
-            F = frame_offsets(target.animation, N0)
-            ids = distinct_frames(F, self.max_frames, self.seed)
-            del F
-            return [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0
-        if not names:
-            return [], np.zeros((0, target.n_vertices, 3))
-        D = np.stack(shapes)
-        big = np.linalg.norm(D.reshape(len(D), -1), axis=1) > 1e-9 * target.diagonal
-        return [n for n, b in zip(names, big) if b], D[big]
+        """(names, (K, V, 3) offsets): see :func:`rig_atoms`."""
+        return rig_atoms(target, self.max_frames, self.seed)
 
     def _transfer(self, source, target):
         return self._keep(source, target, self.refine(geometric_transfer(self, source, target), target))

@@ -1,3 +1,3 @@
 latent:                             # the learned member at the fast budget (as fast_latent.yaml)
   n_frames: 600
-  geometric: deformation_transfer
+  geometric: hybrid

@@ -1,2 +1,2 @@
 n_frames: 600
-geometric: deformation_transfer   # each shape leans on it where the target's latent space does not hold it
+geometric: hybrid   # each shape leans on it where the target's latent space does not hold it
