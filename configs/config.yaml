@@ -1,7 +1,7 @@
 # Compositions only: every plugin's defaults live in its __init__ signature (framework/registry.py
 # generates each plugin's config from it). Choose plugins by name: backend=wrap, extractor=pca ...
 defaults:
-  - backend: blend              # blend (most accurate on the benchmark) | rig_regions | latent | deformation_transfer | wrap | rig_dictionary | third-party names
+  - backend: blend              # blend (most accurate on the benchmark) | rig_regions | latent | hybrid | deformation_transfer | wrap | rig_dictionary | third-party names
                                 # (run.py: choosing extractor=, converter=, miner=, features= or experiment=paper without backend= means backend=latent)
   - features: dr                # parts of backend=latent (ignored by the classical backends)
   - extractor: vae

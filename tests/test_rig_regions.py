@@ -157,15 +157,16 @@ def test_the_targets_own_arkit_shapes_are_kept_exactly(demo_vroid):
 def test_no_rig_means_the_geometric_transfer_and_an_arkit_like_animation_the_dictionary(demo):
     s, t, gt = demo
     bare = t.replace(rig={}, animation=None)
-    dt = create("backend", "deformation_transfer").transfer(s, bare)
+    geo = create("backend", "hybrid").transfer(s, bare)   # its init, at its default share: no evidence
     rr = create("backend", "rig_regions")
     out = rr.transfer(s, bare)
-    for n in dt:
-        np.testing.assert_array_equal(out[n], dt[n])
+    assert rr.report_["hybrid/wrap_share"] == 0.25
+    for n in geo:
+        np.testing.assert_array_equal(out[n], geo[n])
     # the demo target's rig is 51 ARKit-like controllers: the dictionary's premise holds
     out = rr.transfer(s, t)
     assert rr.report_["dictionary/taken"] is True and rr.report_["dictionary/atoms_used"] >= 0.5
-    rd = create("backend", "rig_dictionary").transfer(s, t)
+    rd = create("backend", "rig_dictionary", init="hybrid").transfer(s, t)
     for n in rd:
         np.testing.assert_array_equal(out[n], rd[n])
 
@@ -185,5 +186,5 @@ def test_poses_are_mixes_of_the_refined_shapes(demo, demo_vroid):
     s0, t0, _ = demo
     emo = {"surprised": s0.neutral + 0.8 * (s0.blendshapes["browInnerUp"] - s0.neutral)}
     a = create("backend", "rig_regions").transfer_expressions(s0, t0, emo)["surprised"]
-    b = create("backend", "rig_dictionary").transfer_expressions(s0, t0, emo)["surprised"]
+    b = create("backend", "rig_dictionary", init="hybrid").transfer_expressions(s0, t0, emo)["surprised"]
     np.testing.assert_allclose(a, b, atol=1e-5 * t0.diagonal)
