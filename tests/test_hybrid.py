@@ -59,6 +59,7 @@ def test_explained_share_of_mixes_and_of_what_no_mix_makes():
     assert e[0] == pytest.approx(1.0, abs=1e-8)
     assert e[1] < 0.1
     assert e[2] == 0.0
+    np.testing.assert_allclose(explained_share(np.zeros((3, 40, 3)), atoms[:2]), 0.0, atol=1e-12)  # nothing moves
     # the Gram-matrix NNLS agrees with a direct one
     from scipy.optimize import nnls
 

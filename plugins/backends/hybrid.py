@@ -37,7 +37,7 @@ def explained_share(shapes: np.ndarray, atoms: np.ndarray) -> np.ndarray:
     K = len(shapes)
     A = np.asarray(shapes, np.float64).reshape(K, -1)
     G = A @ A.T
-    G += 1e-10 * np.trace(G) / max(K, 1) * np.eye(K)
+    G += max(1e-10 * np.trace(G) / max(K, 1), 1e-300) * np.eye(K)   # shapes that do not move stay solvable
     R = cholesky(G, lower=False)
     out = np.zeros(len(atoms))
     for j, a in enumerate(atoms):
