@@ -111,11 +111,23 @@ def make_backend(cfg: dict[str, Any]):
             for kind in used:
                 if key in cfg[kind]:
                     cfg[kind][key] = cfg[key]
-    backend = create_from_config("backend", cfg["backend"])
+    backend = _configured("backend", cfg["backend"])
     if backend.components:
-        backend.use_components({k: create_from_config(k, cfg.get(k) or {"_name_": default})
+        backend.use_components({k: _configured(k, cfg.get(k) or {"_name_": default})
                                 for k, default in backend.components.items()})
     return backend
+
+
+def _configured(kind: str, node):
+    """A plugin made from its config; a setting it refuses (a value out of range, a keyword it
+    does not take) is an input error naming the setting's group, not a traceback."""
+    try:
+        return create_from_config(kind, node)
+    except InputError:
+        raise
+    except (ValueError, TypeError) as e:
+        name = dict(node).get("_name_", "?")
+        raise InputError(f"{kind}={name}", f"{e} (check the {kind}.* settings)") from e
 
 
 def backend_parts(cfg: dict[str, Any]) -> list[str]:
