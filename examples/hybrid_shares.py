@@ -24,7 +24,6 @@ sys.path.insert(0, str(REPO))
 from framework.evaluation import evaluate  # noqa: E402
 from framework.io import load_character, load_shapes  # noqa: E402
 from framework.registry import create, load_plugins  # noqa: E402
-from plugins.backends.hybrid import explained_share  # noqa: E402
 from plugins.backends.rig_regions import rig_atoms  # noqa: E402
 
 
@@ -41,24 +40,22 @@ def main() -> None:
         cases = [c for c in cases if c.name in args.only]
     if not cases:
         sys.exit(f"no cases under {root} (build them with examples/benchmark.py)")
-    hyb = create("backend", "hybrid")
+    hyb = create("backend", "hybrid", shares=args.shares)
     print("| case | share | per-shape mean / global (truth) | rig explained (evidence) |\n|---|---|---|---|")
     picks = []
     for case in cases:
         src, tgt = load_character(case / "source"), load_character(case / "target")
         truth = load_shapes(case / "truth", tgt)
         hyb.report_ = {}
-        reg = hyb.registration(src, tgt)
-        names, Dwrap = hyb.wrapped_offsets(src, tgt, reg)
-        dt = hyb.gradient_solve(src, tgt, reg, names, Dwrap)
+        names, Dwrap, Ddt = hyb.members(src, tgt)
         N0 = tgt.neutral.astype(np.float64)
-        Ddt = np.stack([dt[n] - N0 for n in names])
         _, atoms = rig_atoms(tgt, hyb.max_frames, hyb.seed)
+        scores = hyb.evidence(Dwrap, Ddt, atoms) if len(atoms) else {}
         rows = []
-        for s in args.shares:
+        for s in hyb.shares:
             D = s * Dwrap + (1 - s) * Ddt
             m = evaluate({n: N0 + D[k] for k, n in enumerate(names)}, truth, tgt)["summary"]["all"]
-            ex = float(explained_share(D, atoms).mean()) if len(atoms) else float("nan")
+            ex = scores.get(s, float("nan"))
             rows.append((s, m["rel_mean"], m["rel_global"], ex))
             print(f"| {case.name} | {s:g} | {m['rel_mean']:.3f} / {m['rel_global']:.3f} | {ex:.4f} |", flush=True)
         if len(atoms):

@@ -83,15 +83,24 @@ class HybridBackend(DeformationTransferBackend):
         self.max_frames = int(max_frames)
         self.seed = seed
 
-    def _transfer(self, source, target):
+    def members(self, source, target) -> tuple[list[str], np.ndarray, np.ndarray]:
+        """(names, wrap offsets, deformation transfer offsets), both (K, V_t, 3), from one registration."""
         reg = self.registration(source, target)
         names, Dwrap = self.wrapped_offsets(source, target, reg)
         dt = self.gradient_solve(source, target, reg, names, Dwrap)
         N0 = target.neutral.astype(np.float64)
-        Ddt = np.stack([dt[n] - N0 for n in names])
+        return names, Dwrap, np.stack([dt[n] - N0 for n in names])
+
+    def evidence(self, Dwrap: np.ndarray, Ddt: np.ndarray, atoms: np.ndarray) -> dict[float, float]:
+        """share -> mean share of ``atoms`` that the mix ``share * Dwrap + (1 - share) * Ddt`` explains."""
+        return {s: float(explained_share(s * Dwrap + (1 - s) * Ddt, atoms).mean()) for s in self.shares}
+
+    def _transfer(self, source, target):
+        names, Dwrap, Ddt = self.members(source, target)
+        N0 = target.neutral.astype(np.float64)
         atom_names, atoms = rig_atoms(target, self.max_frames, self.seed)
         if len(atoms):
-            scores = {s: float(explained_share(s * Dwrap + (1 - s) * Ddt, atoms).mean()) for s in self.shares}
+            scores = self.evidence(Dwrap, Ddt, atoms)
             share = max(scores, key=scores.get)
             self.report_["hybrid/explained"] = {f"{s:g}": round(v, 5) for s, v in scores.items()}
             self.report_["hybrid/evidence"] = (f"{len(atoms)} {'frames' if atom_names[0].startswith('frame') else 'rig shapes'}"
