@@ -31,6 +31,16 @@ _SYM = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 FEATURE_DIM = 9
 
 
+def vertex_adjacency(triangles: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) symmetric 0/1 matrix of the mesh's edges (a degenerate triangle's repeated vertex
+    gives a 1 on the diagonal)."""
+    T = np.asarray(triangles, np.int64)
+    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
+    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    return ((A + A.T) > 0).astype(np.float64).tocsr()
+
+
 def cotangent_weights(V: np.ndarray, F: np.ndarray, floor: float = 1e-4) -> sp.csr_matrix:
     """Symmetric (V, V) matrix of edge weights c_ij = (cot a + cot b) / 2, clamped to >= 0.
 
@@ -421,10 +431,7 @@ def piece_anchors(vertices: np.ndarray, triangles: np.ndarray, anchor=0) -> np.n
 
     n = len(vertices)
     given = np.unique(np.atleast_1d(np.asarray(anchor, dtype=np.int64)))
-    T = np.asarray(triangles, dtype=np.int64)
-    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
-    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
-    _, label = connected_components(sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)
+    _, label = connected_components(vertex_adjacency(triangles, n), directed=False)
     have = set(label[given].tolist())
     extra = []
     z = np.asarray(vertices)[:, 2]

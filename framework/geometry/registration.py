@@ -10,7 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .dr import cotangent_weights
+from .dr import cotangent_weights, vertex_adjacency
 
 
 def similarity_transform(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -165,8 +165,6 @@ def harmonic_fill(values: np.ndarray, known: np.ndarray, triangles: np.ndarray) 
     Returns:
         A copy of ``values``; an unknown vertex with no path to a known one gets 0.
     """
-    import scipy.sparse.linalg as spla
-
     vals = np.asarray(values, np.float64)
     n = vals.shape[-2]
     known = np.asarray(known, bool)
@@ -174,11 +172,7 @@ def harmonic_fill(values: np.ndarray, known: np.ndarray, triangles: np.ndarray) 
     out = vals.copy()
     if len(u) == 0:
         return out
-    T = np.asarray(triangles, np.int64)
-    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
-    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    A = ((A + A.T) > 0).astype(np.float64)
+    A = vertex_adjacency(triangles, n)
     L = (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
     # a tiny diagonal keeps islands without a known vertex solvable (they get 0)
     solve = spla.factorized((L[u][:, u] + 1e-9 * sp.eye(len(u))).tocsc())

@@ -7,13 +7,13 @@ of the source neutral onto the target surface. The classical backends (``wrap``,
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from framework import landmarks as lm
 from framework.cache import content_key
 from framework.character import Character
 from framework.errors import InputError
+from framework.geometry.dr import vertex_adjacency
 from framework.geometry.registration import (Registration, face_normals, register_landmarks_nicp,
                                              vertex_normals)
 
@@ -49,11 +49,7 @@ def skin_faces(ch: Character) -> np.ndarray:
     from scipy.sparse.csgraph import connected_components
 
     T = ch.triangles
-    n = ch.n_vertices
-    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
-    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    _, label = connected_components(A, directed=False)
+    _, label = connected_components(vertex_adjacency(T, ch.n_vertices), directed=False)
     lm = np.asarray(ch.landmarks)
     lm = lm[lm >= 0]
     counts = np.bincount(label[lm], minlength=label.max() + 1)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from framework.dataset import character_frames
+from framework.geometry.dr import vertex_adjacency
 from framework.registry import create, load_plugins, register
 
 from .wrap import WrapBackend
@@ -71,11 +72,7 @@ def region_masks(D: np.ndarray, triangles: np.ndarray, support: float, rings: in
     mag = np.linalg.norm(D, axis=2)
     m = np.clip(mag / np.maximum(mag.max(1, keepdims=True) * max(support, 1e-9), 1e-30), 0, 1)
     n = D.shape[1]
-    T = np.asarray(triangles)
-    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
-    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    A = ((A + A.T) > 0).astype(np.float64) + sp.eye(n)
+    A = vertex_adjacency(triangles, n) + sp.eye(n)
     A = sp.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
     for _ in range(rings):
         m = np.maximum(m, (A @ m.T).T)

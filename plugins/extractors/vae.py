@@ -12,6 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from framework.dataset import animation_frame_ids
+from framework.geometry.dr import vertex_adjacency
 from framework.interfaces import Extractor
 from framework.registry import register
 
@@ -33,11 +34,7 @@ _ENCODE_FRAMES = 32
 def one_ring_operator(triangles: np.ndarray, n: int):
     """Row-normalised one-ring adjacency (V, V) as a torch sparse tensor."""
     torch = _torch()
-    F = np.asarray(triangles, np.int64)
-    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
-    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    A.data[:] = 1.0
+    A = vertex_adjacency(triangles, n)
     deg = np.asarray(A.sum(1)).ravel()
     A = sp.diags(1.0 / np.maximum(deg, 1)) @ A
     A = A.tocsr()
