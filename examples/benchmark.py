@@ -25,7 +25,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.benchmark import build_cases  # noqa: E402
+from framework.benchmark import build_cases, rig_kind  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
 
@@ -55,11 +55,6 @@ def _config(overrides: list[str], case: Path, out: Path, extra: list[str]):
             f"target.groundtruth={case / 'truth'}", f"output_dir={out}", "tracking=none"])
 
 
-def _kind(info: dict) -> str:
-    rig = info.get("rig", "full")
-    return rig + ("" if rig == "full" else " (animation only)" if info.get("given") == "animation" else " (rig given)")
-
-
 def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
     """Markdown: per case mean / global relative error and mean cosine per backend, means per rig
     kind (synthetic and artist apart), and seconds per run."""
@@ -68,11 +63,11 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
     head = "| case | rig | " + " | ".join(backends) + " |\n|---|---|" + "---|" * len(backends)
     lines = [head]
     for case, row in results.items():
-        lines.append(f"| {case} | {_kind(infos[case])} | " +
+        lines.append(f"| {case} | {rig_kind(infos[case])} | " +
                      " | ".join(f(row[b]["summary"]["all"]) for b in backends) + " |")
     groups: dict[str, list[str]] = {}
     for case, info in infos.items():
-        groups.setdefault(f"{_kind(info)}, {info['kind']}", []).append(case)
+        groups.setdefault(f"{rig_kind(info)}, {info['kind']}", []).append(case)
         if info.get("rig", "full") != "full":
             groups.setdefault("all realistic rigs (VRChat, VRoid)", []).append(case)
     means = [head.replace("| case | rig |", "| mean over | cases |")]

@@ -24,6 +24,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from framework.benchmark import rig_kind  # noqa: E402
 from framework.evaluation import evaluate  # noqa: E402
 from framework.io import load_character, load_shapes, read_obj  # noqa: E402
 from framework.registry import create, load_plugins  # noqa: E402
@@ -70,8 +71,7 @@ def main(argv=None) -> int:
             s = evaluate(shapes, truth, target)["summary"]["all"]
             r.append((s["rel_mean"], s["rel_global"], s["cos_mean"]))
         info = json.loads((case / "case.json").read_text()) if (case / "case.json").exists() else {}
-        kinds.append(f"{info.get('rig', '?')} ({'animation only' if info.get('given') == 'animation' else 'rig given'})"
-                     f", {'artist' if info.get('kind') == 'artist' else 'synthetic'}")
+        kinds.append(f"{rig_kind(info)}, {info.get('kind', '?')}")
         rows.append(r)
         print(f"| {cdir.name} | " + " | ".join(f"{m:.3f} / {g:.3f} / {c:.3f}" for m, g, c in r) + f" | {len(grown)} |",
               flush=True)

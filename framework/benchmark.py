@@ -75,6 +75,12 @@ def benchmark_source(ict_npz, edge: float = 0.95) -> Character:
 RIG_KINDS = tuple(RIG_RECIPES)
 
 
+def rig_kind(info: dict) -> str:
+    """A case's rig as its ``case.json`` says: "full", "vroid (rig given)", "vrchat (animation only)" ..."""
+    rig = info.get("rig", "full")
+    return rig + ("" if rig == "full" else " (animation only)" if info.get("given") == "animation" else " (rig given)")
+
+
 def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frames: int = 1200,
                   seed: int = 0, rigs=RIG_KINDS) -> list[Path]:
     """Write one synthetic identity's cases: the full hidden rig, and per realistic rig kind
