@@ -228,10 +228,10 @@ def _print_summary(m: dict[str, Any]) -> None:
               f"  ({s['n_shapes']} shapes moving it)")
     rep = m.get("report", {})
     if "hybrid/wrap_share" in rep:
-        w, ex = rep["hybrid/wrap_share"], rep.get("hybrid/explained") or {}
-        print(f"  geometric transfer: {w:.2f} x wrap + {1 - w:.2f} x deformation transfer ("
-              + (f"the mix that explains most of {rep['hybrid/evidence']}; explained at each wrap share: "
-                 + ", ".join(f"{k}: {v:.3f}" for k, v in ex.items()) if ex else f"evidence: {rep['hybrid/evidence']}") + ")")
+        w, ex, ev = rep["hybrid/wrap_share"], rep.get("hybrid/explained") or {}, rep["hybrid/evidence"]
+        why = (f"the mix that explains most of {ev}; explained at each wrap share: "
+               + ", ".join(f"{k}: {v:.3f}" for k, v in ex.items())) if ex else f"evidence: {ev}"
+        print(f"  geometric transfer: {w:.2f} x wrap + {1 - w:.2f} x deformation transfer ({why})")
     if "rig/shapes_from_rig" in rep:
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
               f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")

@@ -243,11 +243,6 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.n_frames = n_frames
         self.seed = seed
 
-    # -- the target's rig shapes ------------------------------------------------------------
-    def rig_atoms(self, target) -> tuple[list[str], np.ndarray]:
-        """(names, (K, V, 3) offsets): see :func:`rig_atoms`."""
-        return rig_atoms(target, self.max_frames, self.seed)
-
     def _transfer(self, source, target):
         return self._keep(source, target, self.refine(geometric_transfer(self, source, target), target))
 
@@ -274,7 +269,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             self.report_["sources"] = sources
             return out
         G0 = np.stack([base[n].astype(np.float64) - N0 for n in names])         # (K, V, 3)
-        atom_names, A = self.rig_atoms(target)
+        atom_names, A = rig_atoms(target, self.max_frames, self.seed)
         masks = region_masks(G0, target.triangles, self.support)
         G, unmixed = G0, np.zeros(len(names))
         if self.unmix_prior > 0 and len(A):
