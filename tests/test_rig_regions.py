@@ -106,20 +106,41 @@ def test_one_sided_shapes_split_from_two_sided_rig_and_beat_the_transfer(demo_vr
     assert rr.report_["dictionary/taken"] is False  # a VRoid rig is not ARKit in disguise
 
 
-def test_a_shape_one_controller_makes_alone_grows_to_that_controllers_size():
-    """Growth = how far the largest controller that explains the shape alone moves along it;
-    smaller controllers, controllers of other motions and unexplained shapes leave it as it is."""
+def test_a_controller_sizes_only_the_one_shape_it_makes_alone():
+    """_alone: the controllers that explain the shape alone, with how far along it they move;
+    smaller controllers, controllers of other motions and unexplained shapes give none.
+    _exclusive_growth: a controller (or one half of it) sizes only the shape it explains best,
+    and only ever grows it."""
     rng = np.random.default_rng(2)
     b = rng.normal(size=90)
     other = rng.normal(size=90)
     rr = create("backend", "rig_regions")           # controller_size 0.95
-    grow = rr._controller_growth
-    assert grow(np.stack([2.0 * b, 0.5 * b, other], 1), b, e=1.0) == pytest.approx(2.0)
-    assert grow(np.stack([0.5 * b, other], 1), b, e=1.0) == 1.0          # never shrinks
-    assert grow(np.stack([2.0 * b + 3.0 * other], 1), b, e=1.0) == 1.0   # not this motion alone
-    assert grow(np.stack([2.0 * b], 1), b, e=0.9) == 1.0                 # the rig's mix explains too little
-    off = create("backend", "rig_regions", controller_size=1.1)
-    assert off._controller_growth(np.stack([2.0 * b], 1), b, e=1.0) == 1.0
+    alone = rr._alone(np.stack([2.0 * b, 0.5 * b, other], 1), b, e=1.0, at=0.95)
+    assert set(alone) == {0, 1}
+    assert alone[0] == pytest.approx((1.0, 2.0)) and alone[1] == pytest.approx((1.0, 0.5))
+    assert rr._alone(np.stack([2.0 * b + 3.0 * other], 1), b, e=1.0, at=0.95) == {}   # not this motion alone
+    assert rr._alone(np.stack([2.0 * b], 1), b, e=0.9, at=0.95) == {}   # the rig's mix explains too little
+    fits = {"eyeBlinkLeft": {"side": "+x", "alone": {0: (0.99, 2.0)}},
+            "eyeLookDownLeft": {"side": "+x", "alone": {0: (0.96, 2.5)}},   # the same lid's close, less well
+            "eyeBlinkRight": {"side": "-x", "alone": {0: (0.98, 1.5)}},     # the other half is another controller
+            "browDownLeft": {"side": "+x", "alone": {1: (0.99, 0.5)}}}      # a smaller controller: no shrinking
+    assert rr._exclusive_growth(fits) == {"eyeBlinkLeft": 2.0, "eyeBlinkRight": 1.5}
+
+
+def test_shapes_that_move_like_a_grown_one_share_its_growth():
+    """1 + c (f - 1), c = cos^2 of the shape's motion and the grown one's in the shape's region."""
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(40, 3))
+    o = rng.normal(size=(40, 3))
+    o -= (o * a).sum() / (a * a).sum() * a                       # orthogonal to a
+    o *= np.linalg.norm(a) / np.linalg.norm(o)
+    G = np.stack([a, 2.0 * a, o, a + o, -a])
+    names = ["blink", "same", "across", "half", "opposite"]
+    fits = {n: {"k": k, "w": np.ones((40, 1))} for k, n in enumerate(names)}
+    shared = create("backend", "rig_regions")._shared_growth(fits, {"blink": 3.0}, G)
+    assert shared["same"] == (pytest.approx(3.0), "blink")
+    assert shared["half"] == (pytest.approx(2.0), "blink")      # cos^2 = 0.5
+    assert "across" not in shared and "opposite" not in shared and "blink" not in shared
 
 
 def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_result):
@@ -134,6 +155,7 @@ def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_res
     assert len(rr.report_["rig/grown"]) >= 2 and rr.report_["rig/grown"]["eyeBlinkLeft"] > 1.0
     same = create("backend", "rig_regions", controller_size=1.1)
     off = same.transfer(s, t)
+    assert same.report_["rig/grown"] == {} and same.report_["rig/grown_shared"] == {}
     e_on, e_off = (evaluate(x, truth, t)["per_shape"]["eyeBlinkLeft"]["rel"] for x in (out, off))
     assert e_on < 0.7 * e_off, (e_on, e_off)
 
@@ -188,3 +210,28 @@ def test_poses_are_mixes_of_the_refined_shapes(demo, demo_vroid):
     a = create("backend", "rig_regions").transfer_expressions(s0, t0, emo)["surprised"]
     b = create("backend", "rig_dictionary", init="hybrid").transfer_expressions(s0, t0, emo)["surprised"]
     np.testing.assert_allclose(a, b, atol=1e-5 * t0.diagonal)
+
+
+def test_transfers_far_from_the_rig_lower_the_thresholds(demo_vroid, demo_vroid_result):
+    """A rig that the transfers explain only to a share q below ``calibrate`` (a target far from
+    the source's style) has its shapes' own controllers explain their transfers only about as
+    far: the explained thresholds scale by q / calibrate, and the rig is used where, unscaled,
+    the transfer's errors would hide it."""
+    s, t, truth, _ = demo_vroid
+    dt, _, _ = demo_vroid_result
+    rng = np.random.default_rng(4)
+    noisy = {}
+    for n, x in dt.items():           # each vertex's motion turned by a random error of 0.8 its size
+        d = x.astype(np.float64) - t.neutral
+        u = rng.normal(size=d.shape)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        noisy[n] = (t.neutral + d + 0.8 * np.linalg.norm(d, axis=1, keepdims=True) * u).astype(np.float32)
+    on, off = create("backend", "rig_regions"), create("backend", "rig_regions", calibrate=0)
+    on.report_, off.report_ = {}, {}
+    a, b = on.refine(noisy, t), off.refine(noisy, t)
+    q = on.report_["rig/transfer_explains_rig"]
+    assert 0.3 < q < 0.9 and on.report_["rig/threshold_scale"] == pytest.approx(q / 0.95)
+    assert "rig/threshold_scale" not in off.report_
+    assert on.report_["rig/shapes_from_rig"] > off.report_["rig/shapes_from_rig"]
+    e_on, e_off = (evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for x in (a, b))
+    assert e_on < e_off, (e_on, e_off)

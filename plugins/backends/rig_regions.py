@@ -20,7 +20,14 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
 4. blends: inside the region the rig's mix (at the transfer's size: the rig fixes how the shape
    moves, not how far), outside the transfer; the blend weight rises from 0 to 1 as e goes from
    ``explained_low`` to ``explained_high``. Where the rig has nothing to offer (eyeLook* on a
-   viseme rig, cheekPuff) e is low and the transfer is kept.
+   viseme rig, cheekPuff) e is low and the transfer is kept. Both thresholds are scaled by
+   q / ``calibrate`` when the transfers explain only a share q of the rig (a target whose
+   artist moves its face unlike the source: even a shape's own controller explains its
+   transfer only about that far);
+5. sizes: a shape that one controller makes alone (a blink out of "Fcl_EYE_Close_L") moves as far
+   as that controller, each controller sizing only the shape it explains best; a shape that
+   moves like a grown one (eyeLookDown lowers the same lid as the blink) shares its growth in
+   proportion (``share_growth``): a transfer onto a bigger eye stops short for all of its motions.
 
 ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlinkLeft among its
 visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
@@ -205,7 +212,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             moves; its controllers' sizes are the artist's, not this shape's).
         controller_size: a shape that rig controllers make alone (one controller, or one half of
             it, explains at least this share of it, as a "Blink" or "Fcl_EYE_Close_L" an
-            eyeBlinkLeft) moves at least as far as the largest of them (above 1: never; with
+            eyeBlinkLeft) moves at least as far as the largest of them, a controller (half)
+            sizing only the shape it explains best (above 1: never; with
             ``rescale``, which sets the mix's size): ARKit's weight 1 is the
             motion's extreme, so a controller of that motion alone does not go beyond it, while a
             transfer onto a stylized eye often stops half-way. Only ever grows a shape (a
@@ -219,6 +227,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             different frames as its rig.
         n_frames: frames sampled from the rig for the animation-only path (unused with a rig).
         seed: seed of any sampling.
+        calibrate: the share of the rig that transfers close to the target's style explain (the
+            stylized benchmark heads: 0.94-0.97); when they explain less, q, the explained
+            thresholds are scaled by q / calibrate (never raised). 0: never scaled.
+        share_growth: a shape no controller sizes takes 1 + c (f - 1) of the growth f of a grown
+            shape it moves like (c: cos^2 of the two motions in its region), the largest such.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -226,7 +239,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  init: str = "hybrid", support: float = 0.1, one_sided: float = 0.7,
                  split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01,
-                 rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0):
+                 rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
+                 calibrate: float = 0.95, share_growth: bool = True):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -242,6 +256,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.max_frames = max_frames
         self.n_frames = n_frames
         self.seed = seed
+        self.calibrate = float(calibrate)
+        self.share_growth = bool(share_growth)
 
     def _transfer(self, source, target):
         return self._keep(source, target, self.refine(geometric_transfer(self, source, target), target))
@@ -281,7 +297,16 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         hp = half_weights(target.neutral[:, 0], x0, self.split_width * unit)    # +x half
         halves = {"+x": hp, "-x": 1.0 - hp}
         controllers = bool(target.rig or target.blendshapes)
-        sized: dict[str, float] = {}
+        kappa = 1.0
+        if self.calibrate > 0 and len(A):
+            from .hybrid import explained_share
+
+            q = float(np.mean(explained_share(G0, A)))
+            kappa = min(1.0, q / self.calibrate)
+            self.report_["rig/transfer_explains_rig"] = q
+            self.report_["rig/threshold_scale"] = kappa
+        low, high = kappa * self.explained_low, kappa * self.explained_high
+        fits: dict[str, dict] = {}
         for k, n in enumerate(names):
             if n in out:
                 continue
@@ -290,8 +315,6 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 out[n] = base[n]
                 sources[n] = "geometric transfer (the target has no rig)"
                 continue
-            how_g = (f"geometric transfer, unmixed from the rig (changed {unmixed[k]:.0%})"
-                     if unmixed[k] > 0.01 else "geometric transfer")
             m = masks[k]
             e_side = (np.linalg.norm(g, axis=1) ** 2)
             share = float((e_side * hp).sum() / max(e_side.sum(), 1e-30))
@@ -301,51 +324,102 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             P = (atoms * w[None]).reshape(len(atoms), -1).T                    # (3V, K)
             b = (g * w).ravel()
             c = sparse_nonneg_fit(P, b, self.max_atoms) if self.max_atoms else nonneg_fit(P, b)
-            mix = np.tensordot(c, atoms, 1)                                     # (V, 3)
             gb = float(b @ b)
-            res = float(((P @ c - b) ** 2).sum())
-            e = 1.0 - res / max(gb, 1e-30)
+            e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
+            alone = (self._alone(P, b, e, self.controller_size) if self.rescale and controllers else {})
+            fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, e=e, side=side, alone=alone)
+        grown = self._exclusive_growth(fits)
+        shared = self._shared_growth(fits, grown, G) if self.share_growth else {}
+        for n, f in fits.items():
+            k, m, w, atoms, c, gb, e, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "e", "side"))
+            g = G[k] * shared.get(n, (1.0, ""))[0]
+            how_g = (f"geometric transfer, unmixed from the rig (changed {unmixed[k]:.0%})"
+                     if unmixed[k] > 0.01 else "geometric transfer")
+            mix = np.tensordot(c, atoms, 1)                                     # (V, 3)
             if self.rescale:
-                grow = self._controller_growth(P, b, e) if controllers else 1.0
+                grow = grown.get(n, 1.0) * shared.get(n, (1.0, ""))[0]
                 nm = float(np.linalg.norm(mix * w))
                 if nm > 1e-30:
                     mix = mix * (np.sqrt(gb) * grow / nm)
-                if grow > 1.0:
-                    sized[n] = grow
-            beta = float(np.clip((e - self.explained_low) /
-                                 max(self.explained_high - self.explained_low, 1e-9), 0, 1))
+            beta = float(np.clip((e - low) / max(high - low, 1e-9), 0, 1))
             d = g + beta * m[:, None] * (mix - g)
             out[n] = (N0 + d).astype(np.float32)
             sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
-            if n in sized:
-                sources[n] += f", at its controller's size ({sized[n]:.2f} x the transfer's)"
+            if n in grown:
+                sources[n] += f", at its controller's size ({grown[n]:.2f} x the transfer's)"
+            elif n in shared:
+                sources[n] += f", grown {shared[n][0]:.2f} x as {shared[n][1]} (it moves like it)"
         self.report_.update({
             "rig/atoms": len(A), "rig/kind": "controllers" if controllers else
             ("animation frames" if len(A) else "none"),
-            "rig/shapes_from_rig": int(sum(1 for n in names if explained.get(n, 0) >= self.explained_high)),
-            "rig/shapes_blended": int(sum(1 for n in names if self.explained_low < explained.get(n, 0)
-                                          < self.explained_high)),
-            "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= self.explained_low)),
+            "rig/shapes_from_rig": int(sum(1 for n in names if explained.get(n, 0) >= high)),
+            "rig/shapes_blended": int(sum(1 for n in names if low < explained.get(n, 0) < high)),
+            "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= low)),
             "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
-            "rig/grown": {n: round(v, 4) for n, v in sized.items()},
+            "rig/grown": {n: round(v, 4) for n, v in grown.items()},
+            "rig/grown_shared": {n: [round(v, 4), p] for n, (v, p) in shared.items()},
             "sources": sources,
         })
         return out
 
-    def _controller_growth(self, P: np.ndarray, b: np.ndarray, e: float) -> float:
-        """How much farther than the transfer b the largest controller (column of P) that
-        explains b alone (at least ``controller_size``) moves along it; 1.0 when none moves
-        farther or the rig's mix explains less than that (``e``)."""
-        if e < self.controller_size:
-            return 1.0
+    @staticmethod
+    def _alone(P: np.ndarray, b: np.ndarray, e: float, at: float) -> dict[int, tuple[float, float]]:
+        """The controllers (columns of P) that explain the transfer b alone to at least ``at``
+        (when the rig's mix explains it that far, ``e``): {column: (share explained, how far
+        along b it moves, in b's units)}."""
+        if e < at:
+            return {}
         ab = P.T @ b                                   # (K,)
         aa = np.maximum((P ** 2).sum(0), 1e-30)
         bb = max(float(b @ b), 1e-30)
-        alone = (ab > 0) & (ab ** 2 / (aa * bb) >= self.controller_size)
-        if not alone.any():
-            return 1.0
-        return float(max(1.0, (ab[alone] / bb).max()))   # how far along b, in b's units
+        cos2 = np.where(ab > 0, ab ** 2 / (aa * bb), 0.0)
+        return {int(j): (float(cos2[j]), float(ab[j] / bb)) for j in np.nonzero(cos2 >= at)[0]}
+
+    @staticmethod
+    def _shared_growth(fits: dict[str, dict], grown: dict[str, float], G: np.ndarray,
+                       least: float = 1.01) -> dict[str, tuple[float, str]]:
+        """Shape -> (growth, from which grown shape) for the shapes no controller sizes: a
+        transfer short of its controller's size in a region (a blink onto a bigger eye) is short
+        there for the shapes that move like it (eyeLookDown lowers the same lid), so a shape takes
+        1 + c (f - 1) of a grown shape's growth f, c the share of its motion along that shape's
+        (cos^2 in its own region); the largest such growth, only ever above 1."""
+        out = {}
+        for n, f in fits.items():
+            if n in grown:
+                continue
+            b = (G[f["k"]] * f["w"]).ravel()
+            bb = max(float(b @ b), 1e-30)
+            best = (1.0, "")
+            for p, fp in grown.items():
+                a = (G[fits[p]["k"]] * f["w"]).ravel()
+                ab = float(a @ b)
+                if ab <= 0:
+                    continue
+                grow = 1.0 + ab * ab / (bb * max(float(a @ a), 1e-30)) * (fp - 1.0)
+                if grow > best[0]:
+                    best = (grow, p)
+            if best[0] >= least:
+                out[n] = best
+        return out
+
+    @staticmethod
+    def _exclusive_growth(fits: dict[str, dict]) -> dict[str, float]:
+        """Shape -> growth to its controller's size. A controller (or one half of it) sizes only
+        one shape: the one it explains best. A lid's "close" can explain eyeBlinkLeft and
+        eyeLookDownLeft (both lower the lid); only one of them is made of it."""
+        owner: dict[tuple, tuple[str, float]] = {}
+        for n, f in fits.items():
+            for j, (cos2, _) in f["alone"].items():
+                key = (j, f["side"])
+                if key not in owner or cos2 > owner[key][1]:
+                    owner[key] = (n, cos2)
+        grown = {}
+        for n, f in fits.items():
+            along = [a for j, (_, a) in f["alone"].items() if owner[(j, f["side"])][0] == n]
+            if along and max(along) > 1.0:
+                grown[n] = max(along)
+        return grown
 
     def _dictionary(self, base, target):
         """``rig_dictionary``'s refinement and its unused atoms when its premise holds (it uses
