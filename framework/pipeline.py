@@ -235,9 +235,15 @@ def _print_summary(m: dict[str, Any]) -> None:
     if "rig/shapes_from_rig" in rep:
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
               f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")
+        if rep.get("rig/threshold_scale", 1.0) < 1.0:
+            print(f"  the transfers explain {rep['rig/transfer_explains_rig']:.2f} of the target's rig: the rig "
+                  f"is taken from {rep['rig/threshold_scale']:.2f} x the usual share explained")
         if rep.get("rig/grown"):
             print(f"  at their controller's size (farther than the transfer): "
                   + ", ".join(f"{n} x{g:.2f}" for n, g in rep["rig/grown"].items()))
+        if rep.get("rig/grown_shared"):
+            print(f"  grown as the shape they move like: "
+                  + ", ".join(f"{n} x{g:.2f} ({p})" for n, (g, p) in rep["rig/grown_shared"].items()))
     elif rep.get("dictionary/taken"):
         print(f"  the target's animation uses {rep['dictionary/atoms_used']:.0%} of the ARKit shapes: "
               f"shapes refined by its dictionary (per shape: shape_sources.json)")
