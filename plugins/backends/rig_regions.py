@@ -228,7 +228,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         n_frames: frames sampled from the rig for the animation-only path (unused with a rig).
         seed: seed of any sampling.
         calibrate: the share of the rig that transfers close to the target's style explain (the
-            stylized benchmark heads: 0.94-0.97); when they explain less, q, the explained
+            stylized benchmark heads: 0.95-0.98); when they explain less, q, the explained
             thresholds are scaled by q / calibrate (never raised). 0: never scaled.
         share_growth: a shape no controller sizes takes 1 + c (f - 1) of the growth f of a grown
             shape it moves like (c: cos^2 of the two motions in its region), the largest such.
