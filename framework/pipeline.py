@@ -236,8 +236,8 @@ def _print_summary(m: dict[str, Any]) -> None:
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
               f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")
         if rep.get("rig/threshold_scale", 1.0) < 1.0:
-            print(f"  the transfers explain {rep['rig/transfer_explains_rig']:.2f} of the target's rig: the rig "
-                  f"is taken from {rep['rig/threshold_scale']:.2f} x the usual share explained")
+            print(f"  the transfers explain only {rep['rig/transfer_explains_rig']:.2f} of the target's rig: the shares "
+                  f"of a shape's transfer the rig must explain are scaled by {rep['rig/threshold_scale']:.2f} (calibrate)")
         if rep.get("rig/grown"):
             print(f"  at their controller's size (farther than the transfer): "
                   + ", ".join(f"{n} x{g:.2f}" for n, g in rep["rig/grown"].items()))
