@@ -241,11 +241,9 @@ def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid,
     """`python run.py backend=rig_regions` on a VRoid-rigged target: the log names the shapes at
     their controller's size and those grown as the shape they move like; metrics.json has both."""
     import json
-    import subprocess
-    import sys
 
-    from conftest import REPO
     from framework.io import save_character_folder, write_obj
+    from test_pipeline import run_cli
 
     s, t, truth, _ = demo_vroid
     save_character_folder(s, tmp_path / "source")
@@ -253,11 +251,9 @@ def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid,
     (tmp_path / "truth").mkdir()
     for n, x in truth.items():
         write_obj(tmp_path / "truth" / f"{n}.obj", x, t.polygons)
-    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={tmp_path / 'source'}",
-                        f"target.path={tmp_path / 'target'}", f"target.groundtruth={tmp_path / 'truth'}",
-                        f"output_dir={tmp_path / 'out'}", "backend=rig_regions", "tracking=none"],
-                       cwd=REPO, capture_output=True, text=True, timeout=900)
-    assert p.returncode == 0, p.stderr
+    p = run_cli(f"source.path={tmp_path / 'source'}", f"target.path={tmp_path / 'target'}",
+                f"target.groundtruth={tmp_path / 'truth'}", f"output_dir={tmp_path / 'out'}",
+                "backend=rig_regions", "tracking=none")
     rep = json.loads((tmp_path / "out" / "metrics.json").read_text())["report"]
     assert rep["rig/grown"]["eyeBlinkLeft"] > 1.0 and rep["rig/grown_shared"]
     line = next(x for x in p.stdout.splitlines() if "at their controller's size" in x)

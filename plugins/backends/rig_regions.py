@@ -328,17 +328,18 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
             alone = (self._alone(P, b, e, self.controller_size) if self.rescale and controllers else {})
-            fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, e=e, side=side, alone=alone)
+            fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         grown = self._exclusive_growth(fits)
         shared = self._shared_growth(fits, grown, G) if self.share_growth else {}
         for n, f in fits.items():
-            k, m, w, atoms, c, gb, e, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "e", "side"))
-            g = G[k] * shared.get(n, (1.0, ""))[0]
+            k, m, w, atoms, c, gb, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "side"))
+            e, grow_shared = explained[n], shared.get(n, (1.0, ""))[0]
+            g = G[k] * grow_shared
             how_g = (f"geometric transfer, unmixed from the rig (changed {unmixed[k]:.0%})"
                      if unmixed[k] > 0.01 else "geometric transfer")
             mix = np.tensordot(c, atoms, 1)                                     # (V, 3)
             if self.rescale:
-                grow = grown.get(n, 1.0) * shared.get(n, (1.0, ""))[0]
+                grow = grown.get(n, 1.0) * grow_shared
                 nm = float(np.linalg.norm(mix * w))
                 if nm > 1e-30:
                     mix = mix * (np.sqrt(gb) * grow / nm)
