@@ -6,7 +6,8 @@ from framework.evaluation import evaluate
 from framework.registry import create, load_plugins
 from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
 from framework.synth import arkit_weights
-from plugins.backends.rig_regions import half_weights, nonneg_fit, sparse_nonneg_fit, unmix_rig
+from plugins.backends.rig_regions import (SHARE_FROM, half_weights, mirror_name, nonneg_fit, sparse_nonneg_fit,
+                                         unmix_rig)
 
 load_plugins()
 
@@ -127,6 +128,22 @@ def test_a_controller_sizes_only_the_one_shape_it_makes_alone():
     assert rr._exclusive_growth(fits) == {"eyeBlinkLeft": 2.0, "eyeBlinkRight": 1.5}
 
 
+def test_a_shape_and_its_mirror_claim_controllers_together():
+    """The artist head's numbers (mpfb_hm08_vroid): its right lid's close explains the transfer of
+    eyeLookDownRight (0.815) a little better than eyeBlinkRight's (0.784), the left one the blink
+    (0.887 vs 0.747). A shape competes with the mean of its own share and its mirror's best, so
+    both closes size the blinks, as left and right are made alike."""
+    assert mirror_name("eyeBlinkLeft") == "eyeBlinkRight" and mirror_name("jawOpen") == "jawOpen"
+    fits = {"eyeBlinkLeft": {"side": "+x", "alone": {0: (0.887, 2.5)}},
+            "eyeLookDownLeft": {"side": "+x", "alone": {0: (0.747, 2.2)}},
+            "eyeBlinkRight": {"side": "-x", "alone": {1: (0.784, 2.9)}},
+            "eyeLookDownRight": {"side": "-x", "alone": {1: (0.815, 2.7)}}}
+    rr = create("backend", "rig_regions")
+    assert rr._exclusive_growth(fits) == {"eyeBlinkLeft": 2.5, "eyeBlinkRight": 2.9}
+    del fits["eyeBlinkLeft"], fits["eyeLookDownLeft"]           # no mirror to go by: the better share
+    assert rr._exclusive_growth(fits) == {"eyeLookDownRight": 2.7}
+
+
 def test_shapes_that_move_like_a_grown_one_share_its_growth():
     """1 + c (f - 1), c = cos^2 of the shape's motion and the grown one's in the shape's region."""
     rng = np.random.default_rng(3)
@@ -141,6 +158,8 @@ def test_shapes_that_move_like_a_grown_one_share_its_growth():
     assert shared["same"] == (pytest.approx(3.0), "blink")
     assert shared["half"] == (pytest.approx(2.0), "blink")      # cos^2 = 0.5
     assert "across" not in shared and "opposite" not in shared and "blink" not in shared
+    half = create("backend", "rig_regions")._shared_growth(fits, {"blink": 3.0}, G, trust=0.5)
+    assert half["same"] == (pytest.approx(2.0), "blink") and half["half"] == (pytest.approx(1.5), "blink")
 
 
 def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_result):
@@ -233,6 +252,8 @@ def test_transfers_far_from_the_rig_lower_the_thresholds(demo_vroid, demo_vroid_
     assert 0.3 < q < 0.9 and on.report_["rig/threshold_scale"] == pytest.approx(q / 0.95)
     assert "rig/threshold_scale" not in off.report_
     assert on.report_["rig/shapes_from_rig"] > off.report_["rig/shapes_from_rig"]
+    # transfers that far off are not right up to their size: no shape shares another's growth
+    assert q / 0.95 <= SHARE_FROM and on.report_["rig/grown_shared"] == {}
     e_on, e_off = (evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for x in (a, b))
     assert e_on < e_off, (e_on, e_off)
 

@@ -20,14 +20,17 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
 4. blends: inside the region the rig's mix (at the transfer's size: the rig fixes how the shape
    moves, not how far), outside the transfer; the blend weight rises from 0 to 1 as e goes from
    ``explained_low`` to ``explained_high``. Where the rig has nothing to offer (eyeLook* on a
-   viseme rig, cheekPuff) e is low and the transfer is kept. Both thresholds are scaled by
-   q / ``calibrate`` when the transfers explain only a share q of the rig (a target whose
-   artist moves its face unlike the source: even a shape's own controller explains its
-   transfer only about that far);
+   viseme rig, cheekPuff) e is low and the transfer is kept. These thresholds and the
+   controller-size test below are scaled by q / ``calibrate`` when the transfers explain only a
+   share q of the rig (a target whose artist moves its face unlike the source: even a shape's
+   own controller explains its transfer only about that far);
 5. sizes: a shape that one controller makes alone (a blink out of "Fcl_EYE_Close_L") moves as far
-   as that controller, each controller sizing only the shape it explains best; a shape that
-   moves like a grown one (eyeLookDown lowers the same lid as the blink) shares its growth in
-   proportion (``share_growth``): a transfer onto a bigger eye stops short for all of its motions.
+   as that controller, each controller sizing only the shape it explains best, a shape and its
+   mirror (eyeBlinkLeft, eyeBlinkRight) claiming controllers together; a shape that moves like a
+   grown one (eyeLookDown lowers the same lid as the blink) shares its growth in proportion
+   (``share_growth``): a transfer onto a bigger eye stops short for all of its motions. Sizes
+   are shared only while the transfers explain the rig well (threshold scale above
+   :data:`SHARE_FROM`): far from the rig, a transfer is not right up to its size.
 
 ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlinkLeft among its
 visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
@@ -46,6 +49,20 @@ from framework.registry import register
 from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_transfer,
                              region_masks)
 from .wrap import WrapBackend
+
+
+#: the threshold scale (q / calibrate) at and below which sizes are not shared between shapes: a
+#: transfer that explains the rig that poorly is not right up to its size (the artist head: 0.69
+#: with VRoid's rig, 0.83 with VRChat's; the stylized heads 1)
+SHARE_FROM = 0.85
+
+
+def mirror_name(name: str) -> str:
+    """The ARKit name of the other side's shape (eyeBlinkLeft <-> eyeBlinkRight), else the name."""
+    for a, b in (("Left", "Right"), ("Right", "Left")):
+        if name.endswith(a):
+            return name[: -len(a)] + b
+    return name
 
 
 def mid_plane(target) -> tuple[float, float]:
@@ -212,8 +229,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             moves; its controllers' sizes are the artist's, not this shape's).
         controller_size: a shape that rig controllers make alone (one controller, or one half of
             it, explains at least this share of it, as a "Blink" or "Fcl_EYE_Close_L" an
-            eyeBlinkLeft) moves at least as far as the largest of them, a controller (half)
-            sizing only the shape it explains best (above 1: never; with
+            eyeBlinkLeft; scaled as the explained thresholds) moves at least as far as the largest
+            of them, a controller (half) sizing only the shape it explains best, the share of a
+            Left/Right shape counted as the mean of its own and its mirror's best (above 1: never; with
             ``rescale``, which sets the mix's size): ARKit's weight 1 is the
             motion's extreme, so a controller of that motion alone does not go beyond it, while a
             transfer onto a stylized eye often stops half-way. Only ever grows a shape (a
@@ -229,9 +247,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         seed: seed of any sampling.
         calibrate: the share of the rig that transfers close to the target's style explain (the
             stylized benchmark heads: 0.95-0.98); when they explain less, q, the explained
-            thresholds are scaled by q / calibrate (never raised). 0: never scaled.
+            thresholds and the controller-size test are scaled by q / calibrate (never raised),
+            and below q / calibrate = SHARE_FROM no size is shared. 0: never scaled.
         share_growth: a shape no controller sizes takes 1 + c (f - 1) of the growth f of a grown
-            shape it moves like (c: cos^2 of the two motions in its region), the largest such.
+            shape it moves like (c: cos^2 of the two motions in its region, times (k - SHARE_FROM) /
+            (1 - SHARE_FROM) for the threshold scale k), the largest such.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -327,10 +347,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             gb = float(b @ b)
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
-            alone = (self._alone(P, b, e, self.controller_size) if self.rescale and controllers else {})
+            alone = (self._alone(P, b, e, kappa * self.controller_size) if self.rescale and controllers else {})
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         grown = self._exclusive_growth(fits)
-        shared = self._shared_growth(fits, grown, G) if self.share_growth else {}
+        trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
+        shared = self._shared_growth(fits, grown, G, trust) if self.share_growth and trust > 0 else {}
         for n, f in fits.items():
             k, m, w, atoms, c, gb, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "side"))
             e, grow_shared = explained[n], shared.get(n, (1.0, ""))[0]
@@ -378,13 +399,14 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         return {int(j): (float(cos2[j]), float(ab[j] / bb)) for j in np.nonzero(cos2 >= at)[0]}
 
     @staticmethod
-    def _shared_growth(fits: dict[str, dict], grown: dict[str, float], G: np.ndarray,
+    def _shared_growth(fits: dict[str, dict], grown: dict[str, float], G: np.ndarray, trust: float = 1.0,
                        least: float = 1.01) -> dict[str, tuple[float, str]]:
         """Shape -> (growth, from which grown shape) for the shapes no controller sizes: a
         transfer short of its controller's size in a region (a blink onto a bigger eye) is short
         there for the shapes that move like it (eyeLookDown lowers the same lid), so a shape takes
         1 + c (f - 1) of a grown shape's growth f, c the share of its motion along that shape's
-        (cos^2 in its own region); the largest such growth, only ever above 1."""
+        (cos^2 in its own region), times ``trust`` (how far the transfers are right up to their
+        size); the largest such growth, only ever above 1."""
         out = {}
         for n, f in fits.items():
             if n in grown:
@@ -397,7 +419,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 ab = float(a @ b)
                 if ab <= 0:
                     continue
-                grow = 1.0 + ab * ab / (bb * max(float(a @ a), 1e-30)) * (fp - 1.0)
+                grow = 1.0 + trust * ab * ab / (bb * max(float(a @ a), 1e-30)) * (fp - 1.0)
                 if grow > best[0]:
                     best = (grow, p)
             if best[0] >= least:
@@ -410,9 +432,13 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         one shape: the one it explains best. A lid's "close" can explain eyeBlinkLeft and
         eyeLookDownLeft (both lower the lid); only one of them is made of it."""
         owner: dict[tuple, tuple[str, float]] = {}
+        best = {n: max((c for c, _ in f["alone"].values()), default=0.0) for n, f in fits.items()}
         for n, f in fits.items():
+            m = mirror_name(n)
             for j, (cos2, _) in f["alone"].items():
                 key = (j, f["side"])
+                if m != n and m in best:
+                    cos2 = 0.5 * (cos2 + best[m])
                 if key not in owner or cos2 > owner[key][1]:
                     owner[key] = (n, cos2)
         grown = {}
