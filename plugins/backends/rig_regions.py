@@ -57,6 +57,12 @@ from .wrap import WrapBackend
 SHARE_FROM = 0.85
 
 
+#: the scaled controller-size test never goes below this share: a controller that explains less of a
+#: shape's transfer is not that motion alone (a vowel explains 0.6 of the lower lip's transfer on
+#: the artist head, and would grow it 9.6 x)
+ALONE_AT_LEAST = 0.7
+
+
 def mirror_name(name: str) -> str:
     """The ARKit name of the other side's shape (eyeBlinkLeft <-> eyeBlinkRight), else the name."""
     for a, b in (("Left", "Right"), ("Right", "Left")):
@@ -229,15 +235,15 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             moves; its controllers' sizes are the artist's, not this shape's).
         controller_size: a shape that rig controllers make alone (one controller, or one half of
             it, explains at least this share of it, as a "Blink" or "Fcl_EYE_Close_L" an
-            eyeBlinkLeft; scaled as the explained thresholds) moves at least as far as the largest
-            of them, a controller (half) sizing only the shape it explains best, the share of a
-            Left/Right shape counted as the mean of its own and its mirror's best (above 1: never; with
-            ``rescale``, which sets the mix's size): ARKit's weight 1 is the
-            motion's extreme, so a controller of that motion alone does not go beyond it, while a
-            transfer onto a stylized eye often stops half-way. Only ever grows a shape (a
-            controller smaller than the transfer says nothing about the extreme). Controllers
-            only: a frame of a performance can mix several controllers that each close the eye
-            (Fcl_EYE_Close with Fcl_ALL_Joy), beyond a whole blink.
+            eyeBlinkLeft; scaled as the explained thresholds, never below ALONE_AT_LEAST) moves at
+            least as far as the largest of them, a controller (half) sizing only the shape it
+            explains best, the share of a Left/Right shape counted as the mean of its own and its
+            mirror's best (above 1: never; with ``rescale``, which sets the mix's size): ARKit's
+            weight 1 is the motion's extreme, so a controller of that motion alone does not go
+            beyond it, while a transfer onto a stylized eye often stops half-way. Only ever grows
+            a shape (a controller smaller than the transfer says nothing about the extreme).
+            Controllers only: a frame of a performance can mix several controllers that each close
+            the eye (Fcl_EYE_Close with Fcl_ALL_Joy), beyond a whole blink.
         max_atoms: at most this many rig shapes make one ARKit shape (few controllers that
             explain a shape are evidence; a dense mix of many explains anything a little);
             0: any number (one NNLS mix of all).
@@ -347,7 +353,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             gb = float(b @ b)
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
-            alone = (self._alone(P, b, e, kappa * self.controller_size) if self.rescale and controllers else {})
+            at = min(self.controller_size, max(kappa * self.controller_size, ALONE_AT_LEAST))
+            alone = (self._alone(P, b, e, at) if self.rescale and controllers else {})
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         grown = self._exclusive_growth(fits)
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
