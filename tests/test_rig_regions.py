@@ -6,8 +6,8 @@ from framework.evaluation import evaluate
 from framework.registry import create, load_plugins
 from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
 from framework.synth import arkit_weights
-from plugins.backends.rig_regions import (SHARE_FROM, half_weights, mirror_name, nonneg_fit, sparse_nonneg_fit,
-                                         unmix_rig)
+from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, alone_at, half_weights, mirror_name,
+                                         nonneg_fit, sparse_nonneg_fit, unmix_rig)
 
 load_plugins()
 
@@ -126,6 +126,25 @@ def test_a_controller_sizes_only_the_one_shape_it_makes_alone():
             "eyeBlinkRight": {"side": "-x", "alone": {0: (0.98, 1.5)}},     # the other half is another controller
             "browDownLeft": {"side": "+x", "alone": {1: (0.99, 0.5)}}}      # a smaller controller: no shrinking
     assert rr._exclusive_growth(fits) == {"eyeBlinkLeft": 2.0, "eyeBlinkRight": 1.5}
+
+
+def test_the_controller_size_test_scales_with_the_thresholds_down_to_a_floor():
+    """Near the rig the test is controller_size; far from it (kappa < 1) it scales, but a
+    controller explaining less than ALONE_AT_LEAST of a shape (the artist head's vowel: 0.59 of
+    mouthLowerDownLeft) is not that motion alone and sizes nothing."""
+    assert alone_at(0.95, 1.0) == pytest.approx(0.95)
+    assert alone_at(0.95, 0.8) == pytest.approx(0.76)
+    assert alone_at(0.95, 0.6) == pytest.approx(ALONE_AT_LEAST) == pytest.approx(0.7)
+    assert alone_at(0.6, 0.5) == pytest.approx(0.6)          # a lower test asked for is kept
+    rng = np.random.default_rng(4)
+    b, other = rng.normal(size=90), rng.normal(size=90)
+    other -= (other @ b) / (b @ b) * b
+    vowel = 2.0 * b + 1.6 * np.linalg.norm(b) / np.linalg.norm(other) * other   # cos^2 = 4 / (4 + 1.6^2) = 0.61
+    cos2 = (vowel @ b) ** 2 / ((vowel @ vowel) * (b @ b))
+    assert 0.55 < cos2 < ALONE_AT_LEAST
+    rr = create("backend", "rig_regions")
+    assert rr._alone(vowel[:, None], b, e=1.0, at=alone_at(0.95, 0.6)) == {}
+    assert set(rr._alone(vowel[:, None], b, e=1.0, at=cos2 - 0.01)) == {0}   # without the floor it would size
 
 
 def test_a_shape_and_its_mirror_claim_controllers_together():

@@ -63,6 +63,13 @@ SHARE_FROM = 0.85
 ALONE_AT_LEAST = 0.7
 
 
+def alone_at(controller_size: float, kappa: float) -> float:
+    """The share of a shape's transfer one controller must explain to size it: ``controller_size``
+    scaled by the thresholds' scale ``kappa`` (as the explained thresholds), never below
+    ALONE_AT_LEAST unless ``controller_size`` itself is."""
+    return min(controller_size, max(kappa * controller_size, ALONE_AT_LEAST))
+
+
 def mirror_name(name: str) -> str:
     """The ARKit name of the other side's shape (eyeBlinkLeft <-> eyeBlinkRight), else the name."""
     for a, b in (("Left", "Right"), ("Right", "Left")):
@@ -353,7 +360,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             gb = float(b @ b)
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
-            at = min(self.controller_size, max(kappa * self.controller_size, ALONE_AT_LEAST))
+            at = alone_at(self.controller_size, kappa)
             alone = (self._alone(P, b, e, at) if self.rescale and controllers else {})
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         grown = self._exclusive_growth(fits)
