@@ -247,6 +247,12 @@ def _print_summary(m: dict[str, Any]) -> None:
     elif rep.get("dictionary/taken"):
         print(f"  the target's animation uses {rep['dictionary/atoms_used']:.0%} of the ARKit shapes: "
               f"shapes refined by its dictionary (per shape: shape_sources.json)")
+        start, default = rep.get("dictionary/start"), rep.get("dictionary/start_default")
+        if start and start != default:
+            first = rep[f"dictionary/fit_residual_from/{default}"]
+            print(f"  its dictionary started from {start.replace('_', ' ')}, not {default}: it reproduces the "
+                  f"animation's frames {1 - rep['dictionary/fit_residual'] / first:.0%} better "
+                  f"(residual {rep['dictionary/fit_residual']:.3f} vs {first:.3f}; dictionary_start_margin)")
     if rep.get("blend/latent_skipped"):
         print(f"  the learned member did not run ({rep['blend/latent_skipped'][:240]}): the shapes are "
               f"rig_regions' alone")

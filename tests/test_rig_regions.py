@@ -231,6 +231,35 @@ def test_no_rig_means_the_geometric_transfer_and_an_arkit_like_animation_the_dic
         np.testing.assert_array_equal(out[n], rd[n])
 
 
+def test_the_dictionary_starts_where_it_reproduces_the_animation_best(demo):
+    """A start whose dictionary reproduces the target's frames clearly better (here the true
+    shapes, which made the demo target's animation) is kept over hybrid's mix; a worse one (the
+    mix with noise) or one within the margin is not, and dictionary_start_margin > 1 never
+    switches."""
+    s, t, gt = demo
+    base = create("backend", "hybrid").transfer(s, t)
+    truth = {n: gt[n] for n in base}
+    rng = np.random.default_rng(5)
+    noisy = {n: x + rng.normal(scale=0.3 * float(np.abs(truth[n] - t.neutral).max()) + 1e-6, size=x.shape)
+             for n, x in base.items()}
+    rr = create("backend", "rig_regions")
+    rr.report_ = {}
+    shapes, _ = rr._dictionary(base, t, {"truth": truth, "noisy": noisy})
+    rep = rr.report_
+    assert rep["dictionary/start"] == "truth" and rep["dictionary/start_default"] == "hybrid"
+    assert rep["dictionary/fit_residual_from/truth"] < 0.95 * rep["dictionary/fit_residual_from/hybrid"]
+    assert rep["dictionary/fit_residual_from/noisy"] > rep["dictionary/fit_residual_from/hybrid"]
+    assert rep["dictionary/fit_residual"] == rep["dictionary/fit_residual_from/truth"]
+    err = {k: evaluate(x, gt, t)["summary"]["all"]["rel_mean"] for k, x in
+           (("kept", shapes), ("hybrid", rr._dictionary(base, t, {})[0]))}
+    assert err["kept"] < err["hybrid"]
+    never = create("backend", "rig_regions", dictionary_start_margin=1.1)
+    never.report_ = {}
+    never._dictionary(base, t, {"truth": truth})
+    assert never.report_["dictionary/start"] == "hybrid"
+    assert never.report_["dictionary/fit_residual_from/truth"] < never.report_["dictionary/fit_residual_from/hybrid"]
+
+
 def test_poses_are_mixes_of_the_refined_shapes(demo, demo_vroid):
     """expressions=: a pose made of source shapes becomes the same mix of the generated shapes
     (a pose run through the refinement alone would be refined as a one-shape rig)."""

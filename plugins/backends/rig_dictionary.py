@@ -87,6 +87,7 @@ def geometric_transfer(backend, source, target) -> dict[str, np.ndarray]:
                  icp_iterations=backend.icp_iterations, max_distance=backend.max_distance)
     base = geo.transfer(source, target)
     backend.report_.update(geo.report_)
+    backend.geometric_ = geo
     return base
 
 

@@ -32,6 +32,10 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
    are shared only while the transfers explain the rig well (threshold scale above
    :data:`SHARE_FROM`): far from the rig, a transfer is not right up to its size.
 
+When the dictionary is taken, its start is evidence too: it is also fitted from deformation
+transfer alone, and the start whose dictionary reproduces the target's frames clearly better is
+kept (``dictionary_start_margin``).
+
 ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlinkLeft among its
 visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
 A target with an animation but no rig controllers uses its frames as the rig (a sample of the
@@ -265,6 +269,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         share_growth: a shape no controller sizes takes 1 + c (f - 1) of the growth f of a grown
             shape it moves like (c: cos^2 of the two motions in its region, times (k - SHARE_FROM) /
             (1 - SHARE_FROM) for the threshold scale k), the largest such.
+        dictionary_start_margin: when the dictionary is taken and ``init`` is a mix (hybrid), the
+            dictionary is also fitted from deformation transfer alone, and that start is kept
+            when its dictionary reproduces the target's frames better by more than this share
+            (the artist head: 12% better, the stylized heads: within 1-2% either way); above 1:
+            never.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -273,7 +282,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01,
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
-                 calibrate: float = 0.95, share_growth: bool = True):
+                 calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -291,12 +300,17 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.seed = seed
         self.calibrate = float(calibrate)
         self.share_growth = bool(share_growth)
+        self.dictionary_start_margin = float(dictionary_start_margin)
 
     def _transfer(self, source, target):
-        return self._keep(source, target, self.refine(geometric_transfer(self, source, target), target))
+        base = geometric_transfer(self, source, target)
+        starts = getattr(self.geometric_, "alternatives_", None) or {}
+        return self._keep(source, target, self.refine(base, target, starts))
 
-    def refine(self, base: dict[str, np.ndarray], target) -> dict[str, np.ndarray]:
-        """Each geometric transfer in ``base`` (name -> (V, 3) absolute) refined by the rig."""
+    def refine(self, base: dict[str, np.ndarray], target,
+               starts: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
+        """Each geometric transfer in ``base`` (name -> (V, 3) absolute) refined by the rig;
+        ``starts``: other geometric transfers (name -> shapes) the dictionary may start from."""
         names = list(base)
         N0 = target.neutral.astype(np.float64)
         sources: dict[str, str] = {}
@@ -307,7 +321,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             out[n] = target.blendshapes[n].astype(np.float32)
             sources[n] = f"the target's own {n} (kept as the artist made it)"
             explained[n] = 1.0
-        dictionary = self._dictionary(base, target)
+        dictionary = self._dictionary(base, target, starts or {})
         if dictionary is not None:
             shapes, geometric = dictionary
             for n in names:
@@ -462,22 +476,42 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 grown[n] = max(along)
         return grown
 
-    def _dictionary(self, base, target):
+    def _dictionary(self, base, target, starts: dict[str, dict[str, np.ndarray]]):
         """``rig_dictionary``'s refinement and its unused atoms when its premise holds (it uses
-        at least ``dictionary_min_used`` of its atoms), else None. Reported either way."""
+        at least ``dictionary_min_used`` of its atoms), else None. Reported either way. When it
+        holds, the dictionary is also fitted from each of ``starts`` (deformation transfer alone,
+        beside hybrid's mix), and a start is kept when its dictionary reproduces the target's
+        frames better by more than ``dictionary_start_margin``: the animation is the evidence of
+        how the target moves, and a start far from it refines into a poorer dictionary."""
         if self.dictionary_min_used > 1:
             return None
-        rd = RigDictionaryBackend(n_frames=self.n_frames, seed=self.seed)
-        rd.report_ = {}
-        shapes = rd.refine(base, target)
-        if not rd.report_.get("dictionary/used"):  # no animation and no rig
+
+        def fit(shapes):
+            rd = RigDictionaryBackend(n_frames=self.n_frames, seed=self.seed)
+            rd.report_ = {}
+            out = rd.refine(shapes, target)
+            return out, rd.report_
+
+        shapes, rep = fit(base)
+        if not rep.get("dictionary/used"):  # no animation and no rig
             return None
-        geometric = rd.report_.get("dictionary/geometric_only", [])
+        geometric = rep.get("dictionary/geometric_only", [])
         used = 1.0 - len(geometric) / max(len(base), 1)
         take = used >= self.dictionary_min_used
+        residual = float(rep.get("dictionary/fit_residual"))
         self.report_.update({"dictionary/atoms_used": used, "dictionary/taken": take,
-                             "dictionary/fit_residual": rd.report_.get("dictionary/fit_residual")})
-        return (shapes, set(geometric)) if take else None
+                             "dictionary/fit_residual": residual, "dictionary/start": self.init,
+                             "dictionary/start_default": self.init, f"dictionary/fit_residual_from/{self.init}": residual})
+        if not take:
+            return None
+        for name, alt in starts.items():
+            a_shapes, a_rep = fit(alt)
+            r = float(a_rep.get("dictionary/fit_residual"))
+            self.report_[f"dictionary/fit_residual_from/{name}"] = r
+            if r < (1.0 - self.dictionary_start_margin) * residual:
+                shapes, geometric, residual = a_shapes, a_rep.get("dictionary/geometric_only", []), r
+                self.report_.update({"dictionary/start": name, "dictionary/fit_residual": r})
+        return shapes, set(geometric)
 
     def _describe(self, e: float, beta: float, c, atoms, w, atom_names, side, how_g: str) -> str:
         """``0.96 from Fcl_EYE_Close_L (left half)``, or why the transfer was kept."""
