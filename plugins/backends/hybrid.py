@@ -110,6 +110,7 @@ class HybridBackend(DeformationTransferBackend):
             self.report_["hybrid/evidence"] = "none (no rig, animation or ARKit shapes): the default share"
         self.report_["hybrid/wrap_share"] = share
         # the other start a refining backend may weigh (rig_regions' dictionary): deformation transfer alone
-        self.alternatives_ = {"deformation_transfer": {n: N0 + Ddt[k] for k, n in enumerate(names)}} if share > 0 else {}
+        self.alternatives_ = ({"deformation_transfer": {n: (N0 + Ddt[k]).astype(np.float32) for k, n in enumerate(names)}}
+                              if share > 0 else {})
         D = share * Dwrap + (1 - share) * Ddt
         return {n: N0 + D[k] for k, n in enumerate(names)}
