@@ -79,16 +79,22 @@ def region_masks(D: np.ndarray, triangles: np.ndarray, support: float, rings: in
     return m
 
 
-def geometric_transfer(backend, source, target) -> dict[str, np.ndarray]:
+def geometric_starts(backend, source, target) -> tuple[dict[str, np.ndarray], dict[str, dict[str, np.ndarray]]]:
     """The shapes of ``backend.init`` (a geometric backend) with ``backend``'s registration
-    settings; its report goes into ``backend.report_``. The start of the backends that refine."""
+    settings, and the other starts that backend offers (``alternatives_``, name -> shapes: hybrid's
+    deformation transfer alone); its report goes into ``backend.report_``."""
     load_plugins()
     geo = create("backend", backend.init, landmarks=backend.landmarks, stiffness=backend.stiffness,
                  icp_iterations=backend.icp_iterations, max_distance=backend.max_distance)
     base = geo.transfer(source, target)
     backend.report_.update(geo.report_)
-    backend.geometric_ = geo
-    return base
+    return base, getattr(geo, "alternatives_", None) or {}
+
+
+def geometric_transfer(backend, source, target) -> dict[str, np.ndarray]:
+    """The shapes of ``backend.init`` (:func:`geometric_starts`' first): the start of the backends
+    that refine."""
+    return geometric_starts(backend, source, target)[0]
 
 
 class MixedExpressions:

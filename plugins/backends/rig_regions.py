@@ -50,7 +50,7 @@ import numpy as np
 from framework import landmarks as lm
 from framework.registry import register
 
-from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_transfer,
+from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_starts,
                              region_masks)
 from .wrap import WrapBackend
 
@@ -303,8 +303,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.dictionary_start_margin = float(dictionary_start_margin)
 
     def _transfer(self, source, target):
-        base = geometric_transfer(self, source, target)
-        starts = getattr(self.geometric_, "alternatives_", None) or {}
+        base, starts = geometric_starts(self, source, target)
         return self._keep(source, target, self.refine(base, target, starts))
 
     def refine(self, base: dict[str, np.ndarray], target,
@@ -353,6 +352,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             self.report_["rig/transfer_explains_rig"] = q
             self.report_["rig/threshold_scale"] = kappa
         low, high = kappa * self.explained_low, kappa * self.explained_high
+        at = alone_at(self.controller_size, kappa)
         fits: dict[str, dict] = {}
         for k, n in enumerate(names):
             if n in out:
@@ -374,7 +374,6 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             gb = float(b @ b)
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
-            at = alone_at(self.controller_size, kappa)
             alone = (self._alone(P, b, e, at) if self.rescale and controllers else {})
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         grown = self._exclusive_growth(fits)
