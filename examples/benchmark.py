@@ -2,11 +2,14 @@
 
     python examples/benchmark.py [--variants wrap deformation_transfer "latent vae+mlp" ...]
                                  [--cases bench_cases] [--out bench_out] [--shared ../shared/data]
-                                 [--frames 1200] [--set experiment=paper ...]
+                                 [--frames 1200] [--set experiment=paper ...] [--heldout]
 
 Cases (framework/benchmark.py) are built once from ../shared/data into --cases: four stylized ICT
 identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artist-made shapes),
 each with the hidden full rig and with VRChat / VRoid rigs (rig given, or only an animation).
+``--heldout`` builds and runs instead the held-out set (``framework.benchmark.HELDOUT_CASES``,
+default folders heldout_cases/ and heldout_out/): four other identities, two proportions the
+default cases lack, wider artist sizes; no default of any backend was chosen on it.
 The tables give per case the mean per-shape relative error, the global one (all shapes' motion
 together) and the mean cosine side by side, then means per rig kind.
 Each run goes through the same pipeline as ``python run.py`` with scoring on; its run folder
@@ -25,7 +28,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.benchmark import build_cases, rig_kind  # noqa: E402
+from framework.benchmark import HELDOUT_CASES, HELDOUT_JITTER, build_cases, rig_kind  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
 
@@ -93,8 +96,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--variants", nargs="+", default=None,
                     help=f"labels of VARIANTS (default all: {', '.join(VARIANTS)}) or 'label=override,override'")
-    ap.add_argument("--cases", default=str(REPO / "bench_cases"))
-    ap.add_argument("--out", default=str(REPO / "bench_out"))
+    ap.add_argument("--cases", default=None, help="cases folder (default bench_cases, heldout_cases with --heldout)")
+    ap.add_argument("--out", default=None, help="runs folder (default bench_out, heldout_out with --heldout)")
+    ap.add_argument("--heldout", action="store_true",
+                    help="the held-out cases (framework.benchmark.HELDOUT_CASES) instead of the default ones")
     ap.add_argument("--shared", default=str(REPO.parent / "shared" / "data"))
     ap.add_argument("--frames", type=int, default=1200, help="frames of each target's animation")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run")
@@ -103,11 +108,15 @@ def main() -> None:
                     help="run nothing: make the tables from the run folders already in --out "
                          "(e.g. after runs split over several processes with --only)")
     args = ap.parse_args()
-    cases_dir, out = Path(args.cases), Path(args.out)
+    stem = "heldout" if args.heldout else "bench"
+    cases_dir = Path(args.cases or REPO / f"{stem}_cases")
+    out = Path(args.out or REPO / f"{stem}_out")
     cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
     if not cases or not any(json.loads((c / "case.json").read_text()).get("rig", "full") != "full" for c in cases):
         print(f"building benchmark cases into {cases_dir} ...")
-        cases = build_cases(args.shared, cases_dir, n_frames=args.frames)
+        cases = (build_cases(args.shared, cases_dir, n_frames=args.frames, cases=HELDOUT_CASES, mpfb=False,
+                             jitter=HELDOUT_JITTER) if args.heldout else
+                 build_cases(args.shared, cases_dir, n_frames=args.frames))
     if args.only:
         cases = [c for c in cases if c.name in args.only]
     variants = {}

@@ -51,6 +51,19 @@ ICT_CASES = (
     CaseSpec("ict_chibi", identity=41, preset="chibi"),
 )
 
+#: held-out synthetic cases that no default was tuned on: other identities, two proportions the
+#: default cases lack (a wide mouth; small eyes on a heavy jaw), other mesh densities; built with
+#: wider artist sizes (``HELDOUT_JITTER``) by ``build_cases(..., cases=HELDOUT_CASES, jitter=...)``
+HELDOUT_CASES = (
+    CaseSpec("ho_wide_mouth", identity=5, preset="wide_mouth", edge=0.9),
+    CaseSpec("ho_brute", identity=63, preset="brute", edge=0.8),
+    CaseSpec("ho_anime", identity=77, preset="anime", edge=0.75),
+    CaseSpec("ho_chibi", identity=88, preset="chibi", edge=0.95),
+)
+
+#: the held-out rigs' spread of recipe weights (the default cases: 0.2)
+HELDOUT_JITTER = 0.35
+
 
 def _write_case(root: Path, source: Character, target: Character, truth: dict[str, np.ndarray],
                 info: dict) -> Path:
@@ -82,7 +95,7 @@ def rig_kind(info: dict) -> str:
 
 
 def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frames: int = 1200,
-                  seed: int = 0, rigs=RIG_KINDS) -> list[Path]:
+                  seed: int = 0, rigs=RIG_KINDS, jitter: float = 0.2) -> list[Path]:
     """Write one synthetic identity's cases: the full hidden rig, and per realistic rig kind
     the rig-given and the animation-only case (see the module docstring)."""
     ident = load_ict(ict_npz, identity=spec.identity)
@@ -99,17 +112,18 @@ def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frame
     path = _write_case(out / spec.name, source, tgt, truth, info)
     _write_weights(path, ds, key)
     styled = style_shapes(target.neutral, truth, seed=seed + spec.identity)
-    info = dict(info, style="framework.rigs.style_shapes")
+    info = dict(info, style="framework.rigs.style_shapes", jitter=jitter)
     return [path] + _realistic_cases(out, spec.name, source, target, styled, info, rigs, n_frames,
-                                     seed + spec.identity)
+                                     seed + spec.identity, jitter)
 
 
 def _realistic_cases(out: Path, name: str, source: Character, target: Character,
-                     truth: dict[str, np.ndarray], info: dict, rigs, n_frames: int, seed: int) -> list[Path]:
+                     truth: dict[str, np.ndarray], info: dict, rigs, n_frames: int, seed: int,
+                     jitter: float = 0.2) -> list[Path]:
     """Per rig kind: ``<name>_<kind>`` (rig given) and ``<name>_<kind>_anim`` (a performance)."""
     paths = []
     for r, kind in enumerate(rigs):
-        rigged, key = realistic_rig(target, truth, kind, seed=seed + 17 * r)
+        rigged, key = realistic_rig(target, truth, kind, seed=seed + 17 * r, jitter=jitter)
         rigged = rigged.replace(name=f"{name}_{kind}", animation=None)
         paths.append(_write_case(out / f"{name}_{kind}", source, rigged, truth,
                                  dict(info, rig=kind, given="rig", controllers=len(rigged.rig))))
@@ -151,10 +165,11 @@ def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200,
 
 
 def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True,
-                rigs=RIG_KINDS) -> list[Path]:
+                rigs=RIG_KINDS, jitter: float = 0.2) -> list[Path]:
     """Build every case under ``out`` from ``shared_data`` (the folder holding ict-facekit/ ...).
 
-    ``rigs``: the realistic rig kinds to add to each identity (``()``: only the full-rig cases).
+    ``rigs``: the realistic rig kinds to add to each identity (``()``: only the full-rig cases);
+    ``jitter``: the spread of the synthetic rigs' recipe weights (the artist's sizes).
 
     Returns:
         The case folders.
@@ -164,7 +179,7 @@ def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: b
     if not ict.exists():
         raise FileNotFoundError(f"the benchmark is built from ICT FaceKit: {ict} is missing")
     source = benchmark_source(ict)
-    paths = [p for spec in cases for p in make_ict_case(ict, spec, out, source, n_frames, rigs=rigs)]
+    paths = [p for spec in cases for p in make_ict_case(ict, spec, out, source, n_frames, rigs=rigs, jitter=jitter)]
     if mpfb and (shared_data / "mpfb-hm08").exists():
         paths += make_mpfb_case(shared_data / "mpfb-hm08", out, source, n_frames, rigs=rigs)
     return paths

@@ -86,6 +86,9 @@ STYLE_PRESETS: dict[str, dict[str, float]] = {
     "anime": {"eyes": 1.6, "nose": 0.6, "jaw": 0.8, "mouth": 0.85},
     "cartoon": {"eyes": 1.3, "nose": 1.3, "jaw": 1.1, "mouth": 1.25},
     "chibi": {"eyes": 1.5, "nose": 0.7, "jaw": 0.7, "mouth": 0.8},
+    # the held-out cases' proportions (framework.benchmark.HELDOUT_CASES): none of the above has them
+    "wide_mouth": {"eyes": 1.2, "nose": 0.9, "jaw": 1.05, "mouth": 1.4},
+    "brute": {"eyes": 0.9, "nose": 1.2, "jaw": 1.3, "mouth": 1.1},
 }
 
 

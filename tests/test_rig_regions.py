@@ -332,3 +332,27 @@ def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid,
     assert f"{n} x{g:.2f} ({by})" in shared and by in rep["rig/grown"]
     sources = json.loads((tmp_path / "out" / "shape_sources.json").read_text())
     assert f"grown {g:.2f} x as {by}" in sources[n]
+
+
+def test_the_heldout_cases_share_no_identity_or_proportions_with_the_default_ones():
+    """The held-out set measures what the defaults were not chosen on: other identities, other
+    proportions, wider artist sizes (each recipe weight scaled within 1 -/+ HELDOUT_JITTER)."""
+    from framework.benchmark import HELDOUT_CASES, HELDOUT_JITTER, ICT_CASES
+    from framework.synth import STYLE_PRESETS
+
+    assert not {c.identity for c in HELDOUT_CASES} & {c.identity for c in ICT_CASES}
+    assert not {c.name for c in HELDOUT_CASES} & {c.name for c in ICT_CASES}
+    new = {c.preset for c in HELDOUT_CASES} - {c.preset for c in ICT_CASES}
+    assert len(new) >= 2 and new <= set(STYLE_PRESETS)
+    assert HELDOUT_JITTER > 0.2
+
+
+def test_realistic_rig_weights_spread_as_its_jitter_says(demo):
+    _, t, gt = demo
+    ratios = []
+    for seed in range(3):
+        _, key = realistic_rig(t, gt, "vroid", seed=seed, jitter=0.35)
+        ratios += [w / RIG_RECIPES["vroid"][c][n] for c, ws in key.items() for n, w in ws.items()]
+    ratios = np.array(ratios)
+    assert ratios.min() >= 0.65 - 1e-9 and ratios.max() <= 1.35 + 1e-9
+    assert (ratios < 0.8).any() and (ratios > 1.2).any()   # beyond the default cases' 0.2
