@@ -9,7 +9,8 @@ identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artis
 each with the hidden full rig and with VRChat / VRoid rigs (rig given, or only an animation).
 ``--heldout`` builds and runs instead the held-out set (``framework.benchmark.HELDOUT_CASES``,
 default folders heldout_cases/ and heldout_out/): four other identities, two proportions the
-default cases lack, wider artist sizes; no default of any backend was chosen on it.
+default cases lack, wider artist sizes; no default of any backend was chosen on it. ``--source
+mpfb`` builds the cases with the MakeHuman head as the source (another artist's motions).
 The tables give per case the mean per-shape relative error, the global one (all shapes' motion
 together) and the mean cosine side by side, then means per rig kind.
 Each run goes through the same pipeline as ``python run.py`` with scoring on; its run folder
@@ -100,6 +101,8 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="runs folder (default bench_out, heldout_out with --heldout)")
     ap.add_argument("--heldout", action="store_true",
                     help="the held-out cases (framework.benchmark.HELDOUT_CASES) instead of the default ones")
+    ap.add_argument("--source", default="ict", choices=["ict", "mpfb"],
+                    help="when building: the source head of every case (mpfb: the MakeHuman head's artist-made shapes)")
     ap.add_argument("--shared", default=str(REPO.parent / "shared" / "data"))
     ap.add_argument("--frames", type=int, default=1200, help="frames of each target's animation")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run")
@@ -115,8 +118,8 @@ def main() -> None:
     if not cases or not any(json.loads((c / "case.json").read_text()).get("rig", "full") != "full" for c in cases):
         print(f"building benchmark cases into {cases_dir} ...")
         cases = (build_cases(args.shared, cases_dir, n_frames=args.frames, cases=HELDOUT_CASES, mpfb=False,
-                             jitter=HELDOUT_JITTER) if args.heldout else
-                 build_cases(args.shared, cases_dir, n_frames=args.frames))
+                             jitter=HELDOUT_JITTER, source=args.source) if args.heldout else
+                 build_cases(args.shared, cases_dir, n_frames=args.frames, source=args.source))
     if args.only:
         cases = [c for c in cases if c.name in args.only]
     variants = {}

@@ -108,7 +108,7 @@ def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frame
     tgt = target.replace(blendshapes={}, rig={}, animation=ds.frames)
     info = {"kind": "synthetic", "identity": spec.identity, "preset": spec.preset,
             "edge": spec.edge, "target_vertices": tgt.n_vertices, "frames": n_frames,
-            "rig": "full", "given": "animation"}
+            "rig": "full", "given": "animation", "source": source.name}
     path = _write_case(out / spec.name, source, tgt, truth, info)
     _write_weights(path, ds, key)
     styled = style_shapes(target.neutral, truth, seed=seed + spec.identity)
@@ -165,11 +165,14 @@ def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200,
 
 
 def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True,
-                rigs=RIG_KINDS, jitter: float = 0.2) -> list[Path]:
+                rigs=RIG_KINDS, jitter: float = 0.2, source: str = "ict") -> list[Path]:
     """Build every case under ``out`` from ``shared_data`` (the folder holding ict-facekit/ ...).
 
     ``rigs``: the realistic rig kinds to add to each identity (``()``: only the full-rig cases);
-    ``jitter``: the spread of the synthetic rigs' recipe weights (the artist's sizes).
+    ``jitter``: the spread of the synthetic rigs' recipe weights (the artist's sizes);
+    ``source``: the source head, "ict" (ICT FaceKit's generic head, remeshed) or "mpfb" (the
+    MakeHuman head and its artist's 51 ARKit shapes: another artist's motions than the ones the
+    synthetic truths are made of; then the MPFB cases are not built).
 
     Returns:
         The case folders.
@@ -178,7 +181,16 @@ def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: b
     ict = shared_data / "ict-facekit" / "ict_facekit.npz"
     if not ict.exists():
         raise FileNotFoundError(f"the benchmark is built from ICT FaceKit: {ict} is missing")
-    source = benchmark_source(ict)
+    if source == "mpfb":
+        mp = shared_data / "mpfb-hm08"
+        if not mp.exists():
+            raise FileNotFoundError(f"source 'mpfb' is the MakeHuman head: {mp} is missing")
+        source_ch, mpfb = load_character(mp).replace(name="mpfb_hm08", units="m"), False
+    elif source == "ict":
+        source_ch = benchmark_source(ict)
+    else:
+        raise ValueError(f"unknown benchmark source '{source}'; known: ict, mpfb")
+    source = source_ch
     paths = [p for spec in cases for p in make_ict_case(ict, spec, out, source, n_frames, rigs=rigs, jitter=jitter)]
     if mpfb and (shared_data / "mpfb-hm08").exists():
         paths += make_mpfb_case(shared_data / "mpfb-hm08", out, source, n_frames, rigs=rigs)

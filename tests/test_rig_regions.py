@@ -6,8 +6,8 @@ from framework.evaluation import evaluate
 from framework.registry import create, load_plugins
 from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
 from framework.synth import arkit_weights
-from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, alone_at, half_weights, mirror_name,
-                                         nonneg_fit, sparse_nonneg_fit, unmix_rig)
+from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, alone_at, half_weights, limit_change,
+                                         mirror_name, nonneg_fit, sparse_nonneg_fit, unmix_rig)
 
 load_plugins()
 
@@ -356,3 +356,17 @@ def test_realistic_rig_weights_spread_as_its_jitter_says(demo):
     ratios = np.array(ratios)
     assert ratios.min() >= 0.65 - 1e-9 and ratios.max() <= 1.35 + 1e-9
     assert (ratios < 0.8).any() and (ratios > 1.2).any()   # beyond the default cases' 0.2
+
+
+def test_unmixing_changes_a_shape_at_most_by_its_limit():
+    rng = np.random.default_rng(4)
+    G0 = rng.normal(size=(3, 20, 3))
+    D = rng.normal(size=(3, 20, 3))
+    D *= (np.array([0.1, 0.5, 2.0]) * np.linalg.norm(G0.reshape(3, -1), axis=1)
+          / np.linalg.norm(D.reshape(3, -1), axis=1))[:, None, None]        # changes of 10%, 50%, 200%
+    G, change = limit_change(G0, G0 + D, 0.3)
+    np.testing.assert_allclose(change, [0.1, 0.3, 0.3])
+    np.testing.assert_allclose(G[0], G0[0] + D[0])                           # below the limit: as it was
+    np.testing.assert_allclose(G[2], G0[2] + 0.15 * D[2])                    # shrunk along its change
+    _, change = limit_change(G0, G0 + D, 0.0)                                # 0: no limit
+    np.testing.assert_allclose(change, [0.1, 0.5, 2.0])

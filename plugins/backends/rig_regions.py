@@ -183,6 +183,18 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
     return T.reshape(G.shape), W
 
 
+def limit_change(G0: np.ndarray, G: np.ndarray, max_change: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each shape of G (K, V, 3) changed from G0 by at most ``max_change`` of G0's size: a larger
+    change is shrunk to that (a trust region); returns the shapes and each one's relative change."""
+    n0 = np.maximum(np.linalg.norm(G0.reshape(len(G0), -1), axis=1), 1e-30)
+    change = np.linalg.norm((G - G0).reshape(len(G), -1), axis=1) / n0
+    if max_change > 0:
+        f = np.minimum(1.0, max_change / np.maximum(change, 1e-30))
+        G = G0 + f[:, None, None] * (G - G0)
+        change = np.minimum(change, max_change)
+    return G, change
+
+
 def distinct_frames(F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     """Ids of ``count`` frames (rows of F (N, P)) whose directions differ most (farthest-point
     sampling on unit vectors, from the largest frame)."""
@@ -242,6 +254,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         dictionary_min_used: take ``rig_dictionary``'s result when its dictionary uses at least
             this share of its atoms (the target's motions are ARKit-like); 1.1 never, 0 always.
         unmix_prior: pull of the unmixed shapes towards their transfers (0: no unmixing).
+        unmix_max_change: unmixing changes a shape by at most this share of its transfer's size
+            (a larger change is shrunk to it); 0: no limit.
         rescale: give the rig's mix the transfer's size in the region (the rig says how a shape
             moves; its controllers' sizes are the artist's, not this shape's).
         controller_size: a shape that rig controllers make alone (one controller, or one half of
@@ -280,7 +294,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  icp_iterations: int = 3, max_distance: float = 0.05,
                  init: str = "hybrid", support: float = 0.1, one_sided: float = 0.7,
                  split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
-                 dictionary_min_used: float = 0.5, unmix_prior: float = 0.01,
+                 dictionary_min_used: float = 0.5, unmix_prior: float = 0.01, unmix_max_change: float = 0.0,
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
@@ -292,6 +306,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.explained_high = explained_high
         self.dictionary_min_used = dictionary_min_used
         self.unmix_prior = unmix_prior
+        self.unmix_max_change = float(unmix_max_change)
         self.rescale = rescale
         self.controller_size = float(controller_size)
         self.max_atoms = max_atoms
@@ -336,8 +351,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         G, unmixed = G0, np.zeros(len(names))
         if self.unmix_prior > 0 and len(A):
             G, _ = unmix_rig(G0, A, masks, self.unmix_prior)
-            unmixed = np.linalg.norm((G - G0).reshape(len(G), -1), axis=1) / \
-                np.maximum(np.linalg.norm(G0.reshape(len(G0), -1), axis=1), 1e-30)
+            G, unmixed = limit_change(G0, G, self.unmix_max_change)
             self.report_["rig/unmix_mean_change"] = float(unmixed.mean())
         x0, unit = mid_plane(target)
         hp = half_weights(target.neutral[:, 0], x0, self.split_width * unit)    # +x half
