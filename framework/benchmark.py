@@ -185,15 +185,14 @@ def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: b
         mp = shared_data / "mpfb-hm08"
         if not mp.exists():
             raise FileNotFoundError(f"source 'mpfb' is the MakeHuman head: {mp} is missing")
-        source_ch, mpfb = load_character(mp).replace(name="mpfb_hm08", units="m"), False
+        head, mpfb = load_character(mp).replace(name="mpfb_hm08", units="m"), False
     elif source == "ict":
-        source_ch = benchmark_source(ict)
+        head = benchmark_source(ict)
     else:
         raise ValueError(f"unknown benchmark source '{source}'; known: ict, mpfb")
-    source = source_ch
-    paths = [p for spec in cases for p in make_ict_case(ict, spec, out, source, n_frames, rigs=rigs, jitter=jitter)]
+    paths = [p for spec in cases for p in make_ict_case(ict, spec, out, head, n_frames, rigs=rigs, jitter=jitter)]
     if mpfb and (shared_data / "mpfb-hm08").exists():
-        paths += make_mpfb_case(shared_data / "mpfb-hm08", out, source, n_frames, rigs=rigs)
+        paths += make_mpfb_case(shared_data / "mpfb-hm08", out, head, n_frames, rigs=rigs)
     return paths
 
 
