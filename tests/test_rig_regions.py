@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from conftest import SHARED, needs_shared
 from framework.evaluation import evaluate
 from framework.registry import create, load_plugins
 from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
@@ -370,3 +371,18 @@ def test_unmixing_changes_a_shape_at_most_by_its_limit():
     np.testing.assert_allclose(G[2], G0[2] + 0.15 * D[2])                    # shrunk along its change
     _, change = limit_change(G0, G0 + D, 0.0)                                # 0: no limit
     np.testing.assert_allclose(change, [0.1, 0.5, 2.0])
+
+
+@needs_shared
+def test_benchmark_cases_take_the_source_asked_for(tmp_path):
+    """build_cases(source="mpfb"): every case's source is the MakeHuman head and its artist's shapes
+    (no MPFB target case then); an unknown source is refused by name."""
+    from framework.benchmark import HELDOUT_CASES, build_cases
+    from framework.io import load_character
+
+    paths = build_cases(SHARED, tmp_path, n_frames=20, cases=HELDOUT_CASES[:1], rigs=(), source="mpfb")
+    assert [p.name for p in paths] == [HELDOUT_CASES[0].name]
+    src = load_character(paths[0] / "source")
+    assert src.n_vertices == 4409 and "eyeBlinkLeft" in src.blendshapes
+    with pytest.raises(ValueError, match="unknown benchmark source 'x'"):
+        build_cases(SHARED, tmp_path / "x", cases=(), source="x")
