@@ -29,7 +29,7 @@ import numpy as np
 from .character import Character
 from .dataset import sample_rig
 from .io import load_character, save_character_folder, write_obj
-from .rigs import RIG_RECIPES, realistic_rig, style_shapes
+from .rigs import JITTER, RIG_RECIPES, realistic_rig, style_shapes
 from .synth import apply_warp, arkit_weights, hidden_rig, load_ict, remesh, stylization_warp
 
 
@@ -61,7 +61,7 @@ HELDOUT_CASES = (
     CaseSpec("ho_chibi", identity=88, preset="chibi", edge=0.95),
 )
 
-#: the held-out rigs' spread of recipe weights (the default cases: 0.2)
+#: the held-out rigs' spread of recipe weights (the default cases: :data:`framework.rigs.JITTER`)
 HELDOUT_JITTER = 0.35
 
 
@@ -95,7 +95,7 @@ def rig_kind(info: dict) -> str:
 
 
 def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frames: int = 1200,
-                  seed: int = 0, rigs=RIG_KINDS, jitter: float = 0.2) -> list[Path]:
+                  seed: int = 0, rigs=RIG_KINDS, jitter: float = JITTER) -> list[Path]:
     """Write one synthetic identity's cases: the full hidden rig, and per realistic rig kind
     the rig-given and the animation-only case (see the module docstring)."""
     ident = load_ict(ict_npz, identity=spec.identity)
@@ -119,7 +119,7 @@ def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frame
 
 def _realistic_cases(out: Path, name: str, source: Character, target: Character,
                      truth: dict[str, np.ndarray], info: dict, rigs, n_frames: int, seed: int,
-                     jitter: float = 0.2) -> list[Path]:
+                     jitter: float = JITTER) -> list[Path]:
     """Per rig kind: ``<name>_<kind>`` (rig given) and ``<name>_<kind>_anim`` (a performance)."""
     paths = []
     for r, kind in enumerate(rigs):
@@ -165,7 +165,7 @@ def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200,
 
 
 def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True,
-                rigs=RIG_KINDS, jitter: float = 0.2, source: str = "ict") -> list[Path]:
+                rigs=RIG_KINDS, jitter: float = JITTER, source: str = "ict") -> list[Path]:
     """Build every case under ``out`` from ``shared_data`` (the folder holding ict-facekit/ ...).
 
     ``rigs``: the realistic rig kinds to add to each identity (``()``: only the full-rig cases);

@@ -96,6 +96,9 @@ VROID: dict[str, dict[str, float]] = {
     "Fcl_MTH_Sorrow": _both(mouthFrown_=0.7, mouthShrugLower=0.3),
 }
 
+#: the default spread of a realistic rig's recipe weights (the artist's sizes): each weight x U(1 -/+ it)
+JITTER = 0.2
+
 #: rig kind -> controller -> ARKit weights
 RIG_RECIPES: dict[str, dict[str, dict[str, float]]] = {"vrchat": VRCHAT, "vroid": VROID}
 
@@ -139,7 +142,7 @@ def style_shapes(neutral: np.ndarray, shapes: dict[str, np.ndarray], seed: int =
 
 
 def realistic_rig(ch: Character, shapes: dict[str, np.ndarray], kind: str, seed: int = 0,
-                  jitter: float = 0.2) -> tuple[Character, dict[str, dict[str, float]]]:
+                  jitter: float = JITTER) -> tuple[Character, dict[str, dict[str, float]]]:
     """A rig of ``kind`` (a key of :data:`RIG_RECIPES`) made from ``shapes``.
 
     Every recipe weight is scaled by its own factor in [1 - jitter, 1 + jitter] (the artist's
@@ -170,4 +173,4 @@ def realistic_rig(ch: Character, shapes: dict[str, np.ndarray], kind: str, seed:
     return ch.replace(blendshapes={}, rig=rig), key
 
 
-__all__ = ["RIG_RECIPES", "VRCHAT", "VROID", "style_shapes", "realistic_rig"]
+__all__ = ["JITTER", "RIG_RECIPES", "VRCHAT", "VROID", "style_shapes", "realistic_rig"]
