@@ -163,3 +163,44 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
                       f"controllers: {', '.join(unknown[:8])}{' ...' if len(unknown) > 8 else ''}",
                       stacklevel=2)
     return out
+
+
+#: words a blink controller's name is made of (VRM's Blink / Blink_L, VRoid's Fcl_EYE_Close_R,
+#: VRChat's Blink_Left_Eye, eyes_closed ...): a name with any other word (Fcl_EYE_Joy,
+#: Blink_Happy, Close_Mouth) is not a plain blink
+_BLINK_WORDS = frozenset({"blink", "eye", "eyes", "close", "closed", "fcl", "both", "l", "r", "left", "right"})
+#: MMD's まばたき ("blink"), both eyes
+_BLINK_NAMES_BOTH = frozenset({"まばたき"})
+
+
+def _words(raw: str) -> list[str]:
+    """Lower-case words of a name: split at separators, camelCase and digits (``Fcl_EYE_Close_L``
+    -> fcl, eye, close, l; ``blinkLeft`` -> blink, left)."""
+    s = re.split(r"[.|:]", raw.strip())[-1]
+    s = re.sub(r"([a-z])([A-Z])", r"\1 \2", s)
+    return [w.lower() for w in re.split(r"[^A-Za-z]+", s) if w]
+
+
+def blink_controller(raw: str) -> str | None:
+    """Which eyes a rig controller of this name closes, by the naming conventions of the rigs
+    characters ship with: "both", "Left", "Right" (the character's own side), or None when the
+    name is not a plain blink (an emotion that also closes the eyes is not one).
+
+    ``Blink``, ``Fcl_EYE_Close``, ``EyeClose``, ``eyes_closed``, ``まばたき`` -> both;
+    ``Blink_L``, ``blinkLeft``, ``Fcl_EYE_Close_L``, ``Blink_Left_Eye`` -> Left; ``Wink_R`` -> Right
+    (a wink names its side, or it is not taken).
+    """
+    if raw.strip() in _BLINK_NAMES_BOTH:
+        return "both"
+    w = _words(raw)
+    wink = "wink" in w
+    w = [x for x in w if x != "wink"]
+    if not w and not wink or any(x not in _BLINK_WORDS for x in w):
+        return None
+    closes = wink or "blink" in w or ("close" in w or "closed" in w) and ("eye" in w or "eyes" in w)
+    if not closes:
+        return None
+    left, right = bool({"l", "left"} & set(w)), bool({"r", "right"} & set(w))
+    if left != right:
+        return "Left" if left else "Right"
+    return None if wink or left else "both"

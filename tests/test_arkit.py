@@ -29,6 +29,18 @@ def test_names_that_end_like_sides(raw, expected):
     assert arkit.normalize_name(raw) == expected
 
 
+@pytest.mark.parametrize("raw,expected", [
+    ("Blink", "both"), ("Fcl_EYE_Close", "both"), ("EyeClose", "both"), ("eyes_closed", "both"), ("まばたき", "both"),
+    ("Blink_L", "Left"), ("blinkLeft", "Left"), ("Fcl_EYE_Close_L", "Left"), ("Blink_Left_Eye", "Left"),
+    ("Fcl_EYE_Close_R", "Right"), ("blink_right", "Right"), ("Wink_R", "Right"),
+    # not plain blinks: an emotion that also closes the eyes, a wink without its side, other shapes
+    ("Fcl_EYE_Joy", None), ("Fcl_EYE_Joy_L", None), ("Blink_Happy", None), ("Wink", None),
+    ("Close_Mouth", None), ("Fcl_ALL_Joy", None), ("vrc.v_aa", None), ("Fcl_EYE_Surprised", None),
+    ("Blink_L_R", None), ("eye", None)])
+def test_blink_controllers_by_name(raw, expected):
+    assert arkit.blink_controller(raw) == expected
+
+
 def test_every_arkit_name_roundtrips_through_live_link_spelling():
     for n in arkit.ARKIT_NAMES:
         assert arkit.normalize_name(n[0].upper() + n[1:]) == n

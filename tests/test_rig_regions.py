@@ -8,7 +8,7 @@ from framework.registry import create, load_plugins
 from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
 from framework.synth import arkit_weights
 from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, alone_at, half_weights, limit_change,
-                                         mirror_name, nonneg_fit, sparse_nonneg_fit, unmix_rig)
+                                         mid_plane, mirror_name, nonneg_fit, sparse_nonneg_fit, unmix_rig)
 
 load_plugins()
 
@@ -183,20 +183,44 @@ def test_shapes_that_move_like_a_grown_one_share_its_growth():
 
 
 def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_result):
-    """Fcl_EYE_Close_L is the whole left blink (no jitter): eyeBlinkLeft moves as far as it, where
-    the transfer stops short of it; the report says so."""
+    """Fcl_EYE_Close_L is the whole left blink (no jitter): without reading its name, eyeBlinkLeft
+    moves as far as it, where the transfer stops short of it; the report says so."""
     s, t, truth, _ = demo_vroid
-    dt, rr, out = demo_vroid_result
+    dt = demo_vroid_result[0]
+    rr = create("backend", "rig_regions", named_blinks=False)
+    out = rr.transfer(s, t)
     size = lambda x: float(np.linalg.norm(x - t.neutral))  # noqa: E731
     assert size(dt["eyeBlinkLeft"]) < 0.9 * size(truth["eyeBlinkLeft"])
     assert size(out["eyeBlinkLeft"]) == pytest.approx(size(truth["eyeBlinkLeft"]), rel=0.1)
     assert "at its controller's size" in rr.report_["sources"]["eyeBlinkLeft"]
     assert len(rr.report_["rig/grown"]) >= 2 and rr.report_["rig/grown"]["eyeBlinkLeft"] > 1.0
-    same = create("backend", "rig_regions", controller_size=1.1)
+    assert rr.report_["rig/named"] == {}
+    same = create("backend", "rig_regions", controller_size=1.1, named_blinks=False)
     off = same.transfer(s, t)
     assert same.report_["rig/grown"] == {} and same.report_["rig/grown_shared"] == {}
     e_on, e_off = (evaluate(x, truth, t)["per_shape"]["eyeBlinkLeft"]["rel"] for x in (out, off))
     assert e_on < 0.7 * e_off, (e_on, e_off)
+
+
+def test_a_controller_named_a_blink_is_the_targets_blink_as_the_artist_made_it(demo_vroid, demo_vroid_result):
+    """eyeBlinkLeft is the mean of Fcl_EYE_Close_L and Fcl_EYE_Close's left half, exactly; a
+    controller named a blink that moves elsewhere (the mouth) is not taken."""
+    s, t, truth, _ = demo_vroid
+    _, rr, out = demo_vroid_result
+    N = t.neutral.astype(np.float64)
+    x0, unit = mid_plane(t)
+    left = half_weights(t.neutral[:, 0], x0, 0.15 * unit)[:, None]
+    both, one = (t.rig[n].astype(np.float64) - N for n in ("Fcl_EYE_Close", "Fcl_EYE_Close_L"))
+    np.testing.assert_allclose(out["eyeBlinkLeft"] - N, 0.5 * (both * left + one), atol=1e-5 * t.diagonal)
+    assert "Fcl_EYE_Close (left half) and Fcl_EYE_Close_L" in rr.report_["rig/named"]["eyeBlinkLeft"]
+    assert "its name says it closes the eye" in rr.report_["sources"]["eyeBlinkLeft"]
+    assert "eyeBlinkRight" in rr.report_["rig/grown"]        # sized by the rig: blend keeps it whole
+    rig = dict(t.rig)
+    rig["Blink_R"] = rig.pop("Fcl_MTH_A")                      # a misnamed mouth
+    rr2 = create("backend", "rig_regions")
+    out2 = rr2.transfer(s, t.replace(rig=rig))
+    assert "Blink_R" not in rr2.report_["rig/named"]["eyeBlinkRight"]
+    np.testing.assert_allclose(out2["eyeBlinkRight"], out["eyeBlinkRight"], atol=1e-5 * t.diagonal)
 
 
 def test_what_the_rig_cannot_make_stays_geometric(demo_vroid, demo_vroid_result):

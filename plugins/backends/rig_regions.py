@@ -32,6 +32,11 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
    are shared only while the transfers explain the rig well (threshold scale above
    :data:`SHARE_FROM`): far from the rig, a transfer is not right up to its size.
 
+A controller whose name says it closes the eyes (``Blink``, ``Blink_L``, ``Fcl_EYE_Close_R``:
+``named_blinks``) is the target's blink as the artist made it, at the artist's size, where it
+moves as the transfer does: with a source from another artist the transfer's blink can be half
+or twice as big as the target's, and a controller's size alone never shrinks a shape.
+
 When the dictionary is taken, its start is evidence too: it is also fitted from deformation
 transfer alone, and the start whose dictionary reproduces the target's frames clearly better is
 kept (``dictionary_start_margin``).
@@ -48,6 +53,7 @@ from __future__ import annotations
 import numpy as np
 
 from framework import landmarks as lm
+from framework.arkit import blink_controller
 from framework.registry import register
 
 from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_starts,
@@ -195,6 +201,22 @@ def limit_change(G0: np.ndarray, G: np.ndarray, max_change: float) -> tuple[np.n
     return G, change
 
 
+def named_blinks(atom_names: list[str]) -> dict[str, list[tuple[int, str | None]]]:
+    """ARKit blink -> [(index into ``atom_names``, the half of it to use: "+x", "-x" or None for
+    all of it)] for the controllers whose names say they are blinks (:func:`framework.arkit.
+    blink_controller`): eyeBlinkLeft is made of every ``Blink_L`` as it is and the left (+x) half
+    of every two-eyed ``Blink``."""
+    out: dict[str, list[tuple[int, str | None]]] = {}
+    for j, n in enumerate(atom_names):
+        side = blink_controller(n)
+        for shape, s, half in (("eyeBlinkLeft", "Left", "+x"), ("eyeBlinkRight", "Right", "-x")):
+            if side == s:
+                out.setdefault(shape, []).append((j, None))
+            elif side == "both":
+                out.setdefault(shape, []).append((j, half))
+    return out
+
+
 def distinct_frames(F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     """Ids of ``count`` frames (rows of F (N, P)) whose directions differ most (farthest-point
     sampling on unit vectors, from the largest frame)."""
@@ -288,6 +310,13 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             when its dictionary reproduces the target's frames better by more than this share
             (the artist head: 12% better, the stylized heads: within 1-2% either way); above 1:
             never.
+        named_blinks: a rig controller whose name says it closes the eyes (``Blink``, ``Blink_L``,
+            ``Fcl_EYE_Close_R``, ``まばたき``: :func:`framework.arkit.blink_controller`) is the
+            target's blink as the artist made it: eyeBlinkLeft is ``Blink_L`` as it is and the
+            left half of ``Blink`` (their mean when there are both), at the controllers' size.
+            Only the ones that move as the transfer does in the blink's region (cosine at least
+            ``named_min_cos``); controllers only (not the frames of a performance).
+        named_min_cos: see ``named_blinks``.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -296,7 +325,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01, unmix_max_change: float = 0.0,
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
-                 calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05):
+                 calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
+                 named_blinks: bool = True, named_min_cos: float = 0.5):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -316,6 +346,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.calibrate = float(calibrate)
         self.share_growth = bool(share_growth)
         self.dictionary_start_margin = float(dictionary_start_margin)
+        self.named_blinks = bool(named_blinks)
+        self.named_min_cos = float(named_min_cos)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -390,10 +422,21 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             explained[n] = e
             alone = (self._alone(P, b, e, at) if self.rescale and controllers else {})
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
+        named = self._named(fits, atom_names, A, halves, G) if controllers and self.named_blinks else {}
         grown = self._exclusive_growth(fits)
+        for n, (_, part, _) in named.items():
+            f = fits[n]
+            b = (G[f["k"]] * f["w"]).ravel()
+            grown[n] = float((part * f["w"]).ravel() @ b) / max(f["gb"], 1e-30)
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
         shared = self._shared_growth(fits, grown, G, trust) if self.share_growth and trust > 0 else {}
         for n, f in fits.items():
+            if n in named:
+                what, part, cos = named[n]
+                out[n] = (N0 + part).astype(np.float32)
+                sources[n] = (f"{cos * cos:.2f} from {what} as the artist made it (its name says it "
+                              f"closes the eye), at its size ({grown[n]:.2f} x the transfer's)")
+                continue
             k, m, w, atoms, c, gb, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "side"))
             e, grow_shared = explained[n], shared.get(n, (1.0, ""))[0]
             g = G[k] * grow_shared
@@ -421,9 +464,38 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= low)),
             "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
             "rig/grown": {n: round(v, 4) for n, v in grown.items()},
+            "rig/named": {n: what for n, (what, _, _) in named.items()},
             "rig/grown_shared": {n: [round(v, 4), p] for n, (v, p) in shared.items()},
             "sources": sources,
         })
+        return out
+
+    def _named(self, fits: dict[str, dict], atom_names: list[str], A: np.ndarray, halves: dict[str, np.ndarray],
+               G: np.ndarray) -> dict[str, tuple[str, np.ndarray, float]]:
+        """Blink -> (what it is made of, its (V, 3) offsets, cosine with the transfer in the
+        shape's region) for the blinks that controllers' names give (:func:`named_blinks`): the
+        mean of those parts (a ``Blink_L`` and the left half of a ``Blink`` are two versions of
+        the artist's one closed eye) that move as the transfer does there (cosine at least
+        ``named_min_cos``), at the artist's own size. A transfer from another artist's source can
+        be twice as big as the target's blink, or half: no geometric test sizes it as the name does."""
+        out = {}
+        for n, parts in named_blinks(atom_names).items():
+            if n not in fits:
+                continue
+            f = fits[n]
+            b = (G[f["k"]] * f["w"]).ravel()
+            kept, words = [], []
+            for j, half in parts:
+                part = A[j] * (halves[half][:, None] if half else 1.0)
+                a = (part * f["w"]).ravel()
+                if float(a @ b) >= self.named_min_cos * float(np.linalg.norm(a) * np.linalg.norm(b)) > 0:
+                    kept.append(part)
+                    words.append(atom_names[j] + {"+x": " (left half)", "-x": " (right half)"}.get(half, ""))
+            if kept:
+                part = np.mean(kept, axis=0)
+                a = (part * f["w"]).ravel()
+                cos = float(a @ b) / max(float(np.linalg.norm(a) * np.linalg.norm(b)), 1e-30)
+                out[n] = (" and ".join(words) if len(words) < 2 else "the mean of " + " and ".join(words), part, cos)
         return out
 
     @staticmethod
