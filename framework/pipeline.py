@@ -238,9 +238,14 @@ def _print_summary(m: dict[str, Any]) -> None:
         if rep.get("rig/threshold_scale", 1.0) < 1.0:
             print(f"  the transfers explain only {rep['rig/transfer_explains_rig']:.2f} of the target's rig: the shares "
                   f"of a shape's transfer the rig must explain are scaled by {rep['rig/threshold_scale']:.2f} (calibrate)")
-        if rep.get("rig/grown"):
+        named = rep.get("rig/named") or {}
+        grown = {n: g for n, g in (rep.get("rig/grown") or {}).items() if n not in named}
+        if named:
+            print("  the artist's blinks, from the controllers named so: "
+                  + ", ".join(f"{n} = {w} (x{rep['rig/grown'][n]:.2f} the transfer's size)" for n, w in named.items()))
+        if grown:
             print(f"  at their controller's size (farther than the transfer): "
-                  + ", ".join(f"{n} x{g:.2f}" for n, g in rep["rig/grown"].items()))
+                  + ", ".join(f"{n} x{g:.2f}" for n, g in grown.items()))
         if rep.get("rig/grown_shared"):
             print(f"  grown as the shape they move like: "
                   + ", ".join(f"{n} x{g:.2f} ({p})" for n, (g, p) in rep["rig/grown_shared"].items()))

@@ -332,8 +332,9 @@ def test_transfers_far_from_the_rig_lower_the_thresholds(demo_vroid, demo_vroid_
 
 
 def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid, tmp_path):
-    """`python run.py backend=rig_regions` on a VRoid-rigged target: the log names the shapes at
-    their controller's size and those grown as the shape they move like; metrics.json has both."""
+    """`python run.py backend=rig_regions` on a VRoid-rigged target: the log names the blinks taken
+    from the controllers named so, the shapes at their controller's size and those grown as the
+    shape they move like; metrics.json has them all."""
     import json
 
     from framework.io import save_character_folder, write_obj
@@ -350,8 +351,13 @@ def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid,
                 "backend=rig_regions", "tracking=none")
     rep = json.loads((tmp_path / "out" / "metrics.json").read_text())["report"]
     assert rep["rig/grown"]["eyeBlinkLeft"] > 1.0 and rep["rig/grown_shared"]
+    named = next(x for x in p.stdout.splitlines() if "the artist's blinks, from the controllers named so" in x)
+    assert (f"eyeBlinkLeft = {rep['rig/named']['eyeBlinkLeft']} (x{rep['rig/grown']['eyeBlinkLeft']:.2f} "
+            "the transfer's size)") in named and "Fcl_EYE_Close_L" in named
+    others = [n for n in rep["rig/grown"] if n not in rep["rig/named"]]
+    assert others   # shapes grown by a controller's size, not by a name (eyeWide from Fcl_EYE_Surprised)
     line = next(x for x in p.stdout.splitlines() if "at their controller's size" in x)
-    assert "eyeBlinkLeft x" in line
+    assert f"{others[0]} x" in line and "eyeBlinkLeft" not in line
     shared = next(x for x in p.stdout.splitlines() if "grown as the shape they move like" in x)
     n, (g, by) = next(iter(rep["rig/grown_shared"].items()))
     assert f"{n} x{g:.2f} ({by})" in shared and by in rep["rig/grown"]
