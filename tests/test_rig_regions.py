@@ -230,6 +230,41 @@ def test_what_the_rig_cannot_make_stays_geometric(demo_vroid, demo_vroid_result)
         assert rr.report_["sources"][n].startswith("geometric transfer"), rr.report_["sources"][n]
 
 
+def test_a_shape_the_rig_does_not_make_takes_the_unmixing_only_as_far_as_the_rig_explains_it(demo_vroid,
+                                                                                             demo_vroid_result):
+    """eyeLook* on a VRoid rig: the rig explains e of the transfer, below explained_low; the
+    change the unmixing makes to it is taken in proportion e / low, the whole change without the
+    rule. Shapes the rig's mix is used for (e >= low) take it all either way."""
+    import re
+
+    s, t, truth, _ = demo_vroid
+    _, rr, on = demo_vroid_result
+    off_b = create("backend", "rig_regions", unmix_as_explained=False)
+    off = off_b.transfer(s, t)
+    base = create("backend", "hybrid").transfer(s, t)        # rig_regions' start
+    N = t.neutral.astype(np.float64)
+    low = rr.report_["rig/threshold_scale"] * rr.explained_low
+    checked = 0
+    for n, src in rr.report_["sources"].items():
+        m = re.search(r"\((-?[0-9.]+) explained by the rig\)", src)
+        if not m or n in rr.report_["rig/grown_shared"] or n in rr.report_["rig/grown"]:
+            continue
+        e = float(m.group(1))
+        change_on = np.linalg.norm(on[n] - base[n])
+        change_off = np.linalg.norm(off[n] - base[n])
+        if change_off < 1e-3 * np.linalg.norm(base[n] - N):
+            continue
+        assert change_on <= (max(e, 0.0) / low + 0.01) * change_off + 1e-6, (n, e, change_on, change_off)
+        checked += 1
+    assert checked >= 5
+    made = 0
+    for n, src in rr.report_["sources"].items():   # the rig's own shapes do not change with the rule
+        if re.match(r"^[0-9.]+ from ", src) and n not in rr.report_["rig/named"]:
+            np.testing.assert_allclose(on[n], off[n], atol=1e-6 * t.diagonal)
+            made += 1
+    assert made >= 5
+
+
 def test_the_targets_own_arkit_shapes_are_kept_exactly(demo_vroid):
     s, t, truth, _ = demo_vroid
     t2 = t.replace(blendshapes={"eyeBlinkLeft": truth["eyeBlinkLeft"] + 0.0})

@@ -20,7 +20,8 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
 4. blends: inside the region the rig's mix (at the transfer's size: the rig fixes how the shape
    moves, not how far), outside the transfer; the blend weight rises from 0 to 1 as e goes from
    ``explained_low`` to ``explained_high``. Where the rig has nothing to offer (eyeLook* on a
-   viseme rig, cheekPuff) e is low and the transfer is kept. These thresholds and the
+   viseme rig, cheekPuff) e is low and the transfer is kept, with the unmixing's correction
+   only in proportion to e / ``explained_low`` (``unmix_as_explained``). These thresholds and the
    controller-size test below are scaled by q / ``calibrate`` when the transfers explain only a
    share q of the rig (a target whose artist moves its face unlike the source: even a shape's
    own controller explains its transfer only about that far);
@@ -278,6 +279,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         unmix_prior: pull of the unmixed shapes towards their transfers (0: no unmixing).
         unmix_max_change: unmixing changes a shape by at most this share of its transfer's size
             (a larger change is shrunk to it); 0: no limit.
+        unmix_as_explained: a shape that keeps its transfer (the rig explains less of it than
+            ``explained_low``, scaled as the thresholds) takes the unmixing's change only in
+            proportion to the share e the rig explains, e / low: the recipes that lean on a shape
+            the rig cannot make (an eye turn on a VRoid rig, unmixed 80-94% with another artist's
+            source) say little about it. False: the whole change.
         rescale: give the rig's mix the transfer's size in the region (the rig says how a shape
             moves; its controllers' sizes are the artist's, not this shape's).
         controller_size: a shape that rig controllers make alone (one controller, or one half of
@@ -326,7 +332,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01, unmix_max_change: float = 0.0,
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
-                 named_blinks: bool = True, named_min_cos: float = 0.5):
+                 named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -348,6 +354,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.dictionary_start_margin = float(dictionary_start_margin)
         self.named_blinks = bool(named_blinks)
         self.named_min_cos = float(named_min_cos)
+        self.unmix_as_explained = bool(unmix_as_explained)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -439,9 +446,12 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 continue
             k, m, w, atoms, c, gb, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "side"))
             e, grow_shared = explained[n], shared.get(n, (1.0, ""))[0]
-            g = G[k] * grow_shared
-            how_g = (f"geometric transfer, unmixed from the rig (changed {unmixed[k]:.0%})"
-                     if unmixed[k] > 0.01 else "geometric transfer")
+            # the unmixing's correction as far as the rig explains the shape: all of it where the rig's
+            # mix is used (e >= low), less below, none where the rig explains nothing (eyeLook* on a VRoid rig)
+            t = min(1.0, max(e, 0.0) / max(low, 1e-9)) if self.unmix_as_explained else 1.0
+            g = (G0[k] + t * (G[k] - G0[k])) * grow_shared
+            how_g = (f"geometric transfer, unmixed from the rig (changed {t * unmixed[k]:.0%})"
+                     if t * unmixed[k] > 0.01 else "geometric transfer")
             mix = np.tensordot(c, atoms, 1)                                     # (V, 3)
             if self.rescale:
                 grow = grown.get(n, 1.0) * grow_shared
