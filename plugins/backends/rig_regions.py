@@ -202,6 +202,12 @@ def limit_change(G0: np.ndarray, G: np.ndarray, max_change: float) -> tuple[np.n
     return G, change
 
 
+def half_label(side: str | None) -> str:
+    """" (left half)" for "+x", " (right half)" for "-x" (heads face +Z with Y up: the character's
+    left is +x), "" for None."""
+    return "" if side is None else f" ({'left' if side == '+x' else 'right'} half)"
+
+
 def named_blinks(atom_names: list[str]) -> dict[str, list[tuple[int, str | None]]]:
     """ARKit blink -> [(index into ``atom_names``, the half of it to use: "+x", "-x" or None for
     all of it)] for the controllers whose names say they are blinks (:func:`framework.arkit.
@@ -431,15 +437,12 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         named = self._named(fits, atom_names, A, halves, G) if controllers and self.named_blinks else {}
         grown = self._exclusive_growth(fits)
-        for n, (_, part, _) in named.items():
-            f = fits[n]
-            b = (G[f["k"]] * f["w"]).ravel()
-            grown[n] = float((part * f["w"]).ravel() @ b) / max(f["gb"], 1e-30)
+        grown.update({n: along for n, (_, _, _, along) in named.items()})
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
         shared = self._shared_growth(fits, grown, G, trust) if self.share_growth and trust > 0 else {}
         for n, f in fits.items():
             if n in named:
-                what, part, cos = named[n]
+                what, part, cos, _ = named[n]
                 out[n] = (N0 + part).astype(np.float32)
                 sources[n] = (f"{cos * cos:.2f} from {what} as the artist made it (its name says it "
                               f"closes the eye), at its size ({grown[n]:.2f} x the transfer's)")
@@ -474,38 +477,42 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= low)),
             "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
             "rig/grown": {n: round(v, 4) for n, v in grown.items()},
-            "rig/named": {n: what for n, (what, _, _) in named.items()},
+            "rig/named": {n: what for n, (what, *_) in named.items()},
             "rig/grown_shared": {n: [round(v, 4), p] for n, (v, p) in shared.items()},
             "sources": sources,
         })
         return out
 
     def _named(self, fits: dict[str, dict], atom_names: list[str], A: np.ndarray, halves: dict[str, np.ndarray],
-               G: np.ndarray) -> dict[str, tuple[str, np.ndarray, float]]:
+               G: np.ndarray) -> dict[str, tuple[str, np.ndarray, float, float]]:
         """Blink -> (what it is made of, its (V, 3) offsets, cosine with the transfer in the
-        shape's region) for the blinks that controllers' names give (:func:`named_blinks`): the
-        mean of those parts (a ``Blink_L`` and the left half of a ``Blink`` are two versions of
-        the artist's one closed eye) that move as the transfer does there (cosine at least
-        ``named_min_cos``), at the artist's own size. A transfer from another artist's source can
-        be twice as big as the target's blink, or half: no geometric test sizes it as the name does."""
+        shape's region, how far along the transfer it moves there) for the blinks that
+        controllers' names give (:func:`named_blinks`): the mean of those parts (a ``Blink_L``
+        and the left half of a ``Blink`` are two versions of the artist's one closed eye) that
+        move as the transfer does there (cosine at least ``named_min_cos``), at the artist's own
+        size. A transfer from another artist's source can be twice as big as the target's blink,
+        or half: no geometric test sizes it as the name does."""
         out = {}
         for n, parts in named_blinks(atom_names).items():
             if n not in fits:
                 continue
             f = fits[n]
             b = (G[f["k"]] * f["w"]).ravel()
-            kept, words = [], []
-            for j, half in parts:
-                part = A[j] * (halves[half][:, None] if half else 1.0)
+            nb = float(np.linalg.norm(b))
+
+            def cosine(part):
                 a = (part * f["w"]).ravel()
-                if float(a @ b) >= self.named_min_cos * float(np.linalg.norm(a) * np.linalg.norm(b)) > 0:
-                    kept.append(part)
-                    words.append(atom_names[j] + {"+x": " (left half)", "-x": " (right half)"}.get(half, ""))
+                return float(a @ b) / max(float(np.linalg.norm(a)) * nb, 1e-30), float(a @ b)
+
+            kept = [(A[j] * (halves[half][:, None] if half else 1.0), atom_names[j] + half_label(half))
+                    for j, half in parts]
+            kept = [(part, what) for part, what in kept if cosine(part)[0] >= self.named_min_cos]
             if kept:
-                part = np.mean(kept, axis=0)
-                a = (part * f["w"]).ravel()
-                cos = float(a @ b) / max(float(np.linalg.norm(a) * np.linalg.norm(b)), 1e-30)
-                out[n] = (" and ".join(words) if len(words) < 2 else "the mean of " + " and ".join(words), part, cos)
+                part = np.mean([p for p, _ in kept], axis=0)
+                words = [w for _, w in kept]
+                cos, ab = cosine(part)
+                what = words[0] if len(words) < 2 else "the mean of " + " and ".join(words)
+                out[n] = (what, part, cos, ab / max(f["gb"], 1e-30))
         return out
 
     @staticmethod
@@ -614,8 +621,6 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             return f"{how_g} ({e:.2f} explained by the rig)"
         energy = np.array([float(np.linalg.norm(ci * a * w)) for ci, a in zip(c, atoms)])
         order = [i for i in np.argsort(-energy) if energy[i] > 0.1 * energy.max()][:3]
-        # heads face +Z with Y up: the character's left is +x
-        half = "" if side is None else f" ({'left' if side == '+x' else 'right'} half)"
         parts = " + ".join(f"{atom_names[i]}" for i in order)
         how = "from" if beta >= 1 else f"{beta:.0%} from"
-        return f"{e:.2f} {how} {parts}{half}" + ("" if beta >= 1 else f", rest {how_g}")
+        return f"{e:.2f} {how} {parts}{half_label(side)}" + ("" if beta >= 1 else f", rest {how_g}")
