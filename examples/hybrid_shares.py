@@ -49,7 +49,7 @@ def main() -> None:
         hyb.report_ = {}
         names, Dwrap, Ddt = hyb.members(src, tgt)
         N0 = tgt.neutral.astype(np.float64)
-        _, atoms = rig_atoms(tgt, hyb.max_frames, hyb.seed)
+        _, atoms, _ = rig_atoms(tgt, hyb.max_frames, hyb.seed)
         scores = hyb.evidence(Dwrap, Ddt, atoms) if len(atoms) else {}
         rows = []
         for s in hyb.shares:

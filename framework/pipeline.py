@@ -233,6 +233,13 @@ def _print_summary(m: dict[str, Any]) -> None:
                + ", ".join(f"{k}: {v:.3f}" for k, v in ex.items())) if ex else f"evidence: {ev}"
         print(f"  geometric transfer: {w:.2f} x wrap + {1 - w:.2f} x deformation transfer ({why})")
     if "rig/shapes_from_rig" in rep:
+        if rep.get("rig/kind") == "controllers recovered from the animation":
+            print(f"  the target's rig: {rep['rig/atoms']} controllers recovered from its animation (the frames "
+                  f"that show one alone, each at the largest weight it has alone)")
+        elif "rig/recovered_controllers" in rep:
+            print(f"  the target's rig: {rep['rig/atoms']} of its animation's frames, not the "
+                  f"{rep['rig/recovered_controllers']} controllers recovered from it (the transfers explain those as "
+                  f"from another artist's source: threshold scale {rep['rig/recovered_threshold_scale']:.2f})")
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
               f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")
         if rep.get("rig/threshold_scale", 1.0) < 1.0:

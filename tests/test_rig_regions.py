@@ -451,3 +451,68 @@ def test_benchmark_cases_take_the_source_asked_for(tmp_path):
     assert src.n_vertices == 4409 and "eyeBlinkLeft" in src.blendshapes
     with pytest.raises(ValueError, match="unknown benchmark source 'x'"):
         build_cases(SHARED, tmp_path / "x", cases=(), source="x")
+
+
+def test_a_performances_controllers_are_recovered_at_their_size():
+    """Frames that are non-negative mixes of 7 controllers (one of them the sum of two others, as
+    VRoid's Fcl_ALL_Joy of its parts): the 6 that are extreme rays come back, each at the largest
+    weight a frame shows it alone with (1.0 here, whatever frame was chosen); the sum is not one
+    of them. Frames that are not a few controllers' mixes give None."""
+    from plugins.backends.rig_regions import performance_controllers
+
+    rng = np.random.default_rng(3)
+    P = 900
+    C = np.abs(rng.normal(size=(6, P))) * (rng.random((6, P)) < 0.3)   # six overlapping regions
+    C = np.vstack([C, C[0] + C[1]])                                     # a sum of two: not a ray
+    n = 400
+    W = np.zeros((n, 7))
+    for i in range(n):
+        k = rng.integers(1, 4)
+        W[i, rng.choice(7, k, replace=False)] = rng.uniform(0.2, 0.9, k)
+    for j in range(6):
+        W[j] = 0
+        W[j, j] = 1.0                                                   # each ray once at full weight, alone
+    F = W @ C
+    ids, size = performance_controllers(F, sketch=256)
+    assert len(ids) == 6
+    Cn = C / np.linalg.norm(C, axis=1, keepdims=True)
+    got = F[ids] * size[:, None]
+    match = [int(np.argmax(Cn @ g)) for g in got]
+    assert sorted(match) == list(range(6))
+    for j, g in zip(match, got):
+        np.testing.assert_allclose(g, C[j], atol=1e-6 * np.abs(C).max())
+    assert performance_controllers(rng.normal(size=(300, 500)), max_atoms=20) is None
+
+
+def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, tmp_path):
+    """The demo target with only a performance of its VRoid rig (`python run.py
+    backend=rig_regions`): the controllers are recovered from the frames, the log says so, and the
+    shapes come as close to the truth as with the rig given, closer than with the frames themselves
+    as the rig (which never size a shape: the transfer's blink onto this target stays short)."""
+    import json
+
+    from framework.dataset import sample_rig
+    from framework.io import load_shapes, save_character_folder
+    from test_pipeline import run_cli
+
+    s, t, truth, _ = demo_vroid
+    _, _, given = demo_vroid_result
+    perf = t.replace(rig={}, animation=sample_rig(t, 1200, seed=4, shapes="rig").frames)
+    save_character_folder(s, tmp_path / "source")
+    save_character_folder(perf, tmp_path / "target")
+    p = run_cli(f"source.path={tmp_path / 'source'}", f"target.path={tmp_path / 'target'}",
+                f"output_dir={tmp_path / 'out'}", "backend=rig_regions", "tracking=none")
+    rep = json.loads((tmp_path / "out" / "metrics.json").read_text())["report"]
+    assert rep["rig/kind"] == "controllers recovered from the animation" and rep["rig/sized_by_controllers"]
+    assert 0 < rep["rig/atoms"] <= 2 * len(t.rig) and rep["rig/grown"]
+    assert f"the target's rig: {rep['rig/atoms']} controllers recovered from its animation" in p.stdout
+    sources = json.loads((tmp_path / "out" / "shape_sources.json").read_text())
+    assert any(" from controller " in v for v in sources.values())
+    out = load_shapes(tmp_path / "out" / "blendshapes", t)
+    frames = create("backend", "rig_regions", recover_controllers=False)
+    out_f = frames.transfer(s, perf)
+    assert frames.report_["rig/kind"] == "animation frames" and frames.report_["rig/grown"] == {}
+    err = {k: evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for k, x in
+           (("recovered", out), ("frames", out_f), ("given", given))}
+    assert err["recovered"] < err["frames"] - 0.01, err
+    assert err["recovered"] < err["given"] + 0.01, err

@@ -98,13 +98,15 @@ class HybridBackend(DeformationTransferBackend):
     def _transfer(self, source, target):
         names, Dwrap, Ddt = self.members(source, target)
         N0 = target.neutral.astype(np.float64)
-        atom_names, atoms = rig_atoms(target, self.max_frames, self.seed)
+        # the frames themselves (recovering a performance's controllers costs a minute on an ARKit-like
+        # rig, whose animation rig_regions then leaves to the dictionary anyway)
+        atom_names, atoms, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
         if len(atoms):
             scores = self.evidence(Dwrap, Ddt, atoms)
             share = max(scores, key=scores.get)
             self.report_["hybrid/explained"] = {f"{s:g}": round(v, 5) for s, v in scores.items()}
-            self.report_["hybrid/evidence"] = (f"{len(atoms)} {'frames' if atom_names[0].startswith('frame') else 'rig shapes'}"
-                                               " of the target")
+            what = {"frames": "frames", "recovered": "controllers recovered from the animation"}.get(kind, "rig shapes")
+            self.report_["hybrid/evidence"] = f"{len(atoms)} {what} of the target"
         else:
             share = self.default_share
             self.report_["hybrid/evidence"] = "none (no rig, animation or ARKit shapes): the default share"

@@ -44,8 +44,12 @@ kept (``dictionary_start_margin``).
 
 ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlinkLeft among its
 visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
-A target with an animation but no rig controllers uses its frames as the rig (a sample of the
-most different ones). ``report_["sources"]`` says where each shape came from, e.g.
+A target with an animation but no rig controllers uses the controllers its performance was made
+with, recovered from the frames (the extreme rays of their cone: :func:`performance_controllers`),
+each at the largest weight a frame shows it alone with, and they size shapes as given controllers
+do, while the transfers explain them as well as a source of the target's own style does (the
+threshold scale above :data:`SHARE_FROM`). Otherwise, and for frames that are not a rig's mixes
+(no hundred of them explain the rest), the frames are the rig, a sample of the most different ones. ``report_["sources"]`` says where each shape came from, e.g.
 ``eyeBlinkLeft: 0.96 from Fcl_EYE_Close_L (left half)``; ``report_["rig/grown"]`` lists the
 shapes grown to their controller's size (``controller_size``) and by how much.
 """
@@ -241,24 +245,114 @@ def distinct_frames(F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     return keep[np.array(chosen)]
 
 
-def rig_atoms(target, max_frames: int = 200, seed: int = 0) -> tuple[list[str], np.ndarray]:
-    """(names, (K, V, 3) offsets): the target's rig controllers and its own ARKit shapes; with
-    neither, the ``max_frames`` most different frames of its animation; else none."""
+def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 100, pool: int = 2000,
+                            sketch: int = 512, seed: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
+    """The controllers a performance was made with, out of its frames F (N, P) (offsets).
+
+    A performance of a rig is non-negative mixes of its controllers, so the controllers are the
+    extreme rays of the cone of its frames, and every controller that some frame shows alone is
+    such a frame. Greedily: start from the largest frame; add the frame that non-negative mixes of
+    the chosen ones explain worst (relative NNLS residual), until every frame is explained to
+    ``tol``; drop a chosen frame that the others explain (a mix chosen early). A controller that
+    is a sum of others (VRoid's ``Fcl_ALL_Joy`` of its brow, eye and mouth parts; both eyes'
+    close of the left and right ones) is not a ray and is not recovered: its parts are. Each
+    chosen frame is then sized to the largest weight any frame shows it with *alone* (at least
+    97% of that frame): a frame mixing it with others says nothing about its own extreme.
+
+    Directions are compared in a random projection to ``sketch`` dimensions, among at most
+    ``pool`` most different frames (:func:`distinct_frames`); sizes are fitted on every frame.
+
+    Returns:
+        (ids of the chosen frames, each one's size: the controller is ``size * F[id]``), or None
+        when ``max_atoms`` frames do not explain the performance to ``tol`` (not a rig's mixes).
+    """
+    from scipy.optimize import nnls
+
+    n = np.linalg.norm(F, axis=1)
+    if not len(n) or n.max() <= 0:
+        return None
+    keep = np.nonzero(n > 0.02 * n.max())[0]
+    rng = np.random.default_rng(seed)
+    if F.shape[1] > sketch:
+        S = rng.normal(size=(F.shape[1], sketch)).astype(F.dtype) / np.sqrt(sketch)
+        Y = np.asarray(F[keep] @ S, np.float64)
+    else:
+        Y = np.asarray(F[keep], np.float64)
+    yn = np.linalg.norm(Y, axis=1)
+    U = Y / yn[:, None]
+    cand = distinct_frames(Y, pool, seed) if len(Y) > pool else np.arange(len(Y))
+    Uc = U[cand]
+
+    def residuals(chosen, X):
+        A = U[chosen].T
+        return np.array([nnls(A, x, maxiter=30 * len(chosen) + 50)[1] for x in X])
+
+    chosen = [int(np.argmax(yn))]
+    active = np.arange(len(cand))           # candidates not yet explained (a residual only falls as atoms join)
+    while True:
+        r = residuals(chosen, Uc[active])
+        active = active[r >= tol]
+        if not len(active):
+            break
+        if len(chosen) >= max_atoms:
+            return None
+        chosen.append(int(cand[active[int(np.argmax(r[r >= tol]))]]))
+    pruned = True
+    while pruned and len(chosen) > 1:
+        pruned = False
+        for j in list(chosen):
+            others = [k for k in chosen if k != j]
+            if residuals(others, U[[j]])[0] < tol:
+                chosen, pruned = others, True
+                break
+    A = Y[chosen].T
+    an = np.linalg.norm(A, axis=0)
+    size = np.ones(len(chosen))
+    for y, ny in zip(Y, yn):
+        c = nnls(A, y, maxiter=30 * len(chosen) + 50)[0]
+        alone = c * an >= 0.97 * ny
+        size = np.where(alone & (c > size), c, size)
+    return keep[np.array(chosen)], size
+
+
+def rig_atoms(target, max_frames: int = 200, seed: int = 0,
+              recover: bool = True) -> tuple[list[str], np.ndarray, str]:
+    """(names, (K, V, 3) offsets, kind): the target's rig controllers and its own ARKit shapes
+    (kind "controllers"); with neither, the controllers recovered from its animation
+    (:func:`performance_controllers`, kind "recovered", named ``controller 3 (frame 812)``) or,
+    when that fails or ``recover`` is False, its ``max_frames`` most different frames (kind
+    "frames"); else none ("none")."""
     N0 = target.neutral.astype(np.float64)
     names, shapes = [], []
     for n, s in list(target.rig.items()) + list(target.blendshapes.items()):
         names.append(n)
         shapes.append(s.astype(np.float64) - N0)
     if not names and target.animation is not None and len(target.animation):
+        a = target.animation
+        key = (id(a), a.shape, float(np.asarray(a[:: max(1, len(a) // 8)], np.float64).sum()), max_frames, seed, recover)
+        if _RECOVERED.get("key") == key:
+            return _RECOVERED["value"]
         F = frame_offsets(target.animation, N0)
-        ids = distinct_frames(F, max_frames, seed)
+        found = performance_controllers(F, max_atoms=min(max_frames, 100), seed=seed) if recover else None
+        if found is not None:
+            ids, size = found
+            out = ([f"controller {k + 1} (frame {i})" for k, i in enumerate(ids)],
+                   (F[ids] * size[:, None]).reshape(len(ids), -1, 3).astype(np.float64), "recovered")
+        else:
+            ids = distinct_frames(F, max_frames, seed)
+            out = [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0, "frames"
         del F
-        return [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0
+        _RECOVERED.update(key=key, value=out)
+        return out
     if not names:
-        return [], np.zeros((0, target.n_vertices, 3))
+        return [], np.zeros((0, target.n_vertices, 3)), "none"
     D = np.stack(shapes)
     big = np.linalg.norm(D.reshape(len(D), -1), axis=1) > 1e-9 * target.diagonal
-    return [n for n, b in zip(names, big) if b], D[big]
+    return [n for n, b in zip(names, big) if b], D[big], "controllers"
+
+
+#: the last animation's atoms (hybrid and rig_regions both ask for them in one run)
+_RECOVERED: dict = {}
 
 
 @register("backend", "rig_regions")
@@ -301,8 +395,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             weight 1 is the motion's extreme, so a controller of that motion alone does not go
             beyond it, while a transfer onto a stylized eye often stops half-way. Only ever grows
             a shape (a controller smaller than the transfer says nothing about the extreme).
-            Controllers only: a frame of a performance can mix several controllers that each close
-            the eye (Fcl_EYE_Close with Fcl_ALL_Joy), beyond a whole blink.
+            Controllers only, given or recovered from a performance (``recover_controllers``): a frame
+            of a performance can mix several controllers that each close the eye (Fcl_EYE_Close with
+            Fcl_ALL_Joy), beyond a whole blink.
         max_atoms: at most this many rig shapes make one ARKit shape (few controllers that
             explain a shape are evidence; a dense mix of many explains anything a little);
             0: any number (one NNLS mix of all).
@@ -329,6 +424,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             Only the ones that move as the transfer does in the blink's region (cosine at least
             ``named_min_cos``); controllers only (not the frames of a performance).
         named_min_cos: see ``named_blinks``.
+        recover_controllers: a target with only an animation: recover the controllers its
+            performance was made with (:func:`performance_controllers`) and use them as its rig,
+            sizing shapes as given controllers do (``controller_size``, ``share_growth``), when the
+            threshold scale they give is above SHARE_FROM. False, below it, or frames no hundred
+            controllers make: its most different frames, which never size a shape.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -338,7 +438,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01, unmix_max_change: float = 0.0,
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
-                 named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True):
+                 named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
+                 recover_controllers: bool = True):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -361,6 +462,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.named_blinks = bool(named_blinks)
         self.named_min_cos = float(named_min_cos)
         self.unmix_as_explained = bool(unmix_as_explained)
+        self.recover_controllers = bool(recover_controllers)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -391,7 +493,16 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             self.report_["sources"] = sources
             return out
         G0 = np.stack([base[n].astype(np.float64) - N0 for n in names])         # (K, V, 3)
-        atom_names, A = rig_atoms(target, self.max_frames, self.seed)
+        atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, self.recover_controllers)
+        kappa = self._threshold_scale(G0, A)
+        if kind == "recovered" and kappa <= SHARE_FROM:
+            # the transfers explain the recovered controllers only as another artist's source does:
+            # they would size no shape, and as mere atoms they did worse than the frames (the MakeHuman
+            # head as source: 0.725 vs 0.720 over 8 performances), so the frames are the rig
+            self.report_["rig/recovered_threshold_scale"] = kappa
+            self.report_["rig/recovered_controllers"] = len(A)
+            atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
+            kappa = self._threshold_scale(G0, A)
         masks = region_masks(G0, target.triangles, self.support)
         G, unmixed = G0, np.zeros(len(names))
         if self.unmix_prior > 0 and len(A):
@@ -401,17 +512,14 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         x0, unit = mid_plane(target)
         hp = half_weights(target.neutral[:, 0], x0, self.split_width * unit)    # +x half
         halves = {"+x": hp, "-x": 1.0 - hp}
-        controllers = bool(target.rig or target.blendshapes)
-        kappa = 1.0
-        if self.calibrate > 0 and len(A):
-            from .hybrid import explained_share
-
-            q = float(np.mean(explained_share(G0, A)))
-            kappa = min(1.0, q / self.calibrate)
-            self.report_["rig/transfer_explains_rig"] = q
-            self.report_["rig/threshold_scale"] = kappa
+        controllers = kind == "controllers"
         low, high = kappa * self.explained_low, kappa * self.explained_high
         at = alone_at(self.controller_size, kappa)
+        # controllers recovered from a performance size shapes as given ones do; they are kept only
+        # while the transfers explain them as a source of the target's own style does (above): with
+        # another artist's source a recovered eye close sized the eye turn it explains best (no name
+        # says it is the blink): the artist head's VRoid performance 0.829 -> 0.865
+        sized = controllers or kind == "recovered"
         fits: dict[str, dict] = {}
         for k, n in enumerate(names):
             if n in out:
@@ -433,7 +541,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             gb = float(b @ b)
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
-            alone = (self._alone(P, b, e, at) if self.rescale and controllers else {})
+            alone = (self._alone(P, b, e, at) if self.rescale and sized else {})
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         named = self._named(fits, atom_names, A, halves, G) if controllers and self.named_blinks else {}
         grown = self._exclusive_growth(fits)
@@ -470,8 +578,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             elif n in shared:
                 sources[n] += f", grown {shared[n][0]:.2f} x as {shared[n][1]} (it moves like it)"
         self.report_.update({
-            "rig/atoms": len(A), "rig/kind": "controllers" if controllers else
-            ("animation frames" if len(A) else "none"),
+            "rig/atoms": len(A), "rig/kind": {"recovered": "controllers recovered from the animation",
+                                              "frames": "animation frames"}.get(kind, kind),
+            "rig/sized_by_controllers": bool(sized) if len(A) else False,
             "rig/shapes_from_rig": int(sum(1 for n in names if explained.get(n, 0) >= high)),
             "rig/shapes_blended": int(sum(1 for n in names if low < explained.get(n, 0) < high)),
             "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= low)),
@@ -514,6 +623,19 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 what = words[0] if len(words) < 2 else "the mean of " + " and ".join(words)
                 out[n] = (what, part, cos, ab / max(f["gb"], 1e-30))
         return out
+
+    def _threshold_scale(self, G0: np.ndarray, A: np.ndarray) -> float:
+        """kappa = min(1, q / calibrate), q the mean share of the rig shapes A that non-negative
+        mixes of the transfers G0 explain (reported); 1 without a rig or with ``calibrate`` 0."""
+        if self.calibrate <= 0 or not len(A):
+            return 1.0
+        from .hybrid import explained_share
+
+        q = float(np.mean(explained_share(G0, A)))
+        kappa = min(1.0, q / self.calibrate)
+        self.report_["rig/transfer_explains_rig"] = q
+        self.report_["rig/threshold_scale"] = kappa
+        return kappa
 
     @staticmethod
     def _alone(P: np.ndarray, b: np.ndarray, e: float, at: float) -> dict[int, tuple[float, float]]:
