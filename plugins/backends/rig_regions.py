@@ -283,9 +283,11 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
     cand = distinct_frames(Y, pool, seed) if len(Y) > pool else np.arange(len(Y))
     Uc = U[cand]
 
+    from .hybrid import explained_share
+
     def residuals(chosen, X):
-        A = U[chosen].T
-        return np.array([nnls(A, x, maxiter=30 * len(chosen) + 50)[1] for x in X])
+        """Relative NNLS residuals of the unit rows X from the chosen frames (on their Gram matrix)."""
+        return np.sqrt(np.clip(1.0 - explained_share(U[chosen], X), 0.0, None))
 
     chosen = [int(np.argmax(yn))]
     active = np.arange(len(cand))           # candidates not yet explained (a residual only falls as atoms join)
