@@ -105,8 +105,7 @@ class HybridBackend(DeformationTransferBackend):
             scores = self.evidence(Dwrap, Ddt, atoms)
             share = max(scores, key=scores.get)
             self.report_["hybrid/explained"] = {f"{s:g}": round(v, 5) for s, v in scores.items()}
-            what = {"frames": "frames", "recovered": "controllers recovered from the animation"}.get(kind, "rig shapes")
-            self.report_["hybrid/evidence"] = f"{len(atoms)} {what} of the target"
+            self.report_["hybrid/evidence"] = f"{len(atoms)} {'frames' if kind == 'frames' else 'rig shapes'} of the target"
         else:
             share = self.default_share
             self.report_["hybrid/evidence"] = "none (no rig, animation or ARKit shapes): the default share"

@@ -330,10 +330,6 @@ def rig_atoms(target, max_frames: int = 200, seed: int = 0,
         names.append(n)
         shapes.append(s.astype(np.float64) - N0)
     if not names and target.animation is not None and len(target.animation):
-        a = target.animation
-        key = (id(a), a.shape, float(np.asarray(a[:: max(1, len(a) // 8)], np.float64).sum()), max_frames, seed, recover)
-        if _RECOVERED.get("key") == key:
-            return _RECOVERED["value"]
         F = frame_offsets(target.animation, N0)
         found = performance_controllers(F, max_atoms=min(max_frames, 100), seed=seed) if recover else None
         if found is not None:
@@ -344,17 +340,12 @@ def rig_atoms(target, max_frames: int = 200, seed: int = 0,
             ids = distinct_frames(F, max_frames, seed)
             out = [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0, "frames"
         del F
-        _RECOVERED.update(key=key, value=out)
         return out
     if not names:
         return [], np.zeros((0, target.n_vertices, 3)), "none"
     D = np.stack(shapes)
     big = np.linalg.norm(D.reshape(len(D), -1), axis=1) > 1e-9 * target.diagonal
     return [n for n, b in zip(names, big) if b], D[big], "controllers"
-
-
-#: the last animation's atoms (hybrid and rig_regions both ask for them in one run)
-_RECOVERED: dict = {}
 
 
 @register("backend", "rig_regions")
