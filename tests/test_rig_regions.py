@@ -182,6 +182,35 @@ def test_shapes_that_move_like_a_grown_one_share_its_growth():
     assert half["same"] == (pytest.approx(2.0), "blink") and half["half"] == (pytest.approx(1.5), "blink")
 
 
+def test_shapes_that_move_a_grown_ones_vertices_share_its_growth_in_any_direction():
+    """by="region": c = cos^2 of the per-vertex motion magnitudes, so a lid moved sideways (the
+    blink's vertices, another direction) takes the blink's growth; one on other vertices takes
+    none, nor one that a controller makes alone (it keeps that controller's size)."""
+    rng = np.random.default_rng(4)
+    a = np.zeros((40, 3))
+    a[:20, 1] = rng.uniform(0.5, 1.5, 20)                        # the blink: the first 20 vertices, down
+    side = np.zeros((40, 3))
+    side[:20, 0] = a[:20, 1]                                     # the same vertices, sideways
+    other = np.zeros((40, 3))
+    other[20:, 1] = 1.0                                          # other vertices
+    half = side.copy()
+    half[10:20] = 0.0
+    G = np.stack([a, side, other, half, side])
+    names = ["blink", "sideways", "elsewhere", "half", "own"]
+    fits = {n: {"k": k, "w": np.ones((40, 1)), "alone": {}} for k, n in enumerate(names)}
+    fits["own"]["alone"] = {3: (0.97, 0.8)}
+    rr = create("backend", "rig_regions")
+    shared = rr._shared_growth(fits, {"blink": 3.0}, G, by="region")
+    assert shared["sideways"] == (pytest.approx(3.0), "blink")
+    m = np.linalg.norm(a, axis=1)
+    c = (m[:10] ** 2).sum() / (m ** 2).sum()                     # cos^2 of |half| and |blink|
+    assert shared["half"] == (pytest.approx(1.0 + 2.0 * c), "blink")
+    assert "elsewhere" not in shared and "own" not in shared and "blink" not in shared
+    assert rr._shared_growth(fits, {"blink": 3.0}, G, by="motion") == {}    # orthogonal motions
+    with pytest.raises(ValueError, match="share_by"):
+        create("backend", "rig_regions", share_by="everywhere")
+
+
 def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_result):
     """Fcl_EYE_Close_L is the whole left blink (no jitter): without reading its name, eyeBlinkLeft
     moves as far as it, where the transfer stops short of it; the report says so."""
@@ -488,7 +517,8 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     """The demo target with only a performance of its VRoid rig (`python run.py
     backend=rig_regions`): the controllers are recovered from the frames, the log says so, and the
     shapes come as close to the truth as with the rig given, closer than with the frames themselves
-    as the rig (which never size a shape: the transfer's blink onto this target stays short)."""
+    as the rig (which never size a shape: the transfer's blink onto this target stays short).
+    Per-shape means: recovered 0.248, frames 0.279, given 0.225 (0.239 sharing by motion)."""
     import json
 
     from framework.dataset import sample_rig
@@ -512,7 +542,11 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     frames = create("backend", "rig_regions", recover_controllers=False)
     out_f = frames.transfer(s, perf)
     assert frames.report_["rig/kind"] == "animation frames" and frames.report_["rig/grown"] == {}
+    by_motion = create("backend", "rig_regions", share_by="motion").transfer(s, t)
     err = {k: evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for k, x in
-           (("recovered", out), ("frames", out_f), ("given", given))}
+           (("recovered", out), ("frames", out_f), ("given", given), ("given, by motion", by_motion))}
     assert err["recovered"] < err["frames"] - 0.01, err
-    assert err["recovered"] < err["given"] + 0.01, err
+    # recovered controllers share growth by motion only (their sizes are estimates): as close as the
+    # given rig sharing the same way; the given rig, sharing by region, is closer still
+    assert err["recovered"] < err["given, by motion"] + 0.01, err
+    assert err["given"] < err["given, by motion"] - 0.005, err

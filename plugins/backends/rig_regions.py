@@ -27,9 +27,10 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
    own controller explains its transfer only about that far);
 5. sizes: a shape that one controller makes alone (a blink out of "Fcl_EYE_Close_L") moves as far
    as that controller, each controller sizing only the shape it explains best, a shape and its
-   mirror (eyeBlinkLeft, eyeBlinkRight) claiming controllers together; a shape that moves like a
-   grown one (eyeLookDown lowers the same lid as the blink) shares its growth in proportion
-   (``share_growth``): a transfer onto a bigger eye stops short for all of its motions. Sizes
+   mirror (eyeBlinkLeft, eyeBlinkRight) claiming controllers together; a shape that moves the
+   same vertices as a grown one (eyeLookDown lowers the lid the blink closes, eyeLookOut moves it
+   sideways) shares its growth in proportion (``share_growth``, ``share_by``): a transfer onto a
+   bigger eye stops short for all of its motions. Sizes
    are shared only while the transfers explain the rig well (threshold scale above
    :data:`SHARE_FROM`): far from the rig, a transfer is not right up to its size.
 
@@ -403,8 +404,14 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             thresholds and the controller-size test are scaled by q / calibrate (never raised),
             and below q / calibrate = SHARE_FROM no size is shared. 0: never scaled.
         share_growth: a shape no controller sizes takes 1 + c (f - 1) of the growth f of a grown
-            shape it moves like (c: cos^2 of the two motions in its region, times (k - SHARE_FROM) /
-            (1 - SHARE_FROM) for the threshold scale k), the largest such.
+            shape it moves with (c: see ``share_by``, times (k - SHARE_FROM) / (1 - SHARE_FROM) for
+            the threshold scale k), the largest such.
+        share_by: what c measures. "region": how much the two shapes move the same vertices, in
+            any direction (the cosine^2 of their motions' magnitudes in its region): a transfer onto
+            a bigger eye stops short for the lid's every motion, sideways (eyeLookOut) as well as
+            down (the blink); shapes that one controller makes alone keep its size and share none.
+            "motion": the cosine^2 of the motions themselves (same direction only). Controllers
+            recovered from a performance always share by motion (their sizes are estimates).
         dictionary_start_margin: when the dictionary is taken and ``init`` is a mix (hybrid), the
             dictionary is also fitted from deformation transfer alone, and that start is kept
             when its dictionary reproduces the target's frames better by more than this share
@@ -432,7 +439,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
                  named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
-                 recover_controllers: bool = True):
+                 recover_controllers: bool = True, share_by: str = "region"):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -456,6 +463,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.named_min_cos = float(named_min_cos)
         self.unmix_as_explained = bool(unmix_as_explained)
         self.recover_controllers = bool(recover_controllers)
+        if share_by not in ("motion", "region"):
+            raise ValueError(f"backend.share_by must be 'motion' or 'region', got '{share_by}'")
+        self.share_by = share_by
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -540,7 +550,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         grown = self._exclusive_growth(fits)
         grown.update({n: along for n, (_, _, _, along) in named.items()})
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
-        shared = self._shared_growth(fits, grown, G, trust) if self.share_growth and trust > 0 else {}
+        # a recovered controller's size is an estimate from the frames (ict_cartoon_vroid_anim's left eye
+        # close 2.39 x the transfer, the given rig's 1.38): shared across a whole region it spread to a
+        # dozen shapes (0.231 -> 0.271 there), so those share by motion only
+        by = self.share_by if controllers else "motion"
+        shared = self._shared_growth(fits, grown, G, trust, by=by) if self.share_growth and trust > 0 else {}
         for n, f in fits.items():
             if n in named:
                 what, part, cos, _ = named[n]
@@ -645,22 +659,27 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
 
     @staticmethod
     def _shared_growth(fits: dict[str, dict], grown: dict[str, float], G: np.ndarray, trust: float = 1.0,
-                       least: float = 1.01) -> dict[str, tuple[float, str]]:
+                       least: float = 1.01, by: str = "motion") -> dict[str, tuple[float, str]]:
         """Shape -> (growth, from which grown shape) for the shapes no controller sizes: a
         transfer short of its controller's size in a region (a blink onto a bigger eye) is short
-        there for the shapes that move like it (eyeLookDown lowers the same lid), so a shape takes
-        1 + c (f - 1) of a grown shape's growth f, c the share of its motion along that shape's
-        (cos^2 in its own region), times ``trust`` (how far the transfers are right up to their
-        size); the largest such growth, only ever above 1."""
+        there for the shapes that move with it (eyeLookDown lowers the same lid, eyeLookOut moves
+        it sideways), so a shape takes 1 + c (f - 1) of a grown shape's growth f, times ``trust``
+        (how far the transfers are right up to their size); the largest such growth, only ever
+        above 1. ``by="motion"``: c is the share of its motion along that shape's (cos^2 in its
+        own region); ``by="region"``: the cos^2 of the two motions' per-vertex magnitudes there
+        (how much they move the same vertices), and a shape a controller makes alone (``alone``:
+        at that controller's size, no larger than the transfer) takes none."""
         out = {}
         for n, f in fits.items():
-            if n in grown:
+            if n in grown or (by == "region" and f["alone"]):
                 continue
-            b = (G[f["k"]] * f["w"]).ravel()
+            b = G[f["k"]] * f["w"]
+            b = np.linalg.norm(b, axis=1) if by == "region" else b.ravel()
             bb = max(float(b @ b), 1e-30)
             best = (1.0, "")
             for p, fp in grown.items():
-                a = (G[fits[p]["k"]] * f["w"]).ravel()
+                a = G[fits[p]["k"]] * f["w"]
+                a = np.linalg.norm(a, axis=1) if by == "region" else a.ravel()
                 ab = float(a @ b)
                 if ab <= 0:
                     continue
