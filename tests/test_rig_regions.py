@@ -211,6 +211,50 @@ def test_shapes_that_move_a_grown_ones_vertices_share_its_growth_in_any_directio
         create("backend", "rig_regions", share_by="everywhere")
 
 
+def test_recipe_growth_takes_the_largest_weight_the_smaller_side_and_only_shapes_the_rig_makes():
+    fits = {n: {"k": k} for k, n in enumerate(["mouthSmileLeft", "mouthSmileRight", "jawOpen", "eyeLookInLeft",
+                                               "eyeBlinkLeft"])}
+    W = np.array([[1.4, 0.2, 0.9, 3.0, 0.0],       # Joy: the left smile 1.4, an eye turn 3.0
+                  [0.5, 1.3, 1.2, 0.0, 1.5],       # Fun: the right smile 1.3, the jaw 1.2
+                  [0.0, 0.0, 0.6, 0.0, 0.0]])
+    names = ["Joy", "Fun", "A"]
+    rr = create("backend", "rig_regions")
+    made = {"mouthSmileLeft", "mouthSmileRight", "jawOpen", "eyeBlinkLeft"}
+    got = rr._recipe_growth(fits, {"eyeBlinkLeft": 2.0}, W, names, 1.0, made)
+    assert got["mouthSmileLeft"] == (pytest.approx(1.3), "Joy")          # its mirror's 1.3 is smaller
+    assert got["mouthSmileRight"] == (pytest.approx(1.3), "Fun")
+    assert got["jawOpen"] == (pytest.approx(1.2), "Fun")
+    assert "eyeLookInLeft" not in got and "eyeBlinkLeft" not in got     # the rig does not make it; grown
+    assert set(rr._recipe_growth(fits, {}, W, names, 1.0)) == set(fits)   # made=None: all
+    half = rr._recipe_growth(fits, {}, W, names, 0.5, made)
+    assert half["jawOpen"][0] == pytest.approx(1.1)
+    assert rr._recipe_growth(fits, {}, 0.5 * W, names, 1.0, made) == {}  # no weight above 1
+
+
+def test_a_shape_grows_to_the_largest_weight_a_controller_gives_it(demo_vroid, demo_vroid_result):
+    """The styled smile curls higher and is bigger than the transferred one, and the rig's
+    Joy and vowels hold it at that size: the unmixing's recipes give it a weight above 1, so the
+    smile grows to it (both sides alike: the smaller of the two), closer to its true size; with
+    ``recipe_size=false`` it stays at the transfer's. On the demo pair: per-shape mean 0.225 ->
+    0.220 (global 0.231 -> 0.221), mouthSmileLeft 0.426 -> 0.357, mouthSmileRight 0.378 -> 0.309."""
+    s, t, truth, _ = demo_vroid
+    _, rr, out = demo_vroid_result
+    off = create("backend", "rig_regions", recipe_size=False).transfer(s, t)
+    grown = rr.report_["rig/grown_by_recipe"]
+    assert {"mouthSmileLeft", "mouthSmileRight"} <= set(grown)
+    assert grown["mouthSmileLeft"][0] == pytest.approx(grown["mouthSmileRight"][0]) and grown["mouthSmileLeft"][0] > 1.1
+    assert grown["mouthSmileLeft"][1] in t.rig
+    assert "uses it that far" in rr.report_["sources"]["mouthSmileLeft"]
+    size = lambda x, n: float(np.linalg.norm(x[n] - t.neutral)) / float(np.linalg.norm(truth[n] - t.neutral))  # noqa: E731
+    err = lambda x: evaluate(x, truth, t)  # noqa: E731
+    on_e, off_e = err(out), err(off)
+    for n in ("mouthSmileLeft", "mouthSmileRight"):
+        assert abs(size(out, n) - 1) < abs(size(off, n) - 1), n
+        assert on_e["per_shape"][n]["rel"] < off_e["per_shape"][n]["rel"] - 0.03, n
+    assert on_e["summary"]["all"]["rel_mean"] < off_e["summary"]["all"]["rel_mean"]
+    assert not (set(grown) & set(rr.report_["rig/grown"]))       # a shape its controller sizes keeps that size
+
+
 def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_result):
     """Fcl_EYE_Close_L is the whole left blink (no jitter): without reading its name, eyeBlinkLeft
     moves as far as it, where the transfer stops short of it; the report says so."""
@@ -224,7 +268,7 @@ def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_res
     assert "at its controller's size" in rr.report_["sources"]["eyeBlinkLeft"]
     assert len(rr.report_["rig/grown"]) >= 2 and rr.report_["rig/grown"]["eyeBlinkLeft"] > 1.0
     assert rr.report_["rig/named"] == {}
-    same = create("backend", "rig_regions", controller_size=1.1, named_blinks=False)
+    same = create("backend", "rig_regions", controller_size=1.1, named_blinks=False, recipe_size=False)
     off = same.transfer(s, t)
     assert same.report_["rig/grown"] == {} and same.report_["rig/grown_shared"] == {}
     e_on, e_off = (evaluate(x, truth, t)["per_shape"]["eyeBlinkLeft"]["rel"] for x in (out, off))
@@ -276,7 +320,7 @@ def test_a_shape_the_rig_does_not_make_takes_the_unmixing_only_as_far_as_the_rig
     checked = 0
     for n, src in rr.report_["sources"].items():
         m = re.search(r"\((-?[0-9.]+) explained by the rig\)", src)
-        if not m or n in rr.report_["rig/grown_shared"] or n in rr.report_["rig/grown"]:
+        if not m or any(n in rr.report_[k] for k in ("rig/grown_shared", "rig/grown", "rig/grown_by_recipe")):
             continue
         e = float(m.group(1))
         change_on = np.linalg.norm(on[n] - base[n])
@@ -518,7 +562,7 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     backend=rig_regions`): the controllers are recovered from the frames, the log says so, and the
     shapes come as close to the truth as with the rig given, closer than with the frames themselves
     as the rig (which never size a shape: the transfer's blink onto this target stays short).
-    Per-shape means: recovered 0.248, frames 0.279, given 0.225 (0.239 sharing by motion)."""
+    Per-shape means: recovered 0.248, frames 0.279, given 0.220 (0.239 sized as the recovered ones are)."""
     import json
 
     from framework.dataset import sample_rig
@@ -542,11 +586,12 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     frames = create("backend", "rig_regions", recover_controllers=False)
     out_f = frames.transfer(s, perf)
     assert frames.report_["rig/kind"] == "animation frames" and frames.report_["rig/grown"] == {}
-    by_motion = create("backend", "rig_regions", share_by="motion").transfer(s, t)
+    same_rules = create("backend", "rig_regions", share_by="motion", recipe_size=False).transfer(s, t)
     err = {k: evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for k, x in
-           (("recovered", out), ("frames", out_f), ("given", given), ("given, by motion", by_motion))}
+           (("recovered", out), ("frames", out_f), ("given", given), ("given, same rules", same_rules))}
     assert err["recovered"] < err["frames"] - 0.01, err
-    # recovered controllers share growth by motion only (their sizes are estimates): as close as the
-    # given rig sharing the same way; the given rig, sharing by region, is closer still
-    assert err["recovered"] < err["given, by motion"] + 0.01, err
-    assert err["given"] < err["given, by motion"] - 0.005, err
+    # recovered controllers share growth by motion only and take no size from recipes (their sizes
+    # are estimates): as close as the given rig sized the same way; the given rig, sharing by
+    # region and sized by its recipes, is closer still
+    assert err["recovered"] < err["given, same rules"] + 0.01, err
+    assert err["given"] < err["given, same rules"] - 0.01, err

@@ -30,7 +30,9 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
    mirror (eyeBlinkLeft, eyeBlinkRight) claiming controllers together; a shape that moves the
    same vertices as a grown one (eyeLookDown lowers the lid the blink closes, eyeLookOut moves it
    sideways) shares its growth in proportion (``share_growth``, ``share_by``): a transfer onto a
-   bigger eye stops short for all of its motions. Sizes
+   bigger eye stops short for all of its motions; and a shape that a controller's recipe (the
+   unmixing's) holds beyond the transfer's size grows to it (``recipe_size``: "Fcl_MTH_Joy" holds
+   1.4 x the transferred smile), no controller moving a shape beyond its extreme. Sizes
    are shared only while the transfers explain the rig well (threshold scale above
    :data:`SHARE_FROM`): far from the rig, a transfer is not right up to its size.
 
@@ -191,8 +193,8 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
         WtW = W.T @ W
         mu = prior * float(np.trace(WtW)) / K + 1e-12
         T = Gf + M * (np.linalg.solve(WtW + mu * np.eye(K), W.T @ Rf + mu * Gf) - Gf)
-    T *= (np.linalg.norm(Gf, axis=1) / np.maximum(np.linalg.norm(T, axis=1), 1e-30))[:, None]
-    return T.reshape(G.shape), W
+    f = np.linalg.norm(Gf, axis=1) / np.maximum(np.linalg.norm(T, axis=1), 1e-30)
+    return (T * f[:, None]).reshape(G.shape), W / np.maximum(f, 1e-30)[None, :]
 
 
 def limit_change(G0: np.ndarray, G: np.ndarray, max_change: float) -> tuple[np.ndarray, np.ndarray]:
@@ -412,6 +414,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             down (the blink); shapes that one controller makes alone keep its size and share none.
             "motion": the cosine^2 of the motions themselves (same direction only). Controllers
             recovered from a performance always share by motion (their sizes are estimates).
+        recipe_size: a shape no controller makes alone grows to the largest weight a given
+            controller's recipe (the unmixing's) gives it, the smaller of its own and its mirror's,
+            where the rig makes it (explained at least ``explained_low``, scaled),
+            scaled as ``share_growth`` by the threshold scale: no controller moves a shape beyond
+            its extreme (``rig/grown_by_recipe``). Given controllers only.
         dictionary_start_margin: when the dictionary is taken and ``init`` is a mix (hybrid), the
             dictionary is also fitted from deformation transfer alone, and that start is kept
             when its dictionary reproduces the target's frames better by more than this share
@@ -439,7 +446,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
                  named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
-                 recover_controllers: bool = True, share_by: str = "region"):
+                 recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -466,6 +473,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         if share_by not in ("motion", "region"):
             raise ValueError(f"backend.share_by must be 'motion' or 'region', got '{share_by}'")
         self.share_by = share_by
+        self.recipe_size = bool(recipe_size)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -507,9 +515,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
             kappa = self._threshold_scale(G0, A)
         masks = region_masks(G0, target.triangles, self.support)
-        G, unmixed = G0, np.zeros(len(names))
+        G, unmixed, recipes = G0, np.zeros(len(names)), None
         if self.unmix_prior > 0 and len(A):
-            G, _ = unmix_rig(G0, A, masks, self.unmix_prior)
+            G, recipes = unmix_rig(G0, A, masks, self.unmix_prior)
             G, unmixed = limit_change(G0, G, self.unmix_max_change)
             self.report_["rig/unmix_mean_change"] = float(unmixed.mean())
         x0, unit = mid_plane(target)
@@ -555,6 +563,12 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         # dozen shapes (0.231 -> 0.271 there), so those share by motion only
         by = self.share_by if controllers else "motion"
         shared = self._shared_growth(fits, grown, G, trust, by=by) if self.share_growth and trust > 0 else {}
+        # given controllers only: a recovered one's size is an estimate (above)
+        made = {n for n in fits if explained[n] >= low}                    # the shapes the rig makes
+        by_recipe = (self._recipe_growth(fits, grown, recipes, atom_names, trust, made)
+                     if self.recipe_size and controllers and recipes is not None and trust > 0 else {})
+        by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
+        shared = {n: v for n, v in shared.items() if n not in by_recipe}
         for n, f in fits.items():
             if n in named:
                 what, part, cos, _ = named[n]
@@ -563,7 +577,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                               f"closes the eye), at its size ({grown[n]:.2f} x the transfer's)")
                 continue
             k, m, w, atoms, c, gb, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "side"))
-            e, grow_shared = explained[n], shared.get(n, (1.0, ""))[0]
+            e, grow_shared = explained[n], {**shared, **by_recipe}.get(n, (1.0, ""))[0]
             # the unmixing's correction as far as the rig explains the shape: all of it where the rig's
             # mix is used (e >= low), less below, none where the rig explains nothing (eyeLook* on a VRoid rig)
             t = min(1.0, max(e, 0.0) / max(low, 1e-9)) if self.unmix_as_explained else 1.0
@@ -584,6 +598,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 sources[n] += f", at its controller's size ({grown[n]:.2f} x the transfer's)"
             elif n in shared:
                 sources[n] += f", grown {shared[n][0]:.2f} x as {shared[n][1]} (it moves like it)"
+            elif n in by_recipe:
+                sources[n] += (f", grown {by_recipe[n][0]:.2f} x: {by_recipe[n][1]} uses it that far "
+                               f"(no controller moves a shape beyond its extreme)")
         self.report_.update({
             "rig/atoms": len(A), "rig/kind": {"recovered": "controllers recovered from the animation",
                                               "frames": "animation frames"}.get(kind, kind),
@@ -595,6 +612,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/grown": {n: round(v, 4) for n, v in grown.items()},
             "rig/named": {n: what for n, (what, *_) in named.items()},
             "rig/grown_shared": {n: [round(v, 4), p] for n, (v, p) in shared.items()},
+            "rig/grown_by_recipe": {n: [round(v, 4), p] for n, (v, p) in by_recipe.items()},
             "sources": sources,
         })
         return out
@@ -656,6 +674,38 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         bb = max(float(b @ b), 1e-30)
         cos2 = np.where(ab > 0, ab ** 2 / (aa * bb), 0.0)
         return {int(j): (float(cos2[j]), float(ab[j] / bb)) for j in np.nonzero(cos2 >= at)[0]}
+
+    @staticmethod
+    def _recipe_growth(fits: dict[str, dict], grown: dict[str, float], recipes: np.ndarray,
+                       atom_names: list[str], trust: float = 1.0, made: set | None = None,
+                       least: float = 1.01) -> dict[str, tuple[float, str]]:
+        """Shape -> (growth, the controller that needs it) for the shapes in ``made`` (those the
+        rig makes, explained at least ``explained_low``: a recipe also leans on shapes the rig
+        cannot make, with weights that say nothing, as a viseme on an eye turn; None: all of
+        ``fits``) that no controller makes alone:
+        the unmixing's recipes (``recipes``: (controllers, shapes), each controller a non-negative
+        mix of the shapes at their final size) say how much of each shape a controller holds, and
+        no controller moves a shape beyond its extreme (ARKit's weight 1), so a shape is at least
+        as big as the largest weight any controller gives it: ``Fcl_MTH_Joy`` holding 1.4 x the
+        transferred smile says the smile is short. A Left/Right shape takes the smaller of its own
+        and its mirror's (left and right are made alike, and a weight inflated by a correlated
+        partner often is on one side only: ``ict_anime_vroid``'s ``Fcl_MTH_A`` gives the left lower
+        lip 1.87, the right 1.10, beside the jaw). 1 + trust (w - 1),
+        only ever above ``least``."""
+        most = {n: (float(recipes[:, f["k"]].max()), atom_names[int(np.argmax(recipes[:, f["k"]]))])
+                for n, f in fits.items()}
+        out = {}
+        for n in fits:
+            if n in grown or (made is not None and n not in made):
+                continue
+            w, by = most[n]
+            m = mirror_name(n)
+            if m != n and m in most:
+                w = min(w, most[m][0])
+            r = 1.0 + trust * (w - 1.0)
+            if r >= least:
+                out[n] = (r, by)
+        return out
 
     @staticmethod
     def _shared_growth(fits: dict[str, dict], grown: dict[str, float], G: np.ndarray, trust: float = 1.0,
