@@ -236,7 +236,7 @@ def test_a_shape_grows_to_the_largest_weight_a_controller_gives_it(demo_vroid, d
     Joy and vowels hold it at that size: the unmixing's recipes give it a weight above 1, so the
     smile grows to it (both sides alike: the smaller of the two), closer to its true size; with
     ``recipe_size=false`` it stays at the transfer's. On the demo pair: per-shape mean 0.225 ->
-    0.220 (global 0.231 -> 0.221), mouthSmileLeft 0.426 -> 0.357, mouthSmileRight 0.378 -> 0.309."""
+    0.221 (global 0.231 -> 0.221), mouthSmileLeft 0.426 -> 0.357, mouthSmileRight 0.378 -> 0.309."""
     s, t, truth, _ = demo_vroid
     _, rr, out = demo_vroid_result
     off = create("backend", "rig_regions", recipe_size=False).transfer(s, t)
@@ -562,7 +562,8 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     backend=rig_regions`): the controllers are recovered from the frames, the log says so, and the
     shapes come as close to the truth as with the rig given, closer than with the frames themselves
     as the rig (which never size a shape: the transfer's blink onto this target stays short).
-    Per-shape means: recovered 0.248, frames 0.279, given 0.220 (0.239 sized as the recovered ones are)."""
+    Per-shape means: recovered 0.235, frames 0.279, given 0.221 (0.239 with ``share_by=motion
+    recipe_size=false``)."""
     import json
 
     from framework.dataset import sample_rig
@@ -590,8 +591,8 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     err = {k: evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for k, x in
            (("recovered", out), ("frames", out_f), ("given", given), ("given, same rules", same_rules))}
     assert err["recovered"] < err["frames"] - 0.01, err
-    # recovered controllers share growth by motion only and take no size from recipes (their sizes
-    # are estimates): as close as the given rig sized the same way; the given rig, sharing by
-    # region and sized by its recipes, is closer still
+    # recovered controllers share growth by motion only (their sizes are estimates): as close as the
+    # given rig sized by the rules before the region rule and the recipes (0.235 vs 0.239); the
+    # given rig with both is closer still
     assert err["recovered"] < err["given, same rules"] + 0.01, err
     assert err["given"] < err["given, same rules"] - 0.01, err

@@ -418,7 +418,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             controller's recipe (the unmixing's) gives it, the smaller of its own and its mirror's,
             where the rig makes it (explained at least ``explained_low``, scaled),
             scaled as ``share_growth`` by the threshold scale: no controller moves a shape beyond
-            its extreme (``rig/grown_by_recipe``). Given controllers only.
+            its extreme (``rig/grown_by_recipe``). Controllers, given or recovered from a performance (not
+            the frames of one).
         dictionary_start_margin: when the dictionary is taken and ``init`` is a mix (hybrid), the
             dictionary is also fitted from deformation transfer alone, and that start is kept
             when its dictionary reproduces the target's frames better by more than this share
@@ -563,10 +564,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         # dozen shapes (0.231 -> 0.271 there), so those share by motion only
         by = self.share_by if controllers else "motion"
         shared = self._shared_growth(fits, grown, G, trust, by=by) if self.share_growth and trust > 0 else {}
-        # given controllers only: a recovered one's size is an estimate (above)
+        # controllers, given or recovered (the recovered ones' recipes, unlike their growth shared by
+        # region, measured lower: the 16 synthetic performances 0.243 -> 0.242, global 0.235 -> 0.231)
         made = {n for n in fits if explained[n] >= low}                    # the shapes the rig makes
         by_recipe = (self._recipe_growth(fits, grown, recipes, atom_names, trust, made)
-                     if self.recipe_size and controllers and recipes is not None and trust > 0 else {})
+                     if self.recipe_size and sized and recipes is not None and trust > 0 else {})
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
         shared = {n: v for n, v in shared.items() if n not in by_recipe}
         for n, f in fits.items():
