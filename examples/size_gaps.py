@@ -1,0 +1,114 @@
+"""How much of a backend's error is size? Measured with the truth on saved benchmark runs.
+
+    python examples/size_gaps.py --out heldout_out --cases heldout_cases [--backend rig_regions]
+                                 [--only ho_anime_vroid ...] [--shapes]
+
+For each run folder OUT/<case>/<backend> of a realistic-rig case (name with ``_vrchat`` / ``_vroid``) and
+its truth, per-shape mean relative error of:
+
+- ``run``: the shapes as the run wrote them;
+- ``size oracle``: each shape scaled by s* = <P, T> / <P, P> (its offsets P against the true T): what a
+  perfect size alone would give, so ``run - size oracle`` is the error that sizes hold;
+- ``landmark spread``: each shape scaled to what the 68 landmarks' spread suggests, no truth used (per
+  eye, brow, nose, mouth and jaw, the target's landmark spread along x and y over the source's; the
+  source's landmark motion so scaled, against the shape's own at the target's landmarks): the
+  feature-size rule README reports as tried and not kept.
+
+``--shapes`` adds per shape the median s* over the cases (above 1: the shape is too small).
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from framework.io import load_character, load_shapes  # noqa: E402
+
+#: multi-PIE 68 landmark groups
+GROUPS = {"jaw": range(0, 17), "right brow": range(17, 22), "left brow": range(22, 27), "nose": range(27, 36),
+          "right eye": range(36, 42), "left eye": range(42, 48), "mouth": range(48, 68)}
+
+
+def spread_ratios(src_points: np.ndarray, tgt_points: np.ndarray) -> list[tuple[list[int], np.ndarray]]:
+    """Per landmark group: its ids and the target's spread over the source's along x, y (z: their
+    geometric mean)."""
+    out = []
+    for ids in GROUPS.values():
+        ids = list(ids)
+        rx, ry = tgt_points[ids].std(0)[:2] / np.maximum(src_points[ids].std(0)[:2], 1e-12)
+        out.append((ids, np.array([rx, ry, np.sqrt(rx * ry)])))
+    return out
+
+
+def spread_scale(src_motion: np.ndarray, own_motion: np.ndarray, ratios, share: float = 0.3) -> float:
+    """The scale that brings a shape's motion at the target's landmarks (``own_motion``, (68, 3)) to the
+    source's (``src_motion``) scaled by the groups' spread ratios, over the landmarks that move at least
+    ``share`` of the most; clipped to [0.5, 2]; 1 where nothing moves."""
+    want = np.zeros_like(src_motion)
+    for ids, r in ratios:
+        want[ids] = src_motion[ids] * r
+    mag = np.linalg.norm(want, axis=1)
+    use = mag > share * mag.max() if mag.max() > 0 else mag > 0
+    num, den = float((want[use] * own_motion[use]).sum()), float((own_motion[use] ** 2).sum())
+    return float(np.clip(num / den, 0.5, 2.0)) if den > 0 and num > 0 else 1.0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True, help="the benchmark's runs folder")
+    ap.add_argument("--cases", required=True, help="its cases folder")
+    ap.add_argument("--backend", default="rig_regions", help="the run folder's name under each case")
+    ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--shapes", action="store_true", help="per shape the median s* over the cases")
+    a = ap.parse_args(argv)
+    rows, per_shape = [], {}
+    print("| case | run | size oracle | landmark spread | median s* |\n|---|---|---|---|---|")
+    for run in sorted(Path(a.out).glob(f"*/{a.backend}")):
+        case = run.parent.name
+        if not re.search(r"_(vrchat|vroid)", case) or (a.only and case not in a.only) or \
+                not (run / "blendshapes").is_dir():
+            continue
+        cdir = Path(a.cases) / case
+        src, tgt = load_character(cdir / "source"), load_character(cdir / "target")
+        Ns, N = src.neutral.astype(np.float64), tgt.neutral.astype(np.float64)
+        ratios = spread_ratios(Ns[src.landmarks], N[tgt.landmarks]) \
+            if src.landmarks is not None and tgt.landmarks is not None else None
+        truth, got = load_shapes(cdir / "truth", tgt), load_shapes(run / "blendshapes", tgt)
+        r0, r1, r2, ss = [], [], [], []
+        for n, t in truth.items():
+            T = t.astype(np.float64) - N
+            d = float(np.linalg.norm(T))
+            if d <= 0 or n not in got:
+                continue
+            P = got[n].astype(np.float64) - N
+            s = float((P * T).sum() / max((P * P).sum(), 1e-30))
+            ss.append(s)
+            per_shape.setdefault(n, []).append(s)
+            r0.append(np.linalg.norm(P - T) / d)
+            r1.append(np.linalg.norm(s * P - T) / d)
+            if ratios is not None and n in src.blendshapes:
+                k = spread_scale((src.blendshapes[n].astype(np.float64) - Ns)[src.landmarks], P[tgt.landmarks], ratios)
+                r2.append(np.linalg.norm(k * P - T) / d)
+        row = (np.mean(r0), np.mean(r1), np.mean(r2) if r2 else float("nan"))
+        rows.append(row)
+        print(f"| {case} | {row[0]:.3f} | {row[1]:.3f} | {row[2]:.3f} | {np.median(ss):.2f} |")
+    if not rows:
+        print(f"no run folders {a.out}/*/{a.backend} of realistic-rig cases", file=sys.stderr)
+        return 1
+    m = np.mean(rows, axis=0)
+    print(f"| mean ({len(rows)} cases) | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} | |")
+    if a.shapes:
+        print("\n| shape | median s* | range |\n|---|---|---|")
+        for n, v in sorted(per_shape.items(), key=lambda kv: -abs(np.log(np.median(kv[1])))):
+            print(f"| {n} | {np.median(v):.2f} | {min(v):.2f} .. {max(v):.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
