@@ -32,7 +32,9 @@ ARKIT_NAMES: tuple[str, ...] = (
 ARKIT_SET = frozenset(ARKIT_NAMES)
 
 
-def _mirror(name: str) -> str:
+def mirror_name(name: str) -> str:
+    """The other side's name (eyeBlinkLeft <-> eyeBlinkRight, any name ending in Left / Right),
+    else the name itself."""
     for a, b in (("Left", "Right"), ("Right", "Left")):
         if name.endswith(a):
             return name[: -len(a)] + b
@@ -40,7 +42,7 @@ def _mirror(name: str) -> str:
 
 
 #: name -> its left/right mirror (names without a side map to themselves).
-MIRROR: dict[str, str] = {n: _mirror(n) for n in ARKIT_NAMES}
+MIRROR: dict[str, str] = {n: mirror_name(n) for n in ARKIT_NAMES}
 #: the (left, right) pairs, 20 of them (jawLeft/jawRight and mouthLeft/mouthRight included).
 MIRROR_PAIRS: tuple[tuple[str, str], ...] = tuple(
     (n, MIRROR[n]) for n in ARKIT_NAMES if n.endswith("Left") and MIRROR[n] != n

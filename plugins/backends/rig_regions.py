@@ -61,7 +61,7 @@ from __future__ import annotations
 import numpy as np
 
 from framework import landmarks as lm
-from framework.arkit import blink_controller
+from framework.arkit import blink_controller, mirror_name
 from framework.registry import register
 
 from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_starts,
@@ -86,14 +86,6 @@ def alone_at(controller_size: float, kappa: float) -> float:
     scaled by the thresholds' scale ``kappa`` (as the explained thresholds), never below
     ALONE_AT_LEAST unless ``controller_size`` itself is."""
     return min(controller_size, max(kappa * controller_size, ALONE_AT_LEAST))
-
-
-def mirror_name(name: str) -> str:
-    """The ARKit name of the other side's shape (eyeBlinkLeft <-> eyeBlinkRight), else the name."""
-    for a, b in (("Left", "Right"), ("Right", "Left")):
-        if name.endswith(a):
-            return name[: -len(a)] + b
-    return name
 
 
 def mid_plane(target) -> tuple[float, float]:
