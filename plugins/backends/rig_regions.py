@@ -563,6 +563,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                      if self.recipe_size and sized and recipes is not None and trust > 0 else {})
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
         shared = {n: v for n, v in shared.items() if n not in by_recipe}
+        growth = {n: v for n, (v, _) in {**shared, **by_recipe}.items()}
         for n, f in fits.items():
             if n in named:
                 what, part, cos, _ = named[n]
@@ -571,7 +572,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                               f"closes the eye), at its size ({grown[n]:.2f} x the transfer's)")
                 continue
             k, m, w, atoms, c, gb, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "side"))
-            e, grow_shared = explained[n], {**shared, **by_recipe}.get(n, (1.0, ""))[0]
+            e, grow_shared = explained[n], growth.get(n, 1.0)
             # the unmixing's correction as far as the rig explains the shape: all of it where the rig's
             # mix is used (e >= low), less below, none where the rig explains nothing (eyeLook* on a VRoid rig)
             t = min(1.0, max(e, 0.0) / max(low, 1e-9)) if self.unmix_as_explained else 1.0
