@@ -28,19 +28,19 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from framework import landmarks as lm  # noqa: E402
+from framework.evaluation import evaluate  # noqa: E402
 from framework.io import load_character, load_shapes  # noqa: E402
 
-#: multi-PIE 68 landmark groups
-GROUPS = {"jaw": range(0, 17), "right brow": range(17, 22), "left brow": range(22, 27), "nose": range(27, 36),
-          "right eye": range(36, 42), "left eye": range(42, 48), "mouth": range(48, 68)}
+#: the 68 landmarks' groups, each brow on its own
+GROUPS = (lm.JAW, lm.BROWS[:5], lm.BROWS[5:], lm.NOSE, lm.EYE_RIGHT, lm.EYE_LEFT, lm.MOUTH)
 
 
 def spread_ratios(src_points: np.ndarray, tgt_points: np.ndarray) -> list[tuple[list[int], np.ndarray]]:
     """Per landmark group: its ids and the target's spread over the source's along x, y (z: their
     geometric mean)."""
     out = []
-    for ids in GROUPS.values():
-        ids = list(ids)
+    for ids in GROUPS:
         rx, ry = tgt_points[ids].std(0)[:2] / np.maximum(src_points[ids].std(0)[:2], 1e-12)
         out.append((ids, np.array([rx, ry, np.sqrt(rx * ry)])))
     return out
@@ -80,22 +80,19 @@ def main(argv=None) -> int:
         ratios = spread_ratios(Ns[src.landmarks], N[tgt.landmarks]) \
             if src.landmarks is not None and tgt.landmarks is not None else None
         truth, got = load_shapes(cdir / "truth", tgt), load_shapes(run / "blendshapes", tgt)
-        r0, r1, r2, ss = [], [], [], []
-        for n, t in truth.items():
-            T = t.astype(np.float64) - N
-            d = float(np.linalg.norm(T))
-            if d <= 0 or n not in got:
-                continue
-            P = got[n].astype(np.float64) - N
+        moves = set(evaluate(got, truth, tgt)["per_shape"])          # the scored shapes: truth moves
+        oracle, spread, ss = {}, {}, []
+        for n in moves:
+            T, P = truth[n].astype(np.float64) - N, got[n].astype(np.float64) - N
             s = float((P * T).sum() / max((P * P).sum(), 1e-30))
             ss.append(s)
             per_shape.setdefault(n, []).append(s)
-            r0.append(np.linalg.norm(P - T) / d)
-            r1.append(np.linalg.norm(s * P - T) / d)
+            oracle[n] = N + s * P
             if ratios is not None and n in src.blendshapes:
                 k = spread_scale((src.blendshapes[n].astype(np.float64) - Ns)[src.landmarks], P[tgt.landmarks], ratios)
-                r2.append(np.linalg.norm(k * P - T) / d)
-        row = (np.mean(r0), np.mean(r1), np.mean(r2) if r2 else float("nan"))
+                spread[n] = N + k * P
+        mean = lambda shapes: evaluate(shapes, truth, tgt)["summary"]["all"]["rel_mean"] if shapes else float("nan")  # noqa: E731
+        row = (mean(got), mean(oracle), mean(spread))
         rows.append(row)
         print(f"| {case} | {row[0]:.3f} | {row[1]:.3f} | {row[2]:.3f} | {np.median(ss):.2f} |")
     if not rows:
