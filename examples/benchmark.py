@@ -9,7 +9,9 @@ identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artis
 each with the hidden full rig and with VRChat / VRoid rigs (rig given, or only an animation).
 ``--heldout`` builds and runs instead the held-out set (``framework.benchmark.HELDOUT_CASES``,
 default folders heldout_cases/ and heldout_out/): four other identities, two proportions the
-default cases lack, wider artist sizes; no default of any backend was chosen on it. ``--source
+default cases lack, wider artist sizes; no default of any backend was chosen on it. ``--fresh``
+the third set (``FRESH_CASES``, fresh_cases/ and fresh_out/): four more identities, other random
+draws, made after every rule had been chosen, to check them once on cases none was tried on. ``--source
 mpfb`` builds the cases with the MakeHuman head as the source (another artist's motions).
 The tables give per case the mean per-shape relative error, the global one (all shapes' motion
 together) and the mean cosine side by side, then means per rig kind.
@@ -29,7 +31,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.benchmark import HELDOUT_CASES, HELDOUT_JITTER, build_cases, rig_kind  # noqa: E402
+from framework.benchmark import (FRESH_CASES, FRESH_JITTER, FRESH_SEED, HELDOUT_CASES,  # noqa: E402
+                                 HELDOUT_JITTER, build_cases, rig_kind)
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
 
@@ -97,10 +100,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--variants", nargs="+", default=None,
                     help=f"labels of VARIANTS (default all: {', '.join(VARIANTS)}) or 'label=override,override'")
-    ap.add_argument("--cases", default=None, help="cases folder (default bench_cases, heldout_cases with --heldout)")
-    ap.add_argument("--out", default=None, help="runs folder (default bench_out, heldout_out with --heldout)")
+    ap.add_argument("--cases", default=None,
+                    help="cases folder (default bench_cases; heldout_cases with --heldout, fresh_cases with --fresh)")
+    ap.add_argument("--out", default=None,
+                    help="runs folder (default bench_out; heldout_out with --heldout, fresh_out with --fresh)")
     ap.add_argument("--heldout", action="store_true",
                     help="the held-out cases (framework.benchmark.HELDOUT_CASES) instead of the default ones")
+    ap.add_argument("--fresh", action="store_true",
+                    help="the third set (framework.benchmark.FRESH_CASES), tried by no rule before its first run")
     ap.add_argument("--source", default="ict", choices=["ict", "mpfb"],
                     help="when building: the source head of every case (mpfb: the MakeHuman head's artist-made shapes)")
     ap.add_argument("--shared", default=str(REPO.parent / "shared" / "data"))
@@ -111,7 +118,9 @@ def main() -> None:
                     help="run nothing: make the tables from the run folders already in --out "
                          "(e.g. after runs split over several processes with --only)")
     args = ap.parse_args()
-    stem = "heldout" if args.heldout else "bench"
+    if args.heldout and args.fresh:
+        ap.error("--heldout and --fresh are two different sets: give one")
+    stem = "heldout" if args.heldout else "fresh" if args.fresh else "bench"
     cases_dir = Path(args.cases or REPO / f"{stem}_cases")
     out = Path(args.out or REPO / f"{stem}_out")
     cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
@@ -119,6 +128,8 @@ def main() -> None:
         print(f"building benchmark cases into {cases_dir} ...")
         cases = (build_cases(args.shared, cases_dir, n_frames=args.frames, cases=HELDOUT_CASES, mpfb=False,
                              jitter=HELDOUT_JITTER, source=args.source) if args.heldout else
+                 build_cases(args.shared, cases_dir, n_frames=args.frames, cases=FRESH_CASES, mpfb=False,
+                             jitter=FRESH_JITTER, source=args.source, seed=FRESH_SEED) if args.fresh else
                  build_cases(args.shared, cases_dir, n_frames=args.frames, source=args.source))
     if args.only:
         cases = [c for c in cases if c.name in args.only]

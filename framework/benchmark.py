@@ -64,6 +64,23 @@ HELDOUT_CASES = (
 #: the held-out rigs' spread of recipe weights (the default cases: :data:`framework.rigs.JITTER`)
 HELDOUT_JITTER = 0.35
 
+#: a third synthetic set, made after every rule of ``rig_regions`` had been chosen and tried on none
+#: of them: four identities of neither set above, presets in other pairings and densities, and its
+#: own random draws (``FRESH_SEED``: the style's gains, the rigs' artist sizes, the animations);
+#: ``build_cases(..., cases=FRESH_CASES, jitter=FRESH_JITTER, seed=FRESH_SEED)``
+FRESH_CASES = (
+    CaseSpec("fr_big_eyes", identity=2, preset="big_eyes", edge=0.95),
+    CaseSpec("fr_cartoon", identity=49, preset="cartoon", edge=0.8),
+    CaseSpec("fr_wide_mouth", identity=71, preset="wide_mouth", edge=0.85),
+    CaseSpec("fr_brute", identity=95, preset="brute", edge=0.9),
+)
+
+#: the fresh set's spread of recipe weights, between the default and the held-out sets'
+FRESH_JITTER = 0.3
+
+#: the fresh set's seed (the other sets: 0)
+FRESH_SEED = 1000
+
 
 def _write_case(root: Path, source: Character, target: Character, truth: dict[str, np.ndarray],
                 info: dict) -> Path:
@@ -165,14 +182,15 @@ def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200,
 
 
 def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: bool = True,
-                rigs=RIG_KINDS, jitter: float = JITTER, source: str = "ict") -> list[Path]:
+                rigs=RIG_KINDS, jitter: float = JITTER, source: str = "ict", seed: int = 0) -> list[Path]:
     """Build every case under ``out`` from ``shared_data`` (the folder holding ict-facekit/ ...).
 
     ``rigs``: the realistic rig kinds to add to each identity (``()``: only the full-rig cases);
     ``jitter``: the spread of the synthetic rigs' recipe weights (the artist's sizes);
     ``source``: the source head, "ict" (ICT FaceKit's generic head, remeshed) or "mpfb" (the
     MakeHuman head and its artist's 51 ARKit shapes: another artist's motions than the ones the
-    synthetic truths are made of; then the MPFB cases are not built).
+    synthetic truths are made of; then the MPFB cases are not built); ``seed``: the synthetic
+    cases' random draws (hidden rig, style, artist sizes, animations).
 
     Returns:
         The case folders.
@@ -190,7 +208,8 @@ def build_cases(shared_data, out, n_frames: int = 1200, cases=ICT_CASES, mpfb: b
         head = benchmark_source(ict)
     else:
         raise ValueError(f"unknown benchmark source '{source}'; known: ict, mpfb")
-    paths = [p for spec in cases for p in make_ict_case(ict, spec, out, head, n_frames, rigs=rigs, jitter=jitter)]
+    paths = [p for spec in cases for p in make_ict_case(ict, spec, out, head, n_frames, seed=seed, rigs=rigs,
+                                                               jitter=jitter)]
     if mpfb and (shared_data / "mpfb-hm08").exists():
         paths += make_mpfb_case(shared_data / "mpfb-hm08", out, head, n_frames, rigs=rigs)
     return paths

@@ -486,6 +486,19 @@ def test_the_heldout_cases_share_no_identity_or_proportions_with_the_default_one
     assert HELDOUT_JITTER > 0.2
 
 
+def test_the_fresh_cases_are_a_third_set_with_draws_of_their_own():
+    """The third set shares no identity or case name with the other two, and draws its cases'
+    random parts (style gains, artist sizes, animations) from a seed of its own."""
+    from framework.benchmark import FRESH_CASES, FRESH_JITTER, FRESH_SEED, HELDOUT_CASES, ICT_CASES
+    from framework.synth import STYLE_PRESETS
+
+    others = ICT_CASES + HELDOUT_CASES
+    assert not {c.identity for c in FRESH_CASES} & {c.identity for c in others}
+    assert not {c.name for c in FRESH_CASES} & {c.name for c in others}
+    assert {c.preset for c in FRESH_CASES} <= set(STYLE_PRESETS) and len({c.preset for c in FRESH_CASES}) == 4
+    assert FRESH_SEED != 0 and 0.2 < FRESH_JITTER < 0.35 + 1e-9
+
+
 def test_realistic_rig_weights_spread_as_its_jitter_says(demo):
     _, t, gt = demo
     ratios = []
@@ -524,6 +537,22 @@ def test_benchmark_cases_take_the_source_asked_for(tmp_path):
     assert src.n_vertices == 4409 and "eyeBlinkLeft" in src.blendshapes
     with pytest.raises(ValueError, match="unknown benchmark source 'x'"):
         build_cases(SHARED, tmp_path / "x", cases=(), source="x")
+
+
+@needs_shared
+def test_a_benchmark_seed_changes_the_cases_draws_not_their_head(tmp_path):
+    """build_cases(seed=FRESH_SEED), as ``--fresh`` builds its set: the same identity and mesh, other
+    random draws (the hidden rig's weights, so the animation); seed 0 (the other sets) is repeatable."""
+    from framework.benchmark import FRESH_CASES, FRESH_SEED, build_cases
+    from framework.io import load_character
+
+    spec = FRESH_CASES[:1]
+    a, b, c = (load_character(build_cases(SHARED, tmp_path / d, n_frames=20, cases=spec, mpfb=False, rigs=(),
+                                          seed=sd)[0] / "target") for d, sd in (("a", 0), ("b", FRESH_SEED), ("c", 0)))
+    np.testing.assert_array_equal(a.neutral, b.neutral)
+    np.testing.assert_array_equal(a.animation, c.animation)
+    motion = np.abs(a.animation - a.neutral).mean()
+    assert np.abs(a.animation - b.animation).mean() > 0.3 * motion
 
 
 def test_a_performances_controllers_are_recovered_at_their_size():
