@@ -248,7 +248,9 @@ def _print_summary(m: dict[str, Any]) -> None:
         named = rep.get("rig/named") or {}
         grown = {n: g for n, g in (rep.get("rig/grown") or {}).items() if n not in named}
         if named:
-            print("  the artist's blinks, from the controllers named so: "
+            whence = ("the controllers named so" if rep.get("rig/blinks_from", "names") == "names" else
+                      "the controllers recovered from its performance that close one eye alone")
+            print(f"  the artist's blinks, from {whence}: "
                   + ", ".join(f"{n} = {w} (x{rep['rig/grown'][n]:.2f} the transfer's size)" for n, w in named.items()))
         if grown:
             print(f"  at their controller's size (farther than the transfer): "

@@ -8,7 +8,8 @@ from framework.registry import create, load_plugins
 from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
 from framework.synth import arkit_weights
 from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, alone_at, half_weights, limit_change,
-                                         mid_plane, mirror_name, nonneg_fit, sparse_nonneg_fit, unmix_rig)
+                                         mid_plane, mirror_name, nonneg_fit, sparse_gram_fit, sparse_nonneg_fit,
+                                         unmix_rig)
 
 load_plugins()
 
@@ -510,6 +511,25 @@ def test_realistic_rig_weights_spread_as_its_jitter_says(demo):
     assert (ratios < 0.8).any() and (ratios > 1.2).any()   # beyond the default cases' 0.2
 
 
+def test_a_sparse_recipe_from_the_normal_equations_is_the_sparse_fit_and_keeps_its_limit():
+    """sparse_gram_fit sees only A^T A, A^T b and |b|^2 and picks what sparse_nonneg_fit picks on A
+    itself; a rig shape made of 2 of 8 shapes comes back as those 2 at their weights, and the
+    unmixing with ``max_shapes`` gives every recipe at most that many shapes."""
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((300, 8))
+    b = A[:, 2] * 0.7 + A[:, 5] * 0.4
+    c = sparse_gram_fit(A.T @ A, A.T @ b, float(b @ b), max_atoms=4)
+    np.testing.assert_allclose(c, sparse_nonneg_fit(A, b, 4), atol=1e-9)
+    assert set(np.nonzero(c)[0]) == {2, 5}
+    np.testing.assert_allclose(c[[2, 5]], [0.7, 0.4], atol=1e-9)
+    G = rng.standard_normal((6, 40, 3))
+    R = np.stack([G[[0, 1, 2]].sum(0), G[[3, 4, 5]].sum(0) + 0.1 * rng.standard_normal((40, 3))])
+    _, W = unmix_rig(G, R, np.ones((6, 40)), max_shapes=2)
+    assert ((W > 0).sum(1) <= 2).all()
+    _, W = unmix_rig(G, R, np.ones((6, 40)))
+    assert ((W > 1e-6).sum(1) >= 3).all()
+
+
 def test_unmixing_changes_a_shape_at_most_by_its_limit():
     rng = np.random.default_rng(4)
     G0 = rng.normal(size=(3, 20, 3))
@@ -584,6 +604,82 @@ def test_a_performances_controllers_are_recovered_at_their_size():
     for j, g in zip(match, got):
         np.testing.assert_allclose(g, C[j], atol=1e-6 * np.abs(C).max())
     assert performance_controllers(rng.normal(size=(300, 500)), max_atoms=20) is None
+
+
+def test_a_recovered_controller_that_closes_one_eye_alone_is_its_blink_at_its_size():
+    """Of the controllers recovered from a performance, the blink takes the one that, on its eye's
+    half, moves mostly inside the blink's region and as the transfer does there, at its own size:
+    not one that also moves the mouth (even if its eye part matches better), not one that moves the
+    lid across the transfer's motion; the other eye, with none that qualifies, gets none."""
+    V = 100
+    x_left = np.zeros(V)
+    x_left[:50] = 1.0                                   # vertices 0-49: the character's left (+x)
+    halves = {"+x": x_left, "-x": 1.0 - x_left}
+    eye, mouth = np.zeros((V, 3)), np.zeros((V, 3))
+    eye[:10, 1] = -1.0                                  # the left lid closes (down)
+    mouth[20:40, 0] = 1.0                               # a mouth corner, on the same half
+    mask = np.zeros(V)
+    mask[:12] = 1.0
+    w = np.sqrt(mask)[:, None]
+    G = np.stack([eye, -np.roll(eye, 50, axis=0)])      # the transfers: left blink, right blink
+    fits = {"eyeBlinkLeft": dict(k=0, w=w, gb=float(((eye * w) ** 2).sum())),
+            "eyeBlinkRight": dict(k=1, w=np.roll(w, 50, axis=0), gb=float(((eye * w) ** 2).sum()))}
+    sideways = np.zeros((V, 3))
+    sideways[:10, 0] = 3.0
+    lid = eye.copy()
+    lid[:10, 2] = 0.2                                   # not quite the transfer's direction: cosine 0.98
+    R = np.stack([2.0 * lid, 3.0 * eye + 2.0 * mouth, sideways, 0.5 * mouth])
+    rr = create("backend", "rig_regions")
+    got = rr._recovered_blink(fits, ["c1", "c2", "c3", "c4"], R, halves, G)
+    assert set(got) == {"eyeBlinkLeft"}
+    what, part, cos, along = got["eyeBlinkLeft"]
+    assert what == "c1 (left half)" and abs(cos - 1 / np.sqrt(1.04)) < 1e-9
+    np.testing.assert_allclose(part, 2.0 * lid * x_left[:, None])
+    assert abs(along - 2.0) < 1e-9                                # its size: 2 x the transfer's
+    assert rr._recovered_blink(fits, ["c2"], R[1:2], halves, G) == {}   # 3/4 of its motion on the mouth
+    strict = create("backend", "rig_regions", named_min_cos=0.999)
+    assert strict._recovered_blink(fits, ["c1"], R[:1], halves, G) == {}
+
+
+def test_another_artists_performance_takes_its_blinks_from_the_recovered_controllers(demo_vroid, tmp_path):
+    """Where the transfers explain the recovered controllers poorly (``calibrate`` raised so the
+    threshold scale falls to 0.60, as with another artist's source) the frames are the rig and no
+    controller sizes a shape; the recovered controllers that close one eye still make the blinks, at
+    their own size (in process, before the folders' round trip: 1.55 x the transfer's, eyeBlinkLeft
+    0.364 -> 0.020, eyeBlinkRight 0.381 -> 0.053, the per-shape mean 0.359 -> 0.346), every other
+    shape as it was, and the command line and the sources say where they came from."""
+    import json
+
+    from framework.dataset import sample_rig
+    from framework.io import load_shapes, save_character_folder
+    from test_pipeline import run_cli
+
+    s, t, truth, _ = demo_vroid
+    perf = t.replace(rig={}, animation=sample_rig(t, 1200, seed=4, shapes="rig").frames)
+    save_character_folder(s, tmp_path / "source")
+    save_character_folder(perf, tmp_path / "target")
+    runs = {}
+    for arm, extra in (("on", []), ("off", ["backend.recovered_blinks=false"])):
+        p = run_cli(f"source.path={tmp_path / 'source'}", f"target.path={tmp_path / 'target'}",
+                    f"output_dir={tmp_path / arm}", "backend=rig_regions", "backend.calibrate=1.6",
+                    "tracking=none", *extra)
+        runs[arm] = (p, json.loads((tmp_path / arm / "metrics.json").read_text())["report"],
+                     load_shapes(tmp_path / arm / "blendshapes", t))
+    p, rep, out_on = runs["on"]
+    _, rep_off, out_off = runs["off"]
+    assert rep["rig/kind"] == "animation frames" and rep["rig/recovered_threshold_scale"] <= SHARE_FROM
+    assert set(rep["rig/named"]) == {"eyeBlinkLeft", "eyeBlinkRight"} and rep_off["rig/named"] == {}
+    assert rep["rig/blinks_from"] == "recovered controllers that close one eye alone"
+    assert "recovered from the performance (it closes that eye alone)" in rep["sources"]["eyeBlinkLeft"]
+    line = next(x for x in p.stdout.splitlines() if "the artist's blinks, from" in x)
+    assert "recovered from its performance that close one eye alone" in line and "eyeBlinkRight = " in line
+    e_on, e_off = (evaluate(o, truth, t) for o in (out_on, out_off))
+    for n in ("eyeBlinkLeft", "eyeBlinkRight"):
+        assert e_on["per_shape"][n]["rel"] < e_off["per_shape"][n]["rel"] - 0.1, (n, e_on["per_shape"][n], e_off["per_shape"][n])
+    assert e_on["summary"]["all"]["rel_mean"] < e_off["summary"]["all"]["rel_mean"]
+    others = [n for n in e_on["per_shape"] if not n.startswith("eyeBlink")]
+    diff = {n: abs(e_on["per_shape"][n]["rel"] - e_off["per_shape"][n]["rel"]) for n in others}
+    assert max(diff.values()) < 1e-9, sorted(diff.items(), key=lambda x: -x[1])[:3]
 
 
 def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, tmp_path):

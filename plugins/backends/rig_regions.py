@@ -39,7 +39,10 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
 A controller whose name says it closes the eyes (``Blink``, ``Blink_L``, ``Fcl_EYE_Close_R``:
 ``named_blinks``) is the target's blink as the artist made it, at the artist's size, where it
 moves as the transfer does: with a source from another artist the transfer's blink can be half
-or twice as big as the target's, and a controller's size alone never shrinks a shape.
+or twice as big as the target's, and a controller's size alone never shrinks a shape. A
+performance names no controller; where its recovered controllers are set aside for its frames
+(another artist's source, below), one that closes one eye alone is that eye's blink at its size
+(``recovered_blinks``).
 
 When the dictionary is taken, its start is evidence too: it is also fitted from deformation
 transfer alone, and the start whose dictionary reproduces the target's frames clearly better is
@@ -126,15 +129,11 @@ def nonneg_fit(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
     return nnls(A, b, maxiter=50 * K)[0]
 
 
-def sparse_nonneg_fit(A: np.ndarray, b: np.ndarray, max_atoms: int, min_gain: float = 0.01) -> np.ndarray:
-    """Greedy forward selection: add the column of A (P, K) that most raises the share of b
-    explained, refit the chosen ones by NNLS, stop at ``max_atoms`` or when a column adds less
-    than ``min_gain``. Returns c (K,) >= 0 with at most ``max_atoms`` non-zeros."""
-    K = A.shape[1]
+def greedy_select(K: int, max_atoms: int, fit, min_gain: float = 0.01) -> np.ndarray:
+    """Greedy forward selection of at most ``max_atoms`` of K columns: ``fit(ids)`` gives the share
+    explained and the coefficients of the columns ``ids`` refitted together; the column that most
+    raises the share joins, until ``max_atoms`` or a gain below ``min_gain``. Returns c (K,)."""
     c = np.zeros(K)
-    if K == 0:
-        return c
-    bb = max(float(b @ b), 1e-30)
     chosen: list[int] = []
     best_e = 0.0
     for _ in range(min(max_atoms, K)):
@@ -142,11 +141,9 @@ def sparse_nonneg_fit(A: np.ndarray, b: np.ndarray, max_atoms: int, min_gain: fl
         for k in range(K):
             if k in chosen:
                 continue
-            ids = chosen + [k]
-            ck = nonneg_fit(A[:, ids], b, ridge=0.0)
-            e = 1.0 - float(((A[:, ids] @ ck - b) ** 2).sum()) / bb
+            e, ck = fit(chosen + [k])
             if trial is None or e > trial[0]:
-                trial = (e, ids, ck)
+                trial = (e, chosen + [k], ck)
         if trial is None or trial[0] - best_e < min_gain:
             break
         best_e, chosen, cc = trial
@@ -155,8 +152,39 @@ def sparse_nonneg_fit(A: np.ndarray, b: np.ndarray, max_atoms: int, min_gain: fl
     return c
 
 
+def sparse_nonneg_fit(A: np.ndarray, b: np.ndarray, max_atoms: int, min_gain: float = 0.01) -> np.ndarray:
+    """Greedy forward selection: add the column of A (P, K) that most raises the share of b
+    explained, refit the chosen ones by NNLS, stop at ``max_atoms`` or when a column adds less
+    than ``min_gain``. Returns c (K,) >= 0 with at most ``max_atoms`` non-zeros."""
+    bb = max(float(b @ b), 1e-30)
+
+    def fit(ids):
+        ck = nonneg_fit(A[:, ids], b, ridge=0.0)
+        return 1.0 - float(((A[:, ids] @ ck - b) ** 2).sum()) / bb, ck
+
+    return greedy_select(A.shape[1], max_atoms, fit, min_gain)
+
+
+def sparse_gram_fit(gram: np.ndarray, b: np.ndarray, bb: float, max_atoms: int,
+                    min_gain: float = 0.01) -> np.ndarray:
+    """:func:`sparse_nonneg_fit` from the normal equations: the same selection of at most
+    ``max_atoms`` columns of A for b, given only A^T A (``gram``, (K, K)), A^T b (``b``) and |b|^2
+    (``bb``); each chosen set refitted by NNLS. Returns c (K,) >= 0."""
+    from scipy.optimize import nnls
+
+    scale = 1e-12 * max(float(np.trace(gram)), 1e-30)
+
+    def fit(ids):
+        g = gram[np.ix_(ids, ids)] + scale * np.eye(len(ids))
+        L = np.linalg.cholesky(g)                        # |L^T x - L^-1 b|^2 = x'gx - 2b'x + const
+        x = nnls(L.T, np.linalg.solve(L, b[ids]))[0]
+        return float(2 * b[ids] @ x - x @ g @ x) / max(bb, 1e-30), x
+
+    return greedy_select(len(b), max_atoms, fit, min_gain)
+
+
 def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.01,
-              iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
+              iterations: int = 3, max_shapes: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Correct shapes G so that non-negative mixes of them reproduce the rig shapes R.
 
     Alternating: W = argmin_{W >= 0} |R - W T|^2 (one NNLS per rig shape), then
@@ -169,6 +197,9 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
         masks: (K, V) soft regions of the shapes.
         prior: mu relative to trace(W^T W) / K.
         iterations: alternations.
+        max_shapes: each recipe mixes at most this many shapes (greedy selection,
+            :func:`sparse_gram_fit`); 0: any number (plain NNLS, the default: sparse recipes
+            measured worse, see README).
 
     Returns:
         T (K, V, 3) and the recipes W (J, K).
@@ -181,7 +212,11 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
     T = Gf.copy()
     W = np.zeros((len(R), K))
     for _ in range(iterations):
-        W = np.stack([nnls(T.T, r, maxiter=40 * K)[0] for r in Rf])
+        if max_shapes > 0:
+            gram = T @ T.T
+            W = np.stack([sparse_gram_fit(gram, T @ r, float(r @ r), max_shapes) for r in Rf])
+        else:
+            W = np.stack([nnls(T.T, r, maxiter=40 * K)[0] for r in Rf])
         WtW = W.T @ W
         mu = prior * float(np.trace(WtW)) / K + 1e-12
         T = Gf + M * (np.linalg.solve(WtW + mu * np.eye(K), W.T @ Rf + mu * Gf) - Gf)
@@ -367,6 +402,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         unmix_prior: pull of the unmixed shapes towards their transfers (0: no unmixing).
         unmix_max_change: unmixing changes a shape by at most this share of its transfer's size
             (a larger change is shrunk to it); 0: no limit.
+        unmix_max_shapes: each controller's recipe mixes at most this many shapes (0: any number,
+            the default; a sparse recipe, 6 shapes, measured worse on every case it was tried on).
         unmix_as_explained: a shape that keeps its transfer (the rig explains less of it than
             ``explained_low``, scaled as the thresholds) takes the unmixing's change only in
             proportion to the share e the rig explains, e / low: the recipes that lean on a shape
@@ -429,6 +466,16 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             sizing shapes as given controllers do (``controller_size``, ``share_growth``), when the
             threshold scale they give is above SHARE_FROM. False, below it, or frames no hundred
             controllers make: its most different frames, which never size a shape.
+        recovered_blinks: where the recovered controllers were set aside for the frames (threshold
+            scale at or below SHARE_FROM: another artist's source, whose transferred blink can be
+            half the target's), a recovered controller that closes one eye alone (at least
+            ``blink_alone`` of its motion, on that eye's half, inside the blink's region) and moves
+            as the transfer does there (cosine at least ``named_min_cos``) is that eye's blink at
+            its own size, as a named one is (the best such by cosine); nothing names it, its
+            geometry does. With a source of the target's own style the recovered controllers size
+            the blinks already, and their sizes, estimates from the frames, are no better than
+            the transfer's there (0.6-1.9 x the truth's on the synthetic performances).
+        blink_alone: see ``recovered_blinks``.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -436,10 +483,12 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  init: str = "hybrid", support: float = 0.1, one_sided: float = 0.7,
                  split_width: float = 0.15, explained_low: float = 0.85, explained_high: float = 0.95,
                  dictionary_min_used: float = 0.5, unmix_prior: float = 0.01, unmix_max_change: float = 0.0,
+                 unmix_max_shapes: int = 0,
                  rescale: bool = True, controller_size: float = 0.95, max_atoms: int = 2, max_frames: int = 200, n_frames: int = 1200, seed: int = 0,
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
                  named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
-                 recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True):
+                 recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True,
+                 recovered_blinks: bool = True, blink_alone: float = 0.8):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -450,6 +499,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.dictionary_min_used = dictionary_min_used
         self.unmix_prior = unmix_prior
         self.unmix_max_change = float(unmix_max_change)
+        self.unmix_max_shapes = int(unmix_max_shapes)
         self.rescale = rescale
         self.controller_size = float(controller_size)
         self.max_atoms = max_atoms
@@ -467,6 +517,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             raise ValueError(f"backend.share_by must be 'motion' or 'region', got '{share_by}'")
         self.share_by = share_by
         self.recipe_size = bool(recipe_size)
+        self.recovered_blinks = bool(recovered_blinks)
+        self.blink_alone = float(blink_alone)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -499,18 +551,20 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         G0 = np.stack([base[n].astype(np.float64) - N0 for n in names])         # (K, V, 3)
         atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, self.recover_controllers)
         kappa = self._threshold_scale(G0, A)
+        recovered = None
         if kind == "recovered" and kappa <= SHARE_FROM:
             # the transfers explain the recovered controllers only as another artist's source does:
             # they would size no shape, and as mere atoms they did worse than the frames (the MakeHuman
             # head as source: 0.725 vs 0.720 over 8 performances), so the frames are the rig
             self.report_["rig/recovered_threshold_scale"] = kappa
             self.report_["rig/recovered_controllers"] = len(A)
+            recovered = (atom_names, A)
             atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
             kappa = self._threshold_scale(G0, A)
         masks = region_masks(G0, target.triangles, self.support)
         G, unmixed, recipes = G0, np.zeros(len(names)), None
         if self.unmix_prior > 0 and len(A):
-            G, recipes = unmix_rig(G0, A, masks, self.unmix_prior)
+            G, recipes = unmix_rig(G0, A, masks, self.unmix_prior, max_shapes=self.unmix_max_shapes)
             G, unmixed = limit_change(G0, G, self.unmix_max_change)
             self.report_["rig/unmix_mean_change"] = float(unmixed.mean())
         x0, unit = mid_plane(target)
@@ -548,6 +602,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             alone = (self._alone(P, b, e, at) if self.rescale and sized else {})
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         named = self._named(fits, atom_names, A, halves, G) if controllers and self.named_blinks else {}
+        if recovered is not None and self.recovered_blinks:
+            named = self._recovered_blink(fits, *recovered, halves, G)
         grown = self._exclusive_growth(fits)
         grown.update({n: along for n, (_, _, _, along) in named.items()})
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
@@ -568,8 +624,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             if n in named:
                 what, part, cos, _ = named[n]
                 out[n] = (N0 + part).astype(np.float32)
-                sources[n] = (f"{cos * cos:.2f} from {what} as the artist made it (its name says it "
-                              f"closes the eye), at its size ({grown[n]:.2f} x the transfer's)")
+                why = ("as the artist made it (its name says it closes the eye)" if recovered is None else
+                       "recovered from the performance (it closes that eye alone)")
+                sources[n] = f"{cos * cos:.2f} from {what} {why}, at its size ({grown[n]:.2f} x the transfer's)"
                 continue
             k, m, w, atoms, c, gb, side = (f[x] for x in ("k", "m", "w", "atoms", "c", "gb", "side"))
             e, grow_shared = explained[n], growth.get(n, 1.0)
@@ -606,6 +663,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
             "rig/grown": {n: round(v, 4) for n, v in grown.items()},
             "rig/named": {n: what for n, (what, *_) in named.items()},
+            "rig/blinks_from": ("" if not named else "names" if recovered is None else
+                                "recovered controllers that close one eye alone"),
             "rig/grown_shared": {n: [round(v, 4), p] for n, (v, p) in shared.items()},
             "rig/grown_by_recipe": {n: [round(v, 4), p] for n, (v, p) in by_recipe.items()},
             "sources": sources,
@@ -642,6 +701,35 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 cos, ab = cosine(part)
                 what = words[0] if len(words) < 2 else "the mean of " + " and ".join(words)
                 out[n] = (what, part, cos, ab / max(f["gb"], 1e-30))
+        return out
+
+    def _recovered_blink(self, fits: dict[str, dict], rec_names: list[str], R: np.ndarray,
+                         halves: dict[str, np.ndarray], G: np.ndarray) -> dict[str, tuple[str, np.ndarray, float, float]]:
+        """Blink -> (what, its (V, 3) offsets, cosine with the transfer in the blink's region, how
+        far along the transfer it moves there), as :meth:`_named` gives, for the controllers
+        recovered from a performance (``R``, named ``rec_names``) that close one eye alone: on
+        that eye's half, at least ``blink_alone`` of the controller's motion lies inside the
+        blink's region, and it moves as the transfer does there (cosine at least
+        ``named_min_cos``); the one with the highest cosine, at its own size."""
+        out = {}
+        for n, half in (("eyeBlinkLeft", "+x"), ("eyeBlinkRight", "-x")):
+            if n not in fits:
+                continue
+            f = fits[n]
+            b = (G[f["k"]] * f["w"]).ravel()
+            nb = float(np.linalg.norm(b))
+            best = None
+            for j, r in enumerate(R):
+                part = r * halves[half][:, None]
+                a = (part * f["w"]).ravel()
+                na, whole = float(np.linalg.norm(a)), float(np.linalg.norm(part))
+                if whole <= 1e-30 or na * na < self.blink_alone * whole * whole:
+                    continue
+                cos = float(a @ b) / max(na * nb, 1e-30)
+                if cos >= self.named_min_cos and (best is None or cos > best[2]):
+                    best = (rec_names[j] + half_label(half), part, cos, float(a @ b) / max(f["gb"], 1e-30))
+            if best is not None:
+                out[n] = best
         return out
 
     def _threshold_scale(self, G0: np.ndarray, A: np.ndarray) -> float:
