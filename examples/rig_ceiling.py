@@ -29,23 +29,18 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from framework.evaluation import evaluate  # noqa: E402
 from framework.io import load_character, load_shapes  # noqa: E402
 from framework.registry import create, load_plugins  # noqa: E402
 from plugins.backends.rig_dictionary import region_masks  # noqa: E402
 from plugins.backends.rig_regions import half_weights, mid_plane, nonneg_fit  # noqa: E402
 
 
-def errors(shapes: dict, truth: dict, N: np.ndarray) -> tuple[float, float]:
-    """(mean per-shape relative error, global relative error) over the truth's moving shapes."""
-    num, den, rel = 0.0, 0.0, []
-    for n, t in truth.items():
-        d = np.linalg.norm(t - N)
-        if d <= 0 or n not in shapes:
-            continue
-        e = np.linalg.norm(shapes[n] - t)
-        rel.append(e / d)
-        num, den = num + e * e, den + d * d
-    return float(np.mean(rel)), float(np.sqrt(num / den))
+def errors(shapes: dict, truth: dict, target) -> tuple[float, float]:
+    """(mean per-shape relative error, global relative error) over the truth's moving shapes, as
+    every run scores them (:func:`framework.evaluation.evaluate`)."""
+    s = evaluate(shapes, truth, target)["summary"]["all"]
+    return s["rel_mean"], s["rel_global"]
 
 
 def dt_shapes(case: Path, source, target, cache: Path) -> dict:
@@ -122,7 +117,7 @@ def main(argv=None) -> int:
             else:
                 span[n] = N + G[k]
         res["span oracle"] = span
-        errs = {k: errors(v, truth, N) for k, v in res.items()}
+        errs = {k: errors(v, truth, target) for k, v in res.items()}
         rows.append(errs)
         print(f"| {case.name} | " + " | ".join(f"{m:.3f} / {g:.3f}" for m, g in errs.values()) +
               f" | {made}/{len(names)} |", flush=True)
