@@ -31,8 +31,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.benchmark import (FRESH_CASES, FRESH_JITTER, FRESH_SEED, HELDOUT_CASES,  # noqa: E402
-                                 HELDOUT_JITTER, build_cases, rig_kind)
+from framework.benchmark import SETS, build_cases, rig_kind  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
 
@@ -126,11 +125,7 @@ def main() -> None:
     cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
     if not cases or not any(json.loads((c / "case.json").read_text()).get("rig", "full") != "full" for c in cases):
         print(f"building benchmark cases into {cases_dir} ...")
-        cases = (build_cases(args.shared, cases_dir, n_frames=args.frames, cases=HELDOUT_CASES, mpfb=False,
-                             jitter=HELDOUT_JITTER, source=args.source) if args.heldout else
-                 build_cases(args.shared, cases_dir, n_frames=args.frames, cases=FRESH_CASES, mpfb=False,
-                             jitter=FRESH_JITTER, source=args.source, seed=FRESH_SEED) if args.fresh else
-                 build_cases(args.shared, cases_dir, n_frames=args.frames, source=args.source))
+        cases = build_cases(args.shared, cases_dir, n_frames=args.frames, source=args.source, **SETS[stem])
     if args.only:
         cases = [c for c in cases if c.name in args.only]
     variants = {}

@@ -81,6 +81,13 @@ FRESH_JITTER = 0.3
 #: the fresh set's seed (the other sets: 0)
 FRESH_SEED = 1000
 
+#: the three sets by name: what :func:`build_cases` builds each with
+SETS: dict[str, dict] = {
+    "bench": {},
+    "heldout": dict(cases=HELDOUT_CASES, mpfb=False, jitter=HELDOUT_JITTER),
+    "fresh": dict(cases=FRESH_CASES, mpfb=False, jitter=FRESH_JITTER, seed=FRESH_SEED),
+}
+
 
 def _write_case(root: Path, source: Character, target: Character, truth: dict[str, np.ndarray],
                 info: dict) -> Path:

@@ -242,6 +242,10 @@ def half_label(side: str | None) -> str:
     return "" if side is None else f" ({'left' if side == '+x' else 'right'} half)"
 
 
+#: each blink, the side its controller's name gives, and the face's half it lies on (+x: the left)
+BLINK_HALVES = (("eyeBlinkLeft", "Left", "+x"), ("eyeBlinkRight", "Right", "-x"))
+
+
 def named_blinks(atom_names: list[str]) -> dict[str, list[tuple[int, str | None]]]:
     """ARKit blink -> [(index into ``atom_names``, the half of it to use: "+x", "-x" or None for
     all of it)] for the controllers whose names say they are blinks (:func:`framework.arkit.
@@ -250,7 +254,7 @@ def named_blinks(atom_names: list[str]) -> dict[str, list[tuple[int, str | None]
     out: dict[str, list[tuple[int, str | None]]] = {}
     for j, n in enumerate(atom_names):
         side = blink_controller(n)
-        for shape, s, half in (("eyeBlinkLeft", "Left", "+x"), ("eyeBlinkRight", "Right", "-x")):
+        for shape, s, half in BLINK_HALVES:
             if side == s:
                 out.setdefault(shape, []).append((j, None))
             elif side == "both":
@@ -685,23 +689,29 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             if n not in fits:
                 continue
             f = fits[n]
-            b = (G[f["k"]] * f["w"]).ravel()
-            nb = float(np.linalg.norm(b))
-
-            def cosine(part):
-                a = (part * f["w"]).ravel()
-                return float(a @ b) / max(float(np.linalg.norm(a)) * nb, 1e-30), float(a @ b)
-
             kept = [(A[j] * (halves[half][:, None] if half else 1.0), atom_names[j] + half_label(half))
                     for j, half in parts]
-            kept = [(part, what) for part, what in kept if cosine(part)[0] >= self.named_min_cos]
+            kept = [(part, what) for part, what in kept
+                    if self._against_transfer(f, G, part)[0] >= self.named_min_cos]
             if kept:
                 part = np.mean([p for p, _ in kept], axis=0)
                 words = [w for _, w in kept]
-                cos, ab = cosine(part)
+                cos, along, _ = self._against_transfer(f, G, part)
                 what = words[0] if len(words) < 2 else "the mean of " + " and ".join(words)
-                out[n] = (what, part, cos, ab / max(f["gb"], 1e-30))
+                out[n] = (what, part, cos, along)
         return out
+
+    @staticmethod
+    def _against_transfer(f: dict, G: np.ndarray, part: np.ndarray) -> tuple[float, float, float]:
+        """A rig part (V, 3) against the transfer G[f["k"]] in that shape's region (weights
+        f["w"]): (their cosine there, how far along the transfer it moves there, the share of the
+        part's motion that lies there)."""
+        b = (G[f["k"]] * f["w"]).ravel()
+        a = (part * f["w"]).ravel()
+        na, whole = float(np.linalg.norm(a)), float(np.linalg.norm(part))
+        ab = float(a @ b)
+        return (ab / max(na * float(np.linalg.norm(b)), 1e-30), ab / max(f["gb"], 1e-30),
+                na * na / (whole * whole) if whole > 1e-30 else 0.0)
 
     def _recovered_blink(self, fits: dict[str, dict], rec_names: list[str], R: np.ndarray,
                          halves: dict[str, np.ndarray], G: np.ndarray) -> dict[str, tuple[str, np.ndarray, float, float]]:
@@ -712,22 +722,15 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         blink's region, and it moves as the transfer does there (cosine at least
         ``named_min_cos``); the one with the highest cosine, at its own size."""
         out = {}
-        for n, half in (("eyeBlinkLeft", "+x"), ("eyeBlinkRight", "-x")):
+        for n, _, half in BLINK_HALVES:
             if n not in fits:
                 continue
-            f = fits[n]
-            b = (G[f["k"]] * f["w"]).ravel()
-            nb = float(np.linalg.norm(b))
             best = None
             for j, r in enumerate(R):
                 part = r * halves[half][:, None]
-                a = (part * f["w"]).ravel()
-                na, whole = float(np.linalg.norm(a)), float(np.linalg.norm(part))
-                if whole <= 1e-30 or na * na < self.blink_alone * whole * whole:
-                    continue
-                cos = float(a @ b) / max(na * nb, 1e-30)
-                if cos >= self.named_min_cos and (best is None or cos > best[2]):
-                    best = (rec_names[j] + half_label(half), part, cos, float(a @ b) / max(f["gb"], 1e-30))
+                cos, along, inside = self._against_transfer(fits[n], G, part)
+                if inside >= self.blink_alone and cos >= self.named_min_cos and (best is None or cos > best[2]):
+                    best = (rec_names[j] + half_label(half), part, cos, along)
             if best is not None:
                 out[n] = best
         return out
