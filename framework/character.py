@@ -64,6 +64,8 @@ class Character:
             naming the parts.
         appearance: its materials and base-colour textures
             (:class:`framework.appearance.Appearance`), or None: renders are then grey.
+        turn: the quarter turn (3, 3) its positions were given since they were read, so that the
+            head faces +Z with Y up (:mod:`framework.orientation`), or None: as read.
     """
 
     name: str
@@ -81,6 +83,7 @@ class Character:
     file_mesh: dict = field(default_factory=dict)
     groups: list = field(default_factory=list)
     appearance: object = None
+    turn: np.ndarray | None = None
 
     @property
     def n_vertices(self) -> int:

@@ -62,8 +62,7 @@ MIN_NOSE_RELIEF = 0.2
 _HOW_TO_SUPPLY = ("Give the character a landmarks.json beside its neutral.obj: "
                   '{"scheme": "multipie68", "vertices": [68 vertex ids, -1 where unknown]} '
                   "(the 68-point multi-PIE order: jaw 0-16, brows 17-26, nose 27-35, eyes 36-47, mouth 48-67); "
-                  "in Blender, select each vertex and read its index from the spreadsheet. "
-                  "The head must face +Z with Y up for automatic detection.")
+                  "in Blender, select each vertex and read its index from the spreadsheet.")
 
 
 def mediapipe_to_68(points: np.ndarray) -> np.ndarray:
@@ -187,6 +186,41 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     report = {"nose_relief": relief, "render": how + (f" then {used} face framings" if used else ""), "image": image, "points_px": px,
               "camera": cam, "rays_missed": int((~ok).sum())}
     return ids, report
+
+
+def detect_landmarks_any_facing(character, **kwargs):
+    """:func:`detect_landmarks` on the character as it faces, else turned to each of the other
+    :data:`framework.orientation.FACINGS` in turn (a VRM 0.x avatar faces -Z, a Z-up export -Y).
+
+    Returns:
+        (ids, report, turn): the landmarks and report of the character turned by ``turn`` (the
+        quarter turn (3, 3) that makes it face +Z with Y up; None: it already does).
+
+    Raises:
+        LandmarkDetectionError: no face in any facing (the message of the usual facing's try,
+        and the facings looked at).
+    """
+    from .orientation import FACINGS, describe, facing_turn, turn_character
+
+    bare = character.replace(blendshapes={}, rig={}, animation=None)   # only the neutral and its meshes are rendered
+    first = None
+    for R in FACINGS:
+        R = None if np.array_equal(R, np.eye(3)) else R
+        turned = turn_character(bare, R)
+        try:
+            ids, rep = detect_landmarks(turned, **kwargs)
+        except LandmarkDetectionError as e:
+            first = first or e
+            continue
+        more = facing_turn(turned.neutral, ids)     # the face found is tilted by another quarter turn
+        if more is not None:
+            R = more if R is None else more @ R
+            ids, rep = detect_landmarks(turn_character(bare, R), **kwargs)
+        if R is not None:
+            rep["facing"] = describe(R)
+        return ids, rep, R
+    raise LandmarkDetectionError(first.path, f"{first.problem} Looked for the face with the head turned "
+                                 f"every way exporters write it ({'; '.join(describe(R) for R in FACINGS)}).")
 
 
 def with_inner_meshes(character) -> tuple[np.ndarray, np.ndarray]:

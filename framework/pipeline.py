@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from . import arkit, parts
+from . import arkit, orientation, parts
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
 from .errors import InputError, ResourceError, TrainingError
@@ -57,7 +57,9 @@ def resolve_inputs(cfg: dict[str, Any]) -> tuple[Character, Character, dict[str,
 
 
 def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dict[str, tuple[Character, dict]]:
-    """Detect the 68 landmarks of the characters that have no ``landmarks.json``.
+    """Detect the 68 landmarks of the characters that have no ``landmarks.json``, and turn every
+    character that faces another way than +Z with Y up to face so (``characters`` gets the
+    turned copies; :mod:`framework.orientation`; the outputs are turned back when written).
 
     ``landmarks``:
     - ``auto`` (default): when a character has none, both characters get detected landmarks
@@ -69,16 +71,29 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
 
     Returns side -> (character, detection report) for the characters that got landmarks here.
     """
+    from .orientation import describe, facing_turn, turn_character
+
     mode = str(cfg.get("landmarks", "auto")).lower()
     if mode not in ("auto", "fill", "off"):
         raise ValueError(f"landmarks must be 'auto', 'fill' or 'off', got '{mode}'")
+
+    def turn(side, R, how):
+        if R is not None:
+            ch = characters[side]
+            print(f"blendforge: {side} '{ch.name}' {describe(R)} ({how}): turned to face +Z with Y up for the work; "
+                  f"its outputs are written as it faces")
+            characters[side] = turn_character(ch, R)
+
+    for side, ch in list(characters.items()):
+        if ch.landmarks is not None:
+            turn(side, facing_turn(ch.neutral, ch.landmarks), "from its landmarks")
     missing = [side for side, ch in characters.items() if ch.landmarks is None]
     if mode == "off" or not missing:
         return {}
     # the missing ones first: if one of them fails, that is the error to report
     todo = missing + ([side for side in characters if side not in missing] if mode == "auto" else [])
     from .errors import InputError
-    from .landmarks import detect_landmarks
+    from .landmarks import detect_landmarks_any_facing
 
     found = {}
     for side in todo:
@@ -87,12 +102,14 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
             "has a landmarks.json, set aside so that both sides use the detector's landmarks (landmarks=fill keeps it)"
         print(f"blendforge: {side} '{ch.name}' {why}: detecting its 68 landmarks on a render (MediaPipe FaceLandmarker)")
         try:
-            ids, rep = detect_landmarks(ch)
+            ids, rep, R = detect_landmarks_any_facing(ch)
         except InputError as e:
             if side in missing:
                 raise
             print(f"  detection failed ({e}); keeping its landmarks.json")
             continue
+        turn(side, R, "its face was found so")
+        ch = characters[side]
         ch.landmarks = ids
         print(f"  found on renders of the {rep['render']}; {rep['rays_missed']} of 68 points fell into a hole and took "
               f"the nearest visible vertex; check landmarks/{side}_landmarks.png in the output folder")
@@ -156,7 +173,10 @@ def run(cfg) -> dict[str, Any]:
     with timer("load"):
         source, target, truth = resolve_inputs(cfg)
     with timer("landmarks"):
-        found_landmarks = fill_landmarks(cfg, {"source": source, "target": target})
+        sides = {"source": source, "target": target}
+        found_landmarks = fill_landmarks(cfg, sides)
+        source, target = sides["source"], sides["target"]
+        truth = orientation.turn_shapes(truth, target.turn)
     backend, bname = make_backend(cfg), cfg["backend"]["_name_"]
     out_dir = Path(cfg.get("output_dir") or "outputs/run")
     with make_tracker(cfg.get("tracking")).start(f"{bname}:{source.name}->{target.name}", cfg) as trk:
@@ -179,6 +199,9 @@ def run(cfg) -> dict[str, Any]:
         metrics: dict[str, Any] = {"backend": bname, "source": source.name, "target": target.name,
                                    "shapes": list(shapes), "seed": cfg.get("seed"), "seeded": cfg["seeded"],
                                    "report": report}
+        turned = {side: orientation.describe(ch.turn) for side, ch in sides.items() if ch.turn is not None}
+        if turned:
+            metrics["turned"] = turned
         if moved is not None:
             metrics["parts"] = {name: {**info, **moved.report.get(name, {})} for name, info in moved.head.report().items()}
             metrics["penetration"] = moved.penetration
@@ -186,7 +209,9 @@ def run(cfg) -> dict[str, Any]:
             metrics.update(evaluate(shapes, truth, target) if truth else {})
             gt_path = (cfg.get("target") or {}).get("groundtruth")
             if moved is not None and gt_path:
-                metrics["part_scores"] = parts.score_parts(moved, shapes, truth, parts.mesh_truth_of(gt_path, target))
+                mesh_truth = {k: orientation.turn_shapes(v, target.turn)
+                              for k, v in parts.mesh_truth_of(gt_path, target).items()}
+                metrics["part_scores"] = parts.score_parts(moved, shapes, truth, mesh_truth)
         with timer("expressions"):
             expressions = transfer_expressions(cfg, backend, skin_s, skin_t)
             if expressions and heads:

@@ -16,6 +16,7 @@ A failed or interrupted run leaves no folder (and an earlier good one where it w
 """
 from __future__ import annotations
 
+import dataclasses
 import html
 import json
 from pathlib import Path
@@ -26,6 +27,7 @@ import numpy as np
 from . import arkit
 from .character import Character
 from .io import atomic_folder, write_character_glb, write_obj
+from .orientation import as_read, turn_points, turn_shapes
 
 
 def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, target: Character,
@@ -33,11 +35,17 @@ def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, targ
                      metrics: dict[str, Any], landmarks: dict[str, tuple[Character, dict]],
                      expressions: tuple[dict, dict] | None, timer, moved=None) -> None:
     """Write the run folder of one run (see the module docstring); ``metrics`` gains the
-    lists of detected landmarks and expressions and the timings, as written."""
+    lists of detected landmarks and expressions and the timings, as written.
+
+    A target turned for the work (``target.turn``) is written as it was read: its files get the
+    shapes turned back; the pictures show it turned, facing the camera."""
     title = f"{metrics['backend']}: {source.name} -> {target.name}"
+    back = None if target.turn is None else target.turn.T
     with atomic_folder(out_dir) as tmp:
         with timer("write"):
-            write_outputs(tmp, target, shapes, moved)
+            if moved is not None and back is not None:
+                moved = dataclasses.replace(moved, mesh_shapes={k: turn_shapes(v, back) for k, v in moved.mesh_shapes.items()})
+            write_outputs(tmp, as_read(target), turn_shapes(shapes, back), moved)
             from omegaconf import OmegaConf
 
             (tmp / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(cfg)))
@@ -54,7 +62,7 @@ def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, targ
 
             (tmp / "expressions").mkdir()
             for n, x in expressions[1].items():
-                write_obj(tmp / "expressions" / f"{n}.obj", x, target.polygons, target.texcoords,
+                write_obj(tmp / "expressions" / f"{n}.obj", turn_points(x, back), target.polygons, target.texcoords,
                           target.face_texcoords, header=f"blendforge: expression {n} of {target.name}")
             expressions_picture(source, target, *expressions,
                                 title=f"{metrics['backend']}: expression transfer").save(tmp / "expressions.png")
