@@ -171,8 +171,11 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
 #: VRChat's Blink_Left_Eye, eyes_closed ...): a name with any other word (Fcl_EYE_Joy,
 #: Blink_Happy, Close_Mouth) is not a plain blink
 _BLINK_WORDS = frozenset({"blink", "eye", "eyes", "close", "closed", "fcl", "both", "l", "r", "left", "right"})
-#: MMD's まばたき ("blink"), both eyes
-_BLINK_NAMES_BOTH = frozenset({"まばたき"})
+#: MMD's standard morphs (after NFKC, so half-width ｳｨﾝｸ is ウィンク): まばたき ("blink") closes
+#: both eyes, ウィンク ("wink") the left one, ウィンク右 ("wink right") the right one (the body's own
+#: sides; some models swap them, and the named-blink test of the motion then refuses the wink);
+#: ウィンク２ is a smiling wink, not a plain close
+_BLINK_NAMES = {"まばたき": "both", "ウィンク": "Left", "ウィンク右": "Right"}
 
 
 def _words(raw: str) -> list[str]:
@@ -189,11 +192,14 @@ def blink_controller(raw: str) -> str | None:
     name is not a plain blink (an emotion that also closes the eyes is not one).
 
     ``Blink``, ``Fcl_EYE_Close``, ``EyeClose``, ``eyes_closed``, ``まばたき`` -> both;
-    ``Blink_L``, ``blinkLeft``, ``Fcl_EYE_Close_L``, ``Blink_Left_Eye`` -> Left; ``Wink_R`` -> Right
-    (a wink names its side, or it is not taken).
+    ``Blink_L``, ``blinkLeft``, ``Fcl_EYE_Close_L``, ``Blink_Left_Eye``, MMD's ``ウィンク`` -> Left;
+    ``Wink_R``, ``ウィンク右`` -> Right (a wink names its side, or it is not taken).
     """
-    if raw.strip() in _BLINK_NAMES_BOTH:
-        return "both"
+    import unicodedata
+
+    known = _BLINK_NAMES.get(unicodedata.normalize("NFKC", raw).strip())
+    if known:
+        return known
     w = _words(raw)
     wink = "wink" in w
     w = [x for x in w if x != "wink"]
