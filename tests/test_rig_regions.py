@@ -278,7 +278,7 @@ def test_a_blink_takes_the_eye_close_controllers_size(demo_vroid, demo_vroid_res
 
 def test_a_controller_named_a_blink_is_the_targets_blink_as_the_artist_made_it(demo_vroid, demo_vroid_result):
     """eyeBlinkLeft is the mean of Fcl_EYE_Close_L and Fcl_EYE_Close's left half, exactly; a
-    controller named a blink that moves elsewhere (the mouth) is not taken."""
+    controller named a blink that moves elsewhere (the mouth, the other eye) is not taken."""
     s, t, truth, _ = demo_vroid
     _, rr, out = demo_vroid_result
     N = t.neutral.astype(np.float64)
@@ -295,6 +295,15 @@ def test_a_controller_named_a_blink_is_the_targets_blink_as_the_artist_made_it(d
     out2 = rr2.transfer(s, t.replace(rig=rig))
     assert "Blink_R" not in rr2.report_["rig/named"]["eyeBlinkRight"]
     np.testing.assert_allclose(out2["eyeBlinkRight"], out["eyeBlinkRight"], atol=1e-5 * t.diagonal)
+    # MMD's winks name their side: ウィンク右 is Fcl_EYE_Close_R by its MMD name; a ウィンク (left)
+    # that closes the right eye, as some models have it, is refused for the left blink
+    for mmd, blink in (("ウィンク右", "eyeBlinkRight"), ("ウィンク", "eyeBlinkLeft")):
+        rig = dict(t.rig)
+        rig[mmd] = rig.pop("Fcl_EYE_Close_R")
+        rr3 = create("backend", "rig_regions")
+        out3 = rr3.transfer(s, t.replace(rig=rig))
+        assert (mmd in rr3.report_["rig/named"][blink]) == (blink == "eyeBlinkRight"), rr3.report_["rig/named"]
+        np.testing.assert_allclose(out3[blink], out[blink], atol=1e-5 * t.diagonal)
 
 
 def test_what_the_rig_cannot_make_stays_geometric(demo_vroid, demo_vroid_result):
