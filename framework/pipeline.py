@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from . import arkit, orientation, parts
+from . import arkit, orientation, parts, symmetry
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
 from .errors import InputError, ResourceError, TrainingError
@@ -189,6 +189,8 @@ def run(cfg) -> dict[str, Any]:
         skin_s, skin_t = (heads[0].skin, heads[1].skin) if heads else (source, target)
         with timer("transfer"):
             shapes = backend.transfer(skin_s, skin_t)
+        with timer("symmetry"):
+            shapes, mirrored = symmetry.for_run(cfg, skin_t, shapes)
         with timer("parts"):
             shapes, moved = parts.complete(heads, shapes, cfg)
         report = _jsonable(backend.report_)
@@ -199,6 +201,12 @@ def run(cfg) -> dict[str, Any]:
         metrics: dict[str, Any] = {"backend": bname, "source": source.name, "target": target.name,
                                    "shapes": list(shapes), "seed": cfg.get("seed"), "seeded": cfg["seeded"],
                                    "report": report}
+        if mirrored is not None:
+            metrics["symmetry"] = mirrored
+            if mirrored["symmetric"] and isinstance(report.get("sources"), dict):
+                report["sources"] = {n: s + ("; then mirror-consistent with " + (arkit.MIRROR[n] if arkit.MIRROR[n] != n
+                                                                                    else "its own mirror image"))
+                                     if n in mirrored["changed"] else s for n, s in report["sources"].items()}
         turned = {side: orientation.describe(ch.turn) for side, ch in sides.items() if ch.turn is not None}
         if turned:
             metrics["turned"] = turned

@@ -1,0 +1,117 @@
+"""Mirror-consistent shapes for a mirror-symmetric head.
+
+Artists build a symmetric character's Left/Right shapes as mirror images of each other (sculpt
+one, mirror it), and its middle shapes (jawOpen, mouthFunnel) symmetric. A transfer does not:
+registration, landmarks and the rig's own fits err differently on the two sides, so the made
+eyeBlinkLeft and eyeBlinkRight differ by more than a mirror. Where the target's skin is its own
+mirror image (every vertex has a vertex at its mirrored place), each Left/Right pair is replaced
+by the mean of the one and the other's mirror image (so each is exactly the other's mirror), and
+a middle shape by the mean of itself and its mirror image. Shapes the target already has (the
+artist's) are never changed. The head faces +Z with Y up (:mod:`framework.orientation`): the
+mirror is across x = x0.
+
+Measured on the artist head (examples/benchmark.py, the MPFB hm08 cases): see README, *Symmetric
+heads*.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arkit import MIRROR
+
+__all__ = ["Mirror", "find_mirror", "symmetrize"]
+
+#: a vertex has its mirror image when one lies within this share of the head's bounding-box diagonal
+EXACT = 1e-4
+#: the head is symmetric when at least this share of its vertices has its mirror image
+MIN_SHARE = 0.98
+
+
+@dataclass
+class Mirror:
+    """A head's mirror: ``partner[i]`` the vertex at vertex i's mirrored place (where ``exact``),
+    ``x0`` the mid-plane, ``share`` the share of vertices that have their mirror image."""
+
+    partner: np.ndarray
+    exact: np.ndarray
+    x0: float
+    share: float
+
+    def image(self, delta: np.ndarray) -> np.ndarray:
+        """Offsets (V, 3) mirrored: vertex i takes its partner's offset with x negated."""
+        out = np.asarray(delta, np.float64)[self.partner].copy()
+        out[:, 0] *= -1
+        return out
+
+
+def find_mirror(neutral: np.ndarray, exact: float = EXACT) -> Mirror:
+    """The mirror of a neutral (V, 3) across the median x: each vertex's nearest vertex to its
+    mirrored place, exact where within ``exact`` x the diagonal and the two are each other's."""
+    from scipy.spatial import cKDTree
+
+    V = np.asarray(neutral, np.float64)
+    x0 = float(np.median(V[:, 0]))
+    M = V.copy()
+    M[:, 0] = 2 * x0 - M[:, 0]
+    diag = float(np.linalg.norm(V.max(0) - V.min(0))) or 1.0
+    dist, idx = cKDTree(V).query(M)
+    ok = (dist <= exact * diag) & (idx[idx] == np.arange(len(V)))
+    return Mirror(partner=idx.astype(np.int64), exact=ok, x0=x0, share=float(ok.mean()))
+
+
+def symmetrize(shapes: dict[str, np.ndarray], neutral: np.ndarray, mirror: Mirror,
+               keep=frozenset()) -> tuple[dict[str, np.ndarray], dict]:
+    """Shapes (name -> (V, 3) positions) made mirror-consistent on the vertices that have their
+    mirror image (the others keep their offsets): a Left/Right pair that are both in ``shapes``
+    and neither in ``keep`` becomes the mean of each and the other's image; a middle shape (its
+    own mirror name) the mean of itself and its image. Returns (shapes, report: the pairs and
+    middle shapes changed: ``changed``, name -> how far it moved, relative to its motion)."""
+    N = np.asarray(neutral, np.float64)
+    ok = mirror.exact[:, None]
+    out = dict(shapes)
+    changed: dict[str, float] = {}
+
+    def put(n, d):
+        before = np.asarray(shapes[n], np.float64) - N
+        d = np.where(ok, d, before)
+        out[n] = (N + d).astype(np.float32)
+        changed[n] = float(np.linalg.norm(d - before) / max(np.linalg.norm(before), 1e-30))
+
+    for n in shapes:
+        m = MIRROR.get(n)
+        if m is None or n in keep or m in keep or m not in shapes or n in changed:
+            continue
+        d = np.asarray(shapes[n], np.float64) - N
+        if m == n:
+            put(n, 0.5 * (d + mirror.image(d)))
+            continue
+        e = np.asarray(shapes[m], np.float64) - N
+        mean = 0.5 * (d + mirror.image(e))
+        put(n, mean)
+        put(m, mirror.image(mean))
+    return out, {"share": round(mirror.share, 4), "shapes": len(changed),
+                 "change_mean": round(float(np.mean(list(changed.values()))), 4) if changed else 0.0,
+                 "changed": {n: round(v, 4) for n, v in changed.items()}}
+
+
+def for_run(cfg: dict, target, shapes: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict | None]:
+    """The run's ``symmetry`` stage on the backend's skin shapes: ``auto`` (default) makes them
+    mirror-consistent where the target's skin is mirror-symmetric (at least :data:`MIN_SHARE` of
+    its vertices have their mirror image), ``off`` leaves them. Returns (shapes, report or None)."""
+    from .errors import InputError
+
+    mode = str(cfg.get("symmetry", "auto")).lower()
+    if mode not in ("auto", "off"):
+        raise InputError("symmetry", f"must be 'auto' or 'off', got '{cfg.get('symmetry')}'")
+    if mode == "off":
+        return shapes, None
+    mirror = find_mirror(target.neutral)
+    if mirror.share < MIN_SHARE:
+        return shapes, {"symmetric": False, "share": round(mirror.share, 4)}
+    out, rep = symmetrize(shapes, target.neutral, mirror, keep=set(target.blendshapes))
+    print(f"  the target is mirror-symmetric ({mirror.share:.1%} of its vertices have their mirror image): "
+          f"{rep['shapes']} shapes made mirror-consistent, each Left/Right pair the mean of one and the other's "
+          f"mirror image (mean change {rep['change_mean']:.1%}; symmetry=off leaves them)", flush=True)
+    return out, {"symmetric": True, **rep}
