@@ -15,6 +15,17 @@ class InputError(BlendforgeError, ValueError):
         super().__init__(f"{self.path}: {problem}")
 
 
+def check_choice(key: str, value, allowed: tuple[str, ...]) -> str:
+    """A run setting that takes one of a few words (``landmarks=auto``): the word, lower-cased,
+    or an :class:`InputError` naming the setting and the words it takes."""
+    word = str(value).lower()
+    if word not in allowed:
+        words = [repr(a) for a in allowed]
+        said = " or ".join(words) if len(words) < 3 else "one of " + ", ".join(words)
+        raise InputError(key, f"must be {said}, got '{value}'")
+    return word
+
+
 class ResourceError(BlendforgeError, RuntimeError):
     """A run would not fit this machine (memory); said before the long work, with what to change."""
 

@@ -42,6 +42,8 @@ EYE_DEGREES = 30.0
 #: the ARKit shapes that move the jaw bone (the mouth's shapes move lips and chin, not the teeth);
 #: poses that are not ARKit shapes (expressions) follow the chin whatever their name
 JAW_SHAPES = ("jawOpen", "jawForward", "jawLeft", "jawRight")
+#: the values of the run's ``parts`` setting
+MODES = ("auto", "off")
 _EYE_LOOK = {"eyeLookUp": (-1, 0), "eyeLookDown": (1, 0), "eyeLookIn": (0, -1), "eyeLookOut": (0, 1)}
 
 
@@ -764,7 +766,9 @@ class PartsResult:
 def find_heads(cfg: dict, source: Character, target: Character) -> tuple[Head, Head] | None:
     """(source head, target head) for ``parts=auto`` (the default), None for ``parts=off`` or
     when neither character has anything besides its skin."""
-    if str(cfg.get("parts", "auto")).lower() == "off":
+    from .errors import check_choice
+
+    if check_choice("parts", cfg.get("parts", "auto"), MODES) == "off":
         return None
     kinds = dict((cfg.get("target") or {}).get("parts") or {})
     kinds = {k: v for k, v in kinds.items() if v != "skin"}

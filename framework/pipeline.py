@@ -17,7 +17,7 @@ import numpy as np
 from . import arkit, orientation, parts, symmetry
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
-from .errors import InputError, ResourceError, TrainingError
+from .errors import InputError, ResourceError, TrainingError, check_choice
 from .evaluation import evaluate
 from .io import load_character, load_shapes
 from .processes import Timer
@@ -56,6 +56,18 @@ def resolve_inputs(cfg: dict[str, Any]) -> tuple[Character, Character, dict[str,
     return source, target, truth
 
 
+#: the values of the run's ``landmarks`` setting
+LANDMARK_MODES = ("auto", "fill", "off")
+
+
+def check_settings(cfg: dict[str, Any]) -> None:
+    """The run's own word settings (``landmarks``, ``parts``, ``symmetry``), checked before any
+    work: a bad one is an :class:`InputError` naming it and the words it takes."""
+    check_choice("landmarks", cfg.get("landmarks", "auto"), LANDMARK_MODES)
+    check_choice("parts", cfg.get("parts", "auto"), parts.MODES)
+    symmetry.mode(cfg)
+
+
 def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dict[str, tuple[Character, dict]]:
     """Detect the 68 landmarks of the characters that have no ``landmarks.json``, and turn every
     character that faces another way than +Z with Y up to face so (``characters`` gets the
@@ -73,9 +85,7 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
     """
     from .orientation import describe, facing_turn, turn_character
 
-    mode = str(cfg.get("landmarks", "auto")).lower()
-    if mode not in ("auto", "fill", "off"):
-        raise ValueError(f"landmarks must be 'auto', 'fill' or 'off', got '{mode}'")
+    mode = check_choice("landmarks", cfg.get("landmarks", "auto"), LANDMARK_MODES)
 
     def turn(side, R, how):
         if R is not None:
@@ -170,6 +180,7 @@ def run(cfg) -> dict[str, Any]:
     (plus ``timings``, ``output_dir`` and ``run_id``)."""
     load_plugins()
     cfg, timer = _to_dict(cfg), Timer()
+    check_settings(cfg)                   # a bad setting stops the run before the long work
     with timer("load"):
         source, target, truth = resolve_inputs(cfg)
     with timer("landmarks"):

@@ -21,7 +21,7 @@ import numpy as np
 
 from .arkit import MIRROR
 
-__all__ = ["Mirror", "find_mirror", "symmetrize"]
+__all__ = ["Mirror", "find_mirror", "symmetrize", "mode", "for_run"]
 
 #: a vertex has its mirror image when one lies within this share of the head's bounding-box diagonal
 EXACT = 1e-4
@@ -96,16 +96,22 @@ def symmetrize(shapes: dict[str, np.ndarray], neutral: np.ndarray, mirror: Mirro
                  "changed": {n: round(v, 4) for n, v in changed.items()}}
 
 
+#: the values of the run's ``symmetry`` setting
+MODES = ("auto", "off")
+
+
+def mode(cfg: dict) -> str:
+    """The run's ``symmetry`` setting, checked: "auto" or "off" (an :class:`InputError` else)."""
+    from .errors import check_choice
+
+    return check_choice("symmetry", cfg.get("symmetry", "auto"), MODES)
+
+
 def for_run(cfg: dict, target, shapes: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict | None]:
     """The run's ``symmetry`` stage on the backend's skin shapes: ``auto`` (default) makes them
     mirror-consistent where the target's skin is mirror-symmetric (at least :data:`MIN_SHARE` of
     its vertices have their mirror image), ``off`` leaves them. Returns (shapes, report or None)."""
-    from .errors import InputError
-
-    mode = str(cfg.get("symmetry", "auto")).lower()
-    if mode not in ("auto", "off"):
-        raise InputError("symmetry", f"must be 'auto' or 'off', got '{cfg.get('symmetry')}'")
-    if mode == "off":
+    if mode(cfg) == "off":
         return shapes, None
     mirror = find_mirror(target.neutral)
     if mirror.share < MIN_SHARE:

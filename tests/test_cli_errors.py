@@ -135,13 +135,17 @@ def test_a_single_run_with_a_bad_input_prints_one_line(good_target, demo, tmp_pa
         assert not (tmp_path / n).exists()
 
 
-@pytest.mark.parametrize("setting, says", [("backend=hybrid backend.shares=[0.5,2]", "shares must be values in [0, 1]"),
-                                           ("backend=blend backend.latent_weight=2", "latent_weight must lie in [0, 1]")])
-def test_a_setting_a_backend_refuses_is_one_line_not_a_traceback(tmp_path, setting, says):
+@pytest.mark.parametrize("setting, named, says", [
+    ("backend=hybrid backend.shares=[0.5,2]", "backend=hybrid", "shares must be values in [0, 1]"),
+    ("backend=blend backend.latent_weight=2", "backend=blend", "latent_weight must lie in [0, 1]"),
+    ("landmarks=maybe", "landmarks", "must be one of 'auto', 'fill', 'off', got 'maybe'"),
+    ("parts=none", "parts", "must be 'auto' or 'off', got 'none'"),
+    ("symmetry=yes", "symmetry", "must be 'auto' or 'off', got 'yes'")])
+def test_a_setting_a_backend_refuses_is_one_line_not_a_traceback(tmp_path, setting, named, says):
     p = run_cli(*setting.split(), f"output_dir={tmp_path / 'out'}", "tracking=none", check=False)
     assert p.returncode == 2, p.stderr[-2000:]
     last = p.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"blendforge: error: {setting.split()[0]}:") and says in last, p.stderr[-2000:]
+    assert last.startswith(f"blendforge: error: {named}:") and says in last, p.stderr[-2000:]
     assert "Traceback" not in p.stderr and not (tmp_path / "out").exists()
 
 

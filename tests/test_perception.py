@@ -192,7 +192,7 @@ def test_auto_landmarks_keep_a_stored_set_when_its_detection_fails(demo, capsys)
     ball.landmarks = None
     with pytest.raises(lm.LandmarkDetectionError, match="landmarks.json"):
         fill_landmarks({"landmarks": "auto"}, {"source": ball, "target": target})
-    with pytest.raises(ValueError, match="'auto', 'fill' or 'off'"):
+    with pytest.raises(ValueError, match="landmarks: must be one of 'auto', 'fill', 'off'"):
         fill_landmarks({"landmarks": "maybe"}, {"source": ball, "target": target})
 
 

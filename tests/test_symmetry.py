@@ -57,11 +57,15 @@ def test_pairs_become_each_others_mirror_image_and_the_artists_shapes_stay():
     np.testing.assert_array_equal(part["eyeBlinkLeft"][:10], shapes["eyeBlinkLeft"][:10])
 
 
-def test_symmetry_setting_is_checked():
+def test_a_bad_symmetry_setting_is_one_line_before_the_work():
     from framework.errors import InputError
 
     with pytest.raises(InputError, match="symmetry: must be 'auto' or 'off'"):
         S.for_run({"symmetry": "maybe"}, None, {})
+    assert S.mode({}) == "auto" and S.mode({"symmetry": "OFF"}) == "off"
+    # at the command line: one line, before any work (tests/test_cli_errors.py checks the line)
+    p = run_cli("symmetry=maybe", "output_dir=/nonexistent_dir/out", "tracking=none", check=False)
+    assert p.returncode == 2 and "blendforge: blend:" not in p.stdout and "VAE" not in p.stderr
 
 
 @pytest.mark.skipif(not MPFB.exists(), reason=f"needs the MakeHuman head in {MPFB}")
