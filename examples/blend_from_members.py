@@ -2,13 +2,15 @@
 
     python examples/benchmark.py --variants rig_regions "latent vae+mlp" --out OUT [--only ...]
     python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight 0.5] [--no-trust-rig]
+                                          [--symmetry auto|off]
 
 ``blend`` is, per shape, a mix of ``rig_regions``' and ``latent``'s shapes (the same members it
 runs, with the same defaults); this mixes the shapes the two runs wrote (OUT/<case>/rig_regions,
 OUT/<case>/latent_vae-mlp) with :meth:`BlendBackend.weights` and :meth:`BlendBackend._mix`, so
 that mixing rules are compared on the same members without running them again. The shapes
 rig_regions grew to their controller's size come from its ``metrics.json`` (``rig/grown``), or
-for older runs from its ``shape_sources.json`` ("at its controller's size"). Prints, per case,
+for older runs from its ``shape_sources.json`` ("at its controller's size"). The mix then goes
+through the run's symmetry stage (``--symmetry``, as ``symmetry=``). Prints, per case,
 per-shape mean / global relative error / mean cosine of each member and of the blend, then the
 means.
 """
@@ -24,6 +26,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from framework import symmetry  # noqa: E402
 from framework.benchmark import rig_kind  # noqa: E402
 from framework.evaluation import evaluate  # noqa: E402
 from framework.io import load_character, load_shapes, read_obj  # noqa: E402
@@ -49,6 +52,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=str(REPO / "bench_cases"))
     ap.add_argument("--latent-weight", type=float, default=0.5)
     ap.add_argument("--no-trust-rig", action="store_true")
+    ap.add_argument("--symmetry", default="auto", choices=("auto", "off"), help="the run's symmetry stage (as symmetry=)")
     a = ap.parse_args(argv)
     load_plugins()
     blend = create("backend", "blend", latent_weight=a.latent_weight, trust_rig=not a.no_trust_rig)
@@ -66,6 +70,9 @@ def main(argv=None) -> int:
         A, B = _shapes(rr), _shapes(lat)
         grown = _grown(rr)
         mixed = blend._mix(A, B, blend.weights(A, B, set(target.blendshapes), grown))
+        # then the run's symmetry stage, as a backend=blend run has it (the members' runs had it
+        # too, but a pair mixed with other weights on its two sides is no longer mirror images)
+        mixed, _ = symmetry.for_run({"symmetry": a.symmetry}, target, mixed, say=lambda *_: None)
         r = []
         for shapes in (A, B, mixed):
             s = evaluate(shapes, truth, target)["summary"]["all"]

@@ -107,17 +107,18 @@ def mode(cfg: dict) -> str:
     return check_choice("symmetry", cfg.get("symmetry", "auto"), MODES)
 
 
-def for_run(cfg: dict, target, shapes: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict | None]:
+def for_run(cfg: dict, target, shapes: dict[str, np.ndarray], say=print) -> tuple[dict[str, np.ndarray], dict | None]:
     """The run's ``symmetry`` stage on the backend's skin shapes: ``auto`` (default) makes them
     mirror-consistent where the target's skin is mirror-symmetric (at least :data:`MIN_SHARE` of
-    its vertices have their mirror image), ``off`` leaves them. Returns (shapes, report or None)."""
+    its vertices have their mirror image), ``off`` leaves them; ``say`` prints what it did.
+    Returns (shapes, report or None)."""
     if mode(cfg) == "off":
         return shapes, None
     mirror = find_mirror(target.neutral)
     if mirror.share < MIN_SHARE:
         return shapes, {"symmetric": False, "share": round(mirror.share, 4)}
     out, rep = symmetrize(shapes, target.neutral, mirror, keep=set(target.blendshapes))
-    print(f"  the target is mirror-symmetric ({mirror.share:.1%} of its vertices have their mirror image): "
+    say(f"  the target is mirror-symmetric ({mirror.share:.1%} of its vertices have their mirror image): "
           f"{rep['shapes']} shapes made mirror-consistent, each Left/Right pair the mean of one and the other's "
-          f"mirror image (mean change {rep['change_mean']:.1%}; symmetry=off leaves them)", flush=True)
+          f"mirror image (mean change {rep['change_mean']:.1%}; symmetry=off leaves them)")
     return out, {"symmetric": True, **rep}
