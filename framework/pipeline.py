@@ -214,10 +214,8 @@ def run(cfg) -> dict[str, Any]:
                                    "report": report}
         if mirrored is not None:
             metrics["symmetry"] = mirrored
-            if mirrored["symmetric"] and isinstance(report.get("sources"), dict):
-                report["sources"] = {n: s + ("; then mirror-consistent with " + (arkit.MIRROR[n] if arkit.MIRROR[n] != n
-                                                                                    else "its own mirror image"))
-                                     if n in mirrored["changed"] else s for n, s in report["sources"].items()}
+            if isinstance(report.get("sources"), dict):
+                report["sources"] = symmetry.annotate(report["sources"], mirrored)
         turned = {side: orientation.describe(ch.turn) for side, ch in sides.items() if ch.turn is not None}
         if turned:
             metrics["turned"] = turned

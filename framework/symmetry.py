@@ -21,7 +21,7 @@ import numpy as np
 
 from .arkit import MIRROR
 
-__all__ = ["Mirror", "find_mirror", "symmetrize", "mode", "for_run"]
+__all__ = ["Mirror", "find_mirror", "symmetrize", "mode", "for_run", "annotate"]
 
 #: a vertex has its mirror image when one lies within this share of the head's bounding-box diagonal
 EXACT = 1e-4
@@ -122,3 +122,11 @@ def for_run(cfg: dict, target, shapes: dict[str, np.ndarray], say=print) -> tupl
           f"{rep['shapes']} shapes made mirror-consistent, each Left/Right pair the mean of one and the other's "
           f"mirror image (mean change {rep['change_mean']:.1%}; symmetry=off leaves them)")
     return out, {"symmetric": True, **rep}
+
+
+def annotate(sources: dict[str, str], report: dict) -> dict[str, str]:
+    """A backend's per-shape sources, each shape the stage changed saying so ("...; then
+    mirror-consistent with eyeBlinkRight")."""
+    changed = report.get("changed", {}) if report.get("symmetric") else {}
+    return {n: s + "; then mirror-consistent with " + (MIRROR[n] if MIRROR[n] != n else "its own mirror image")
+            if n in changed else s for n, s in sources.items()}

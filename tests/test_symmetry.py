@@ -48,6 +48,9 @@ def test_pairs_become_each_others_mirror_image_and_the_artists_shapes_stay():
     for n in ("mouthSmileLeft", "mouthSmileRight"):                            # the artist's smile and its partner
         assert out[n] is shapes[n]
     assert sorted(rep["changed"]) == ["eyeBlinkLeft", "eyeBlinkRight", "jawOpen"] and rep["share"] == 1.0
+    said = S.annotate({n: "made" for n in shapes}, {"symmetric": True, **rep})
+    assert said["eyeBlinkLeft"] == "made; then mirror-consistent with eyeBlinkRight"
+    assert said["jawOpen"] == "made; then mirror-consistent with its own mirror image" and said["mouthSmileLeft"] == "made"
     again, _ = S.symmetrize(out, V, m)
     for n in ("eyeBlinkLeft", "eyeBlinkRight", "jawOpen"):
         np.testing.assert_allclose(again[n], out[n], atol=1e-6)
