@@ -14,10 +14,10 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .character import Character
 from .errors import InputError
+from .symmetry import find_mirror
 
 #: ARKit weights of the six basic emotions (FACS action units read through ARKit's shapes).
 EMOTIONS: dict[str, dict[str, float]] = {
@@ -78,21 +78,6 @@ def _name_partner(names: list[str]) -> dict[int, int]:
     return out
 
 
-def mirror_map(neutral: np.ndarray) -> tuple[np.ndarray, float]:
-    """Vertex -> nearest vertex of the neutral mirrored in x about its mean x, and the mean miss.
-
-    Returns:
-        (V,) int ids and the mean mirrored-neighbour distance over the bounding-box diagonal
-        (small for a symmetric head).
-    """
-    x0 = float(np.median(neutral[:, 0]))
-    mirrored = neutral.copy()
-    mirrored[:, 0] = 2 * x0 - mirrored[:, 0]
-    dist, idx = cKDTree(neutral).query(mirrored)
-    diag = float(np.linalg.norm(neutral.max(0) - neutral.min(0))) or 1.0
-    return idx.astype(np.int64), float(dist.mean() / diag)
-
-
 def find_mirror_partners(names: list[str], deltas: np.ndarray, neutral: np.ndarray,
                          min_corr: float = 0.8) -> dict[int, int]:
     """Left/right partners among controllers: by name first, then by mirrored geometry.
@@ -112,7 +97,8 @@ def find_mirror_partners(names: list[str], deltas: np.ndarray, neutral: np.ndarr
     rest = [i for i in range(len(names)) if i not in out]
     if len(rest) < 2:
         return out
-    mm, miss = mirror_map(neutral)
+    mirror = find_mirror(neutral)
+    mm, miss = mirror.partner, float(mirror.miss.mean())
     if miss > 0.02:  # not a symmetric head: geometry cannot tell partners
         return out
     D = deltas[rest]

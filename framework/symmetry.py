@@ -31,11 +31,13 @@ MIN_SHARE = 0.98
 
 @dataclass
 class Mirror:
-    """A head's mirror: ``partner[i]`` the vertex at vertex i's mirrored place (where ``exact``),
+    """A head's mirror: ``partner[i]`` the vertex nearest vertex i's mirrored place (its mirror
+    image where ``exact``), ``miss[i]`` how far from that place, over the bounding-box diagonal,
     ``x0`` the mid-plane, ``share`` the share of vertices that have their mirror image."""
 
     partner: np.ndarray
     exact: np.ndarray
+    miss: np.ndarray
     x0: float
     share: float
 
@@ -58,7 +60,7 @@ def find_mirror(neutral: np.ndarray, exact: float = EXACT) -> Mirror:
     diag = float(np.linalg.norm(V.max(0) - V.min(0))) or 1.0
     dist, idx = cKDTree(V).query(M)
     ok = (dist <= exact * diag) & (idx[idx] == np.arange(len(V)))
-    return Mirror(partner=idx.astype(np.int64), exact=ok, x0=x0, share=float(ok.mean()))
+    return Mirror(partner=idx.astype(np.int64), exact=ok, miss=dist / diag, x0=x0, share=float(ok.mean()))
 
 
 def symmetrize(shapes: dict[str, np.ndarray], neutral: np.ndarray, mirror: Mirror,
