@@ -1,5 +1,6 @@
 import numpy as np
 
+from conftest import ICT_NPZ, REPO, needs_shared
 from framework.geometry.registration import (barycentric, closest_points, similarity_transform,
                                              tps_warp)
 
@@ -38,3 +39,35 @@ def test_closest_points_and_barycentric_against_brute_force():
     np.testing.assert_allclose((V[F[face]] * bary[:, :, None]).sum(1), C, atol=1e-9)
     b = barycentric(np.array([[0.25, 0.25, 0]]), V[[0]], V[[1]], V[[2]])
     np.testing.assert_allclose(b, [[0.5, 0.25, 0.25]])
+
+
+@needs_shared
+def test_the_registration_oracle_knows_a_synthetic_cases_true_correspondence(tmp_path, capsys):
+    """examples/registration_oracle.py: a synthetic case's source vertices at their true places
+    lie on the target's surface, the landmark registration is off by a fraction of a percent of
+    the head, and the wrap from the true correspondence is closer to the truth than from it."""
+    import importlib.util
+    import json
+
+    from framework.benchmark import CaseSpec, benchmark_source, make_ict_case
+    from framework.io import load_character
+    from framework.synth import load_ict, remesh
+
+    spec = importlib.util.spec_from_file_location("registration_oracle", REPO / "examples" / "registration_oracle.py")
+    oracle = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(oracle)
+    source = benchmark_source(ICT_NPZ)
+    (case,) = make_ict_case(ICT_NPZ, CaseSpec("oracle_anime", identity=23, preset="anime", edge=1.2),
+                            tmp_path, source, n_frames=50, rigs=())
+    generic = load_ict(ICT_NPZ)
+    _, resampling = remesh(generic, 0.95)
+    P = oracle.true_places(json.loads((case / "case.json").read_text()), ICT_NPZ, generic, resampling)
+    target = load_character(case / "target")
+    dist, _, _, _ = closest_points(P, target.neutral.astype(np.float64), target.triangles)
+    assert P.shape == source.neutral.shape and np.median(dist) < 2e-3 * target.diagonal
+    assert oracle.main(["--cases", str(tmp_path), "--backends", "wrap", "--ict", str(ICT_NPZ)]) == 0
+    row = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| oracle_anime")][0]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    err = float(cells[1].rstrip("%"))
+    registered, true = (float(c.split("/")[0]) for c in cells[2:4])
+    assert 0.1 < err < 3.0 and true < 0.9 * registered
