@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from . import arkit, orientation, parts, symmetry
+from . import arkit, orientation, parts, seams, symmetry
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
 from .errors import InputError, ResourceError, TrainingError, check_choice
@@ -165,14 +165,20 @@ def backend_parts(cfg: dict[str, Any]) -> list[str]:
     return [k for k in ("backend", *comps) if isinstance(cfg.get(k), dict)]
 
 
-def transfer_expressions(cfg: dict[str, Any], backend, source: Character, target: Character):
-    """(source poses, target results) for ``expressions=``, or None."""
+def transfer_expressions(cfg: dict[str, Any], backend, source: Character, target: Character, welded=None):
+    """(source poses, target results) for ``expressions=``, or None. ``welded``: the
+    (source, target) the backend works on with their :class:`framework.seams.Weld` (the
+    results are given back on ``target``'s own vertices)."""
     if not cfg.get("expressions"):
         return None
     from .expressions import load_expressions
 
     poses = load_expressions(str(cfg["expressions"]), source)
-    return poses, backend.transfer_expressions(source, target, poses)
+    if welded is None:
+        return poses, backend.transfer_expressions(source, target, poses)
+    (work_s, weld_s), (work_t, weld_t) = welded
+    work_poses = poses if weld_s is None else {n: np.asarray(x)[weld_s.first] for n, x in poses.items()}
+    return poses, seams.unweld(backend.transfer_expressions(work_s, work_t, work_poses), weld_t)
 
 
 def run(cfg) -> dict[str, Any]:
@@ -198,10 +204,16 @@ def run(cfg) -> dict[str, Any]:
         with timer("parts"):
             heads = parts.find_heads(cfg, source, target)
         skin_s, skin_t = (heads[0].skin, heads[1].skin) if heads else (source, target)
+        (work_s, _), (work_t, weld_t) = welded = seams.weld(skin_s), seams.weld(skin_t)
+        for side, (ch, w) in zip(("source", "target"), welded):
+            if w is not None:
+                print(f"blendforge: {side} '{ch.name}': {w.copies} vertices are coincident copies (seams) of others, "
+                      f"welded for the work; the outputs give each copy its vertex's shapes", flush=True)
         with timer("transfer"):
-            shapes = backend.transfer(skin_s, skin_t)
+            shapes = backend.transfer(work_s, work_t)
         with timer("symmetry"):
-            shapes, mirrored = symmetry.for_run(cfg, skin_t, shapes)
+            shapes, mirrored = symmetry.for_run(cfg, work_t, shapes)
+        shapes = seams.unweld(shapes, weld_t)
         with timer("parts"):
             shapes, moved = parts.complete(heads, shapes, cfg)
         report = _jsonable(backend.report_)
@@ -230,7 +242,7 @@ def run(cfg) -> dict[str, Any]:
                               for k, v in parts.mesh_truth_of(gt_path, target).items()}
                 metrics["part_scores"] = parts.score_parts(moved, shapes, truth, mesh_truth)
         with timer("expressions"):
-            expressions = transfer_expressions(cfg, backend, skin_s, skin_t)
+            expressions = transfer_expressions(cfg, backend, skin_s, skin_t, welded)
             if expressions and heads:
                 expressions = (expressions[0], parts.complete(heads, expressions[1], cfg, collisions=False)[0])
         write_run_folder(out_dir, cfg, source, target, shapes, truth, metrics, found_landmarks, expressions, timer,
