@@ -207,8 +207,10 @@ def run(cfg) -> dict[str, Any]:
         (work_s, _), (work_t, weld_t) = welded = seams.weld(skin_s), seams.weld(skin_t)
         for side, (ch, w) in zip(("source", "target"), welded):
             if w is not None:
+                apart = (f"; {w.kept_apart} pairs on the lips' and lids' lines left apart (no shape moves them, and a "
+                         f"closed mouth or eye may be two surfaces that touch)" if w.kept_apart else "")
                 print(f"blendforge: {side} '{ch.name}': {w.copies} vertices are coincident copies (seams) of others, "
-                      f"welded for the work; the outputs give each copy its vertex's shapes", flush=True)
+                      f"welded for the work; the outputs give each copy its vertex's shapes{apart}", flush=True)
         with timer("transfer"):
             shapes = backend.transfer(work_s, work_t)
         with timer("symmetry"):

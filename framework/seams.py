@@ -13,7 +13,10 @@ Welded: 0.275 / 0.973 and 0.782 / 0.796.
 So the run welds the copies for the backend (and the symmetry stage) and gives every copy its
 vertex's shapes afterwards: outputs keep the vertices as they came. Copies are welded only where
 they coincide in the neutral and in every shape the character carries (its ARKit shapes, rig
-controllers, animation frames), so lips that touch in the neutral but part in a shape stay apart.
+controllers, animation frames), so lips that touch in the neutral but part in a shape stay apart;
+and copies that no shape moves (a bare head: nothing says they move together) are left apart at
+the openings, along the lips' and the lids' lines of its landmarks, where a closed mouth or eye
+may be modelled as two surfaces that touch.
 """
 from __future__ import annotations
 
@@ -23,18 +26,24 @@ import numpy as np
 
 from .character import Character
 
-__all__ = ["Weld", "weld", "unweld"]
+__all__ = ["Weld", "find_weld", "near_openings", "weld", "unweld"]
 
 #: copies lie within this share of the bounding-box diagonal of each other, in every pose
 TOLERANCE = 1e-6
+#: unmoved copies this close to a lip or lid line (a share of the mouth's or the eye's width) stay apart
+OPENING = 0.2
+#: the landmark loops of the openings: the inner lips, each eye's lids
+OPENINGS = (tuple(range(60, 68)), tuple(range(36, 42)), tuple(range(42, 48)))
 
 
 @dataclass
 class Weld:
-    """``index[i]``: the welded vertex of vertex i; ``first``: a vertex of each welded one."""
+    """``index[i]``: the welded vertex of vertex i; ``first``: a vertex of each welded one;
+    ``kept_apart``: pairs of copies left apart at the openings (no shape moves them)."""
 
     index: np.ndarray
     first: np.ndarray
+    kept_apart: int = 0
 
     @property
     def copies(self) -> int:
@@ -64,6 +73,14 @@ def find_weld(ch: Character, tolerance: float = TOLERANCE) -> Weld | None:
         X = np.asarray(X, np.float64)
         keep &= np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1) <= 10 * tol
     pairs = pairs[keep]
+    if len(pairs) and ch.landmarks is not None:
+        moves = np.zeros(len(pairs), bool)
+        for X in _poses(ch):
+            moves |= np.linalg.norm(np.asarray(X, np.float64)[pairs[:, 0]] - V[pairs[:, 0]], axis=1) > 1e3 * tol
+        take = moves | ~near_openings(V[pairs[:, 0]], V, ch.landmarks)
+        apart, pairs = int((~take).sum()), pairs[take]
+    else:
+        apart = 0
     if len(pairs) == 0:
         return None
     n = len(V)
@@ -74,7 +91,27 @@ def find_weld(ch: Character, tolerance: float = TOLERANCE) -> Weld | None:
     order = np.argsort(first)
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    return Weld(index=rank[index.ravel()].astype(np.int64), first=first[order].astype(np.int64))
+    return Weld(index=rank[index.ravel()].astype(np.int64), first=first[order].astype(np.int64), kept_apart=apart)
+
+
+def near_openings(points: np.ndarray, V: np.ndarray, landmarks: np.ndarray, share: float = OPENING) -> np.ndarray:
+    """(n,) bool: points within ``share`` of an opening's width of its landmark loop (the inner
+    lips' 60-67, each eye's 36-41 / 42-47), for the loops whose landmarks are all known."""
+    P = np.asarray(points, np.float64)
+    out = np.zeros(len(P), bool)
+    lm = np.asarray(landmarks)
+    for loop in OPENINGS:
+        ids = lm[list(loop)]
+        if (ids < 0).any():
+            continue
+        C = np.asarray(V, np.float64)[ids]
+        width = float(np.linalg.norm(C.max(0) - C.min(0))) or 1.0
+        A, B = C, np.roll(C, -1, axis=0)                                 # the loop's segments
+        AB = B - A
+        t = np.clip(np.einsum("nkc,kc->nk", P[:, None] - A[None], AB) / np.maximum((AB * AB).sum(1), 1e-30), 0, 1)
+        d = np.linalg.norm(P[:, None] - (A[None] + t[..., None] * AB[None]), axis=2).min(1)
+        out |= d < share * width
+    return out
 
 
 def weld(ch: Character, tolerance: float = TOLERANCE) -> tuple[Character, Weld | None]:

@@ -35,8 +35,8 @@ def split_along_cuts(ch, truth=None):
 def test_copies_are_found_welded_and_given_back(demo):
     """The copies of a cut demo target are found, exactly; welding gives back the uncut mesh (same
     vertices, same triangles); a shape on the welded vertices comes back with each copy its
-    vertex's; copies that part in a shape (lips touching at rest) stay apart; an uncut mesh is
-    left as it is."""
+    vertex's; copies that part in a shape (lips touching at rest) stay apart, and so do a bare
+    head's copies at its openings; an uncut mesh is left as it is."""
     _, t, gt = demo
     cut, _, idx = split_along_cuts(t)
     assert cut.n_vertices > t.n_vertices + 50
@@ -58,6 +58,15 @@ def test_copies_are_found_welded_and_given_back(demo):
     w2 = seams.find_weld(cut.replace(rig=moved))
     assert w2.copies == w.copies - 1 and w2.index[t.n_vertices] != w2.index[idx[t.n_vertices]]
     assert seams.find_weld(t) is None and seams.weld(t)[0] is t
+    # a bare head (no shape says which copies move together): the copies on the lips' and lids'
+    # lines of its landmarks stay apart (a closed mouth may be two touching surfaces), the rest weld
+    wb = seams.find_weld(cut.replace(rig={}))
+    copy_ids = np.arange(t.n_vertices, cut.n_vertices)
+    apart = wb.index[copy_ids] != wb.index[idx[copy_ids]]
+    near = seams.near_openings(cut.neutral[copy_ids], cut.neutral, cut.landmarks)
+    assert 0 < apart.sum() < len(copy_ids) / 4
+    np.testing.assert_array_equal(apart, near)
+    assert wb.kept_apart >= apart.sum() and w.kept_apart == 0
 
 
 def test_a_target_cut_along_seams_gets_the_uncut_targets_shapes_from_the_command_line(tmp_path, demo):
