@@ -202,7 +202,12 @@ def detect_landmarks_any_facing(character, **kwargs):
     """
     from .orientation import FACINGS, describe, facing_turn, turn_character
 
+    from .seams import weld
+
     bare = character.replace(blendshapes={}, rig={}, animation=None)   # only the neutral and its meshes are rendered
+    # seams welded: a cut surface shades each piece on its own (normals per piece), and the detector
+    # saw the cuts (a cut demo target's landmarks moved, its shapes by up to 4% of the largest motion)
+    bare, seam = weld(bare)
     first = None
     for R in FACINGS:
         R = None if np.array_equal(R, np.eye(3)) else R
@@ -218,6 +223,8 @@ def detect_landmarks_any_facing(character, **kwargs):
             ids, rep = detect_landmarks(turn_character(bare, R), **kwargs)
         if R is not None:
             rep["facing"] = describe(R)
+        if seam is not None:
+            ids = np.where(ids >= 0, seam.first[np.maximum(ids, 0)], -1).astype(np.asarray(ids).dtype)
         return ids, rep, R
     raise LandmarkDetectionError(first.path, f"{first.problem} Looked for the face with the head turned "
                                  f"every way exporters write it ({'; '.join(describe(R) for R in FACINGS)}).")

@@ -508,7 +508,8 @@ def jaw_pivot(skin: Character) -> np.ndarray:
 
 def chin_patch(skin: Character, frame: FaceFrame) -> np.ndarray:
     """Skin vertex ids of the chin's front below the lower lip: the jaw's rigid motion is fitted
-    on them (uniformly: weighting towards the chin's tip fitted worse on ICT's truth)."""
+    on them (uniformly: weighting towards the chin's tip fitted worse on ICT's truth), each place
+    once (a seam's coincident copies of a vertex would weigh it twice)."""
     u = frame.local(skin.neutral)
     lm = skin.landmarks
     low_lip = frame.local(skin.neutral[lm[57]][None])[0]
@@ -518,7 +519,8 @@ def chin_patch(skin: Character, frame: FaceFrame) -> np.ndarray:
     ids = np.nonzero(sel)[0]
     if len(ids) < 6:  # a coarse mesh: the chin's nearest vertices
         ids = np.argsort(np.linalg.norm(u - chin, axis=1))[:12]
-    return ids
+    _, once = np.unique(np.asarray(skin.neutral)[ids], axis=0, return_index=True)
+    return ids[np.sort(once)]
 
 
 def rig_mix(skin: Character, mesh: Mesh, ids: np.ndarray, delta: np.ndarray,

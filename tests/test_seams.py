@@ -125,3 +125,39 @@ def test_a_cut_glb_head_is_written_back_with_its_copies(tmp_path, demo):
         np.testing.assert_allclose(d, d[first][idx], atol=1e-6 * t.diagonal)
         obj = read_obj(out / "blendshapes" / f"{n}.obj", vertices_only=True).vertices
         np.testing.assert_allclose(obj, glb.blendshapes[n], atol=1e-5 * t.diagonal)
+
+
+def test_a_cut_turned_avatar_without_landmarks_gets_the_uncut_avatars_shapes(tmp_path, demo):
+    """All at once, as a VRoid export comes: the cut demo target as the face mesh of a GLB facing
+    -Z with eyes, teeth, lashes and hair, no landmarks.json. The detector sees the welded face (a
+    cut one shades each piece on its own and its landmarks moved), the head is turned, welded,
+    its parts moved: every shape of the head and of its parts is the uncut avatar's, each copy
+    its vertex's (the teeth's jaw fit counts each place of the chin once)."""
+    from framework import orientation as O
+    from framework.io.gltf import write_glb
+    from test_parts import head_parts
+
+    _, t, _ = demo
+    cut, _, idx = split_along_cuts(t)
+    R = np.array([[-1.0, 0, 0], [0, 1, 0], [0, 0, -1]])
+    extra = head_parts(t)
+    runs = {}
+    for name, ch in (("cut", cut), ("uncut", t)):
+        folder = tmp_path / name
+        folder.mkdir()
+        write_glb(folder / "avatar.glb", O.turn_points(ch.neutral, R), ch.triangles, name="Face",
+                  targets={k: O.turn_points(x, R) - O.turn_points(ch.neutral, R) for k, x in ch.rig.items()},
+                  meshes=[(n, O.turn_points(V, R), F, {}) for n, V, F in extra])
+        p = run_cli(f"target.path={folder / 'avatar.glb'}", f"output_dir={folder / 'out'}",
+                    "backend=deformation_transfer", "tracking=none")
+        assert "faces -Z with Y up" in p.stdout and "detecting its 68 landmarks" in p.stdout
+        runs[name] = load_character(folder / "out" / "avatar.glb")
+    a, b = runs["cut"], runs["uncut"]
+    scale = max(float(np.abs(x - b.neutral).max()) for x in b.blendshapes.values())
+    for n in ("jawOpen", "eyeBlinkLeft", "eyeLookInLeft"):
+        np.testing.assert_allclose(a.blendshapes[n], b.blendshapes[n][idx], atol=1e-5 * scale)
+    assert [m.name for m in a.meshes] == [m.name for m in b.meshes] and len(a.meshes) == 6
+    for ma, mb in zip(a.meshes, b.meshes):
+        assert sorted(ma.blendshapes) == sorted(mb.blendshapes)
+        for n in ma.blendshapes:
+            np.testing.assert_allclose(ma.blendshapes[n], mb.blendshapes[n], atol=1e-5 * scale)
