@@ -28,6 +28,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from framework.benchmark import SOURCE_EDGE  # noqa: E402
 from framework.evaluation import evaluate  # noqa: E402
 from framework.geometry.registration import surface_map, vertex_normals  # noqa: E402
 from framework.io import load_character, load_shapes  # noqa: E402
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
         return 2
     load_plugins()
     generic = load_ict(a.ict)
-    src_check, resampling = remesh(generic, 0.95, name="ict_source")
+    src_check, resampling = remesh(generic, SOURCE_EDGE, name="ict_source")   # as benchmark_source, with its resampling
     real = correspondence.register_pair
     sums: dict[tuple[str, str], list] = {}
     cols = [f"{b} {how}" for b in a.backends for how in ("registered", "true")]

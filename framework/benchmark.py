@@ -102,7 +102,11 @@ def _write_case(root: Path, source: Character, target: Character, truth: dict[st
     return root
 
 
-def benchmark_source(ict_npz, edge: float = 0.95) -> Character:
+#: the edge length (cm) the benchmark's source is remeshed to
+SOURCE_EDGE = 0.95
+
+
+def benchmark_source(ict_npz, edge: float = SOURCE_EDGE) -> Character:
     """The benchmark's source: ICT FaceKit's generic head (face + head region), remeshed."""
     src, _ = remesh(load_ict(ict_npz), edge, name="ict_source")
     return src

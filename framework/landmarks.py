@@ -201,7 +201,6 @@ def detect_landmarks_any_facing(character, **kwargs):
         and the facings looked at).
     """
     from .orientation import FACINGS, describe, facing_turn, turn_character
-
     from .seams import weld
 
     bare = character.replace(blendshapes={}, rig={}, animation=None)   # only the neutral and its meshes are rendered
@@ -224,7 +223,7 @@ def detect_landmarks_any_facing(character, **kwargs):
         if R is not None:
             rep["facing"] = describe(R)
         if seam is not None:
-            ids = np.where(ids >= 0, seam.first[np.maximum(ids, 0)], -1).astype(np.asarray(ids).dtype)
+            ids = seam.vertex_ids(ids)
         return ids, rep, R
     raise LandmarkDetectionError(first.path, f"{first.problem} Looked for the face with the head turned "
                                  f"every way exporters write it ({'; '.join(describe(R) for R in FACINGS)}).")

@@ -177,7 +177,7 @@ def transfer_expressions(cfg: dict[str, Any], backend, source: Character, target
     if welded is None:
         return poses, backend.transfer_expressions(source, target, poses)
     (work_s, weld_s), (work_t, weld_t) = welded
-    work_poses = poses if weld_s is None else {n: np.asarray(x)[weld_s.first] for n, x in poses.items()}
+    work_poses = poses if weld_s is None else {n: weld_s.take(x) for n, x in poses.items()}
     return poses, seams.unweld(backend.transfer_expressions(work_s, work_t, work_poses), weld_t)
 
 

@@ -49,6 +49,20 @@ class Weld:
     def copies(self) -> int:
         return int(len(self.index) - len(self.first))
 
+    def take(self, X) -> np.ndarray:
+        """Positions (..., V, 3) on the vertices as they came -> on the welded vertices."""
+        return np.asarray(X)[..., self.first, :]
+
+    def welded_ids(self, ids) -> np.ndarray:
+        """Vertex ids as they came (-1 unknown) -> welded ids."""
+        ids = np.asarray(ids)
+        return np.where(ids >= 0, self.index[np.maximum(ids, 0)], -1).astype(ids.dtype)
+
+    def vertex_ids(self, ids) -> np.ndarray:
+        """Welded ids (-1 unknown) -> ids of a vertex as it came (each welded one's first copy)."""
+        ids = np.asarray(ids)
+        return np.where(ids >= 0, self.first[np.maximum(ids, 0)], -1).astype(ids.dtype)
+
 
 def _poses(ch: Character):
     yield from ch.blendshapes.values()
@@ -68,19 +82,17 @@ def find_weld(ch: Character, tolerance: float = TOLERANCE) -> Weld | None:
     pairs = cKDTree(V).query_pairs(tol, output_type="ndarray")
     if len(pairs) == 0:
         return None
-    keep = np.ones(len(pairs), bool)
+    keep = np.ones(len(pairs), bool)     # together in every pose
+    moves = np.zeros(len(pairs), bool)   # and some pose moves them: evidence that they are one vertex
     for X in _poses(ch):
-        X = np.asarray(X, np.float64)
-        keep &= np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1) <= 10 * tol
+        a, b = np.asarray(X, np.float64)[pairs[:, 0]], np.asarray(X, np.float64)[pairs[:, 1]]
+        keep &= np.linalg.norm(a - b, axis=1) <= 10 * tol
+        moves |= np.linalg.norm(a - V[pairs[:, 0]], axis=1) > 1e3 * tol
+    apart = 0
+    if ch.landmarks is not None:
+        opening = keep & ~moves & near_openings(V[pairs[:, 0]], V, ch.landmarks)
+        apart, keep = int(opening.sum()), keep & ~opening
     pairs = pairs[keep]
-    if len(pairs) and ch.landmarks is not None:
-        moves = np.zeros(len(pairs), bool)
-        for X in _poses(ch):
-            moves |= np.linalg.norm(np.asarray(X, np.float64)[pairs[:, 0]] - V[pairs[:, 0]], axis=1) > 1e3 * tol
-        take = moves | ~near_openings(V[pairs[:, 0]], V, ch.landmarks)
-        apart, pairs = int((~take).sum()), pairs[take]
-    else:
-        apart = 0
     if len(pairs) == 0:
         return None
     n = len(V)
@@ -128,14 +140,12 @@ def weld(ch: Character, tolerance: float = TOLERANCE) -> tuple[Character, Weld |
     valid = Q >= 0
     srt = np.sort(np.where(valid, Q, -1 - np.arange(Q.shape[1])[None, :]), axis=1)
     ok = ~(srt[:, 1:] == srt[:, :-1]).any(1)
-    take = lambda X: np.asarray(X)[w.first]  # noqa: E731
     groups = getattr(ch, "groups", None)
-    changes = dict(neutral=take(ch.neutral), polygons=Q[ok].astype(np.int32),
-                   blendshapes={k: take(x) for k, x in ch.blendshapes.items()},
-                   rig={k: take(x) for k, x in ch.rig.items()},
-                   animation=None if ch.animation is None else np.asarray(ch.animation)[:, w.first],
-                   landmarks=None if ch.landmarks is None else
-                   np.where(ch.landmarks >= 0, w.index[np.maximum(ch.landmarks, 0)], -1).astype(np.int32))
+    changes = dict(neutral=w.take(ch.neutral), polygons=Q[ok].astype(np.int32),
+                   blendshapes={k: w.take(x) for k, x in ch.blendshapes.items()},
+                   rig={k: w.take(x) for k, x in ch.rig.items()},
+                   animation=None if ch.animation is None else w.take(ch.animation),
+                   landmarks=None if ch.landmarks is None else w.welded_ids(ch.landmarks).astype(np.int32))
     if ch.face_texcoords is not None and len(ch.face_texcoords) == len(P):
         changes["face_texcoords"] = np.asarray(ch.face_texcoords)[ok]
     if groups:

@@ -49,7 +49,7 @@ def test_the_registration_oracle_knows_a_synthetic_cases_true_correspondence(tmp
     import importlib.util
     import json
 
-    from framework.benchmark import CaseSpec, benchmark_source, make_ict_case
+    from framework.benchmark import SOURCE_EDGE, CaseSpec, benchmark_source, make_ict_case
     from framework.io import load_character
     from framework.synth import load_ict, remesh
 
@@ -60,7 +60,7 @@ def test_the_registration_oracle_knows_a_synthetic_cases_true_correspondence(tmp
     (case,) = make_ict_case(ICT_NPZ, CaseSpec("oracle_anime", identity=23, preset="anime", edge=1.2),
                             tmp_path, source, n_frames=50, rigs=())
     generic = load_ict(ICT_NPZ)
-    _, resampling = remesh(generic, 0.95)
+    _, resampling = remesh(generic, SOURCE_EDGE)
     P = oracle.true_places(json.loads((case / "case.json").read_text()), ICT_NPZ, generic, resampling)
     target = load_character(case / "target")
     dist, _, _, _ = closest_points(P, target.neutral.astype(np.float64), target.triangles)
