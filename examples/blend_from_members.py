@@ -2,14 +2,16 @@
 
     python examples/benchmark.py --variants rig_regions "latent vae+mlp" --out OUT [--only ...]
     python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight 0.5] [--no-trust-rig]
-                                          [--symmetry auto|off]
+                                          [--latent-min-scale 1] [--symmetry auto|off]
 
 ``blend`` is, per shape, a mix of ``rig_regions``' and ``latent``'s shapes (the same members it
 runs, with the same defaults); this mixes the shapes the two runs wrote (OUT/<case>/rig_regions,
 OUT/<case>/latent_vae-mlp) with :meth:`BlendBackend.weights` and :meth:`BlendBackend._mix`, so
 that mixing rules are compared on the same members without running them again. The shapes
 rig_regions grew to their controller's size come from its ``metrics.json`` (``rig/grown``), or
-for older runs from its ``shape_sources.json`` ("at its controller's size"). The mix then goes
+for older runs from its ``shape_sources.json`` ("at its controller's size"); where its report's
+``rig/threshold_scale`` is below ``--latent-min-scale`` the blend is its shapes alone, as the
+backend's (``BlendBackend.another_artist``). The mix then goes
 through the run's symmetry stage (``--symmetry``, as ``symmetry=``). Prints, per case,
 per-shape mean / global relative error / mean cosine of each member and of the blend, then the
 means.
@@ -52,10 +54,13 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default=str(REPO / "bench_cases"))
     ap.add_argument("--latent-weight", type=float, default=0.5)
     ap.add_argument("--no-trust-rig", action="store_true")
+    ap.add_argument("--latent-min-scale", type=float, default=1.0,
+                    help="as backend.latent_min_scale: 0 mixes the learned member on every case")
     ap.add_argument("--symmetry", default="auto", choices=("auto", "off"), help="the run's symmetry stage (as symmetry=)")
     a = ap.parse_args(argv)
     load_plugins()
-    blend = create("backend", "blend", latent_weight=a.latent_weight, trust_rig=not a.no_trust_rig)
+    blend = create("backend", "blend", latent_weight=a.latent_weight, trust_rig=not a.no_trust_rig,
+                   latent_min_scale=a.latent_min_scale)
     cols = ("rig_regions", "latent vae+mlp", "blend")
     rows, kinds = [], []
     print("| case | " + " | ".join(cols) + " | shapes at their controller's size |")
@@ -69,7 +74,9 @@ def main(argv=None) -> int:
         truth = load_shapes(case / "truth", target)
         A, B = _shapes(rr), _shapes(lat)
         grown = _grown(rr)
-        mixed = blend._mix(A, B, blend.weights(A, B, set(target.blendshapes), grown))
+        # the backend's own rule: no learned member where the rig says another artist made it
+        away = blend.another_artist(json.loads((rr / "metrics.json").read_text()).get("report", {}))
+        mixed = A if away else blend._mix(A, B, blend.weights(A, B, set(target.blendshapes), grown))
         # then the run's symmetry stage, as a backend=blend run has it (the members' runs had it
         # too, but a pair mixed with other weights on its two sides is no longer mirror images)
         mixed, _ = symmetry.for_run({"symmetry": a.symmetry}, target, mixed, say=lambda *_: None)

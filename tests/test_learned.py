@@ -328,6 +328,45 @@ def test_blend_keeps_the_shapes_grown_to_their_controllers_size(demo):
 
 
 @pytest.mark.slow
+def test_blend_leaves_the_learned_member_out_where_another_artist_made_the_rig(demo):
+    """A VRoid rig whose motions are not the source's (each vertex's motion turned by 90 degrees
+    in the face's plane): mixes of the transfers explain it below rig_regions' calibrate, so the
+    learned member, which learns from the transfer, does not run and the shapes are rig_regions'
+    exactly; the report and the sources say why. With latent_min_scale=0 the mean comes back."""
+    from framework.rigs import realistic_rig
+
+    s, t, truth = demo
+    N = t.neutral.astype(np.float64)
+    turned = {}
+    for n, x in truth.items():
+        d = x.astype(np.float64) - N
+        turned[n] = (N + np.stack([-d[:, 1], d[:, 0], d[:, 2]], axis=1)).astype(np.float32)
+    rigged, _ = realistic_rig(t, turned, "vroid", seed=0, jitter=0.0)
+    rigged = rigged.replace(animation=None)
+    lat_args = {"n_frames": 120, "geometric": "deformation_transfer"}
+    b = create("backend", "blend", latent=lat_args)
+    b.use_components(_cheap_latent_parts())
+    out = b.transfer(s, rigged)
+    rig = create("backend", "rig_regions").transfer(s, rigged)
+    assert b.report_["rig/threshold_scale"] < 0.9
+    assert b.report_["blend/latent_weight"] == 0.0
+    assert "explain" in b.report_["blend/latent_skipped"] and "artist" in b.report_["blend/latent_skipped"]
+    assert not any(k.startswith("latent/") for k in b.report_)                  # it did not train
+    assert "learned pipeline" not in " ".join(b.report_["sources"].values())
+    assert set(out) == set(rig)
+    for n in rig:
+        np.testing.assert_array_equal(out[n], rig[n])
+    b0 = create("backend", "blend", latent=lat_args, latent_min_scale=0.0)
+    b0.use_components(_cheap_latent_parts())
+    out0 = b0.transfer(s, rigged)
+    assert b0.report_["blend/latent_weight"] == 0.5 and "blend/latent_skipped" not in b0.report_
+    mixed = [n for n, w in b0.report_["blend/latent_weights"].items() if w > 0]
+    assert mixed and max(float(np.abs(out0[n] - rig[n]).max()) for n in mixed) > 1e-4
+    with pytest.raises(ValueError, match="latent_min_scale must lie in"):
+        create("backend", "blend", latent_min_scale=-0.1)
+
+
+@pytest.mark.slow
 def test_blend_is_the_mean_of_its_members_and_keeps_the_targets_own_shapes(demo):
     s, t, truth = demo
     t = t.replace(blendshapes={"eyeBlinkLeft": truth["eyeBlinkLeft"]})   # an ARKit shape the artist made

@@ -9,6 +9,16 @@ own) stay as the artist made them, as ``rig_regions`` keeps them. Where the lear
 run on a target (no rig or animation to learn from, a latent space that collapsed, too little
 memory, or any other failure of it) the run prints why, its report keeps it
 (``blend/latent_skipped``) and the rig-based member's shapes are the result.
+
+The learned member is left out too where the target's rig says that its artist moves the face
+unlike the source's: where mixes of the transfers explain the rig less than ``rig_regions``'
+``calibrate`` share (its ``rig/threshold_scale`` below 1). The learned member learns from pairs
+made by the transfer (``miner=transfer``), so there its shapes are the source artist's motions
+again and the mean pulls the rig's corrections back towards them: with the MakeHuman head as the
+source of the held-out targets the blend was above ``rig_regions`` on all 16 viseme and VRoid
+cases, and level with it over the artist head's four (README *Held-out cases*), at four times
+the seconds. Full ARKit-like rigs (``rig_regions``' dictionary) keep the mean: there it is lower
+on every set, the artist head's too.
 """
 from __future__ import annotations
 
@@ -36,6 +46,12 @@ class BlendBackend(Backend):
         rig: arguments of the ``rig_regions`` member (its defaults when empty).
         latent: arguments of the ``latent`` member (configs/budget/backend/<experiment>_blend.yaml
             sets the budget's, as ``<experiment>_latent.yaml`` does for ``backend=latent``).
+        latent_min_scale: the learned member runs only where the rig member's threshold scale
+            (``rig/threshold_scale``: q / calibrate, at most 1, q the share of the target's rig
+            that mixes of the transfers explain) is at least this; 1: only where the transfers
+            explain the rig as a source of the target's own style does; 0: always. Targets
+            without that scale (no rig; an ARKit-like animation, which ``rig_regions`` fits with
+            its dictionary) always take the mean.
         seed: seed of both members.
     """
 
@@ -43,9 +59,12 @@ class BlendBackend(Backend):
     needs_landmarks = True
 
     def __init__(self, latent_weight: float = 0.5, trust_rig: bool = True, rig: dict = {},  # noqa: B006
-                 latent: dict = {}, seed: int = 0):  # noqa: B006
+                 latent: dict = {}, latent_min_scale: float = 1.0, seed: int = 0):  # noqa: B006
         if not 0.0 <= float(latent_weight) <= 1.0:
             raise ValueError(f"backend.latent_weight must lie in [0, 1], got {latent_weight}")
+        if not 0.0 <= float(latent_min_scale) <= 1.0:
+            raise ValueError(f"backend.latent_min_scale must lie in [0, 1], got {latent_min_scale}")
+        self.latent_min_scale = float(latent_min_scale)
         self.latent_weight = float(latent_weight)
         self.trust_rig = bool(trust_rig)
         self.rig = dict(rig or {})
@@ -64,8 +83,8 @@ class BlendBackend(Backend):
         rig, lat = self._members()
         a = rig.transfer(source, target)
         self.report_.update(rig.report_)
-        b, why = None, None
-        if self.latent_weight > 0:
+        b, why = None, self.another_artist(rig.report_)
+        if self.latent_weight > 0 and why is None:
             try:
                 b = lat.transfer(source, target)
             except (InputError, TrainingError, MemoryError) as e:   # it cannot learn this target
@@ -97,6 +116,18 @@ class BlendBackend(Backend):
                                        f"{1 - wts[n]:.2f} x ({s}) + {wts[n]:.2f} x the learned pipeline's{learned(n)}"
                                        for n, s in src.items()}
         return self._mix(a, b, wts)
+
+    def another_artist(self, rig_report: dict) -> str | None:
+        """Why the learned member is left out on this target, from the rig member's report (None
+        where it runs): the transfers explain the target's rig below ``latent_min_scale``."""
+        scale = rig_report.get("rig/threshold_scale")
+        if scale is None or float(scale) >= self.latent_min_scale:
+            return None
+        q = rig_report.get("rig/transfer_explains_rig")
+        how = f"{q:.2f} of" if q is not None else "only part of"
+        return (f"mixes of the transfers explain {how} the target's rig (threshold scale {scale:.2f} < "
+                f"{self.latent_min_scale:g}): its artist moves the face unlike the source's, and the "
+                f"learned member learns from the transfer")
 
     def weights(self, a: dict, b: dict, keep: set, grown: set) -> dict[str, float]:
         """The learned member's weight per shape of ``a``: 0 where ``b`` has none, the name is in
