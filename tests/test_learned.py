@@ -303,6 +303,14 @@ def test_blend_trusts_the_rig_where_the_rig_member_grew_a_shape_to_its_controlle
     assert [float(out[n][0, 0]) for n in a] == pytest.approx([0.5, 0.0, 0.5, 0.0])
 
 
+def _blend_and_rig(source, target, **kw):
+    """A blend run with a cheap learned member, and rig_regions' shapes for the same pair:
+    (the blend backend after its run, its shapes, rig_regions' shapes)."""
+    b = create("backend", "blend", latent={"n_frames": 120, "geometric": "deformation_transfer"}, **kw)
+    b.use_components(_cheap_latent_parts())
+    return b, b.transfer(source, target), create("backend", "rig_regions").transfer(source, target)
+
+
 @pytest.mark.slow
 def test_blend_keeps_the_shapes_grown_to_their_controllers_size(demo):
     """On a VRoid rig (no jitter), the shapes rig_regions grew to their controller's size are its
@@ -311,12 +319,7 @@ def test_blend_keeps_the_shapes_grown_to_their_controllers_size(demo):
 
     s, t, truth = demo
     rigged, _ = realistic_rig(t, style_shapes(t.neutral, truth, seed=3), "vroid", seed=0, jitter=0.0)
-    rigged = rigged.replace(animation=None)
-    lat_args = {"n_frames": 120, "geometric": "deformation_transfer"}
-    b = create("backend", "blend", latent=lat_args)
-    b.use_components(_cheap_latent_parts())
-    out = b.transfer(s, rigged)
-    rig = create("backend", "rig_regions").transfer(s, rigged)
+    b, out, rig = _blend_and_rig(s, rigged.replace(animation=None))
     grown = b.report_["rig/grown"]
     assert "eyeBlinkLeft" in grown
     for n in grown:
@@ -343,11 +346,7 @@ def test_blend_leaves_the_learned_member_out_where_another_artist_made_the_rig(d
         turned[n] = (N + np.stack([-d[:, 1], d[:, 0], d[:, 2]], axis=1)).astype(np.float32)
     rigged, _ = realistic_rig(t, turned, "vroid", seed=0, jitter=0.0)
     rigged = rigged.replace(animation=None)
-    lat_args = {"n_frames": 120, "geometric": "deformation_transfer"}
-    b = create("backend", "blend", latent=lat_args)
-    b.use_components(_cheap_latent_parts())
-    out = b.transfer(s, rigged)
-    rig = create("backend", "rig_regions").transfer(s, rigged)
+    b, out, rig = _blend_and_rig(s, rigged)
     assert b.report_["rig/threshold_scale"] < 0.9
     assert b.report_["blend/latent_weight"] == 0.0
     assert "explain" in b.report_["blend/latent_skipped"] and "artist" in b.report_["blend/latent_skipped"]
@@ -356,9 +355,7 @@ def test_blend_leaves_the_learned_member_out_where_another_artist_made_the_rig(d
     assert set(out) == set(rig)
     for n in rig:
         np.testing.assert_array_equal(out[n], rig[n])
-    b0 = create("backend", "blend", latent=lat_args, latent_min_scale=0.0)
-    b0.use_components(_cheap_latent_parts())
-    out0 = b0.transfer(s, rigged)
+    b0, out0, _ = _blend_and_rig(s, rigged, latent_min_scale=0.0)
     assert b0.report_["blend/latent_weight"] == 0.5 and "blend/latent_skipped" not in b0.report_
     mixed = [n for n, w in b0.report_["blend/latent_weights"].items() if w > 0]
     assert mixed and max(float(np.abs(out0[n] - rig[n]).max()) for n in mixed) > 1e-4
