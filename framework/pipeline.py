@@ -25,8 +25,11 @@ from .registry import create_from_config, load_plugins
 from .run_folder import write_run_folder
 from .tracking import log_run, make_tracker
 
-__all__ = ["run", "cli_job", "resolve_inputs", "fill_landmarks", "latent_parts_mean_latent",
+__all__ = ["run", "generate", "cli_job", "resolve_inputs", "fill_landmarks", "latent_parts_mean_latent",
            "DEMO_SOURCE", "DEMO_TARGET", "DEMO_GROUNDTRUTH"]
+
+#: the checkout's Hydra configs, the ones run.py composes
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 def _to_dict(cfg) -> dict[str, Any]:
@@ -340,6 +343,54 @@ def _print_summary(m: dict[str, Any]) -> None:
 
 #: config groups that are parts of the seed's latent pipeline: choosing one means that pipeline
 LATENT_PARTS = ("extractor", "converter", "miner", "features")
+
+
+def _override_value(value) -> str:
+    """A value for a Hydra override: as it is where the grammar takes it, else quoted (a path with
+    spaces, brackets or an '=')."""
+    import re
+
+    text = str(value)
+    if re.fullmatch(r"[A-Za-z0-9_./~:+\-]+", text):
+        return text
+    return "'" + text.replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
+def generate(*overrides: str, source=None, target=None, groundtruth=None, output_dir=None,
+             backend: str | None = None, tracking: str | None = "none") -> dict[str, Any]:
+    """``python run.py OVERRIDES`` from Python: the same config, the same stages around the backend
+    (landmarks, a head's facing, seams, parts, the symmetry stage, scores) and the same run folder.
+    A backend's own ``transfer`` called on two characters does only the transfer.
+
+    Args:
+        overrides: as on the command line (``"backend=rig_regions"``, ``"backend.calibrate=0.9"``,
+            ``"extractor=vae"``, which means ``backend=latent`` as in run.py).
+        source, target, groundtruth, output_dir: paths (``source.path``, ``target.path``,
+            ``target.groundtruth``, ``output_dir``); None: the config's (the demo pair).
+        backend: the backend's name; None: the config's default (``blend``).
+        tracking: ``"none"`` (the default here), ``"mlflow"``, or None for the config's.
+
+    Returns:
+        The metrics written to metrics.json, plus ``timings``, ``output_dir`` and ``run_id``.
+
+    Raises:
+        InputError: an input or setting that cannot be used (before any run folder is written;
+            the command line prints this as its one-line error).
+    """
+    from hydra import compose, initialize_config_dir
+
+    args = list(overrides)
+    for key, value in (("source.path", source), ("target.path", target), ("target.groundtruth", groundtruth),
+                       ("output_dir", output_dir), ("backend", backend), ("tracking", tracking)):
+        if value is not None:
+            args.append(f"{key}={_override_value(value)}")
+    if not (CONFIGS / "config.yaml").exists():
+        raise InputError(CONFIGS, "generate() composes the checkout's configs/ as run.py does; it is not there "
+                                  "(an installed copy without its checkout)")
+    load_plugins()  # registers every plugin's config before Hydra composes
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        cfg = compose("config", overrides=latent_parts_mean_latent(args))
+    return run(cfg)
 
 
 def latent_parts_mean_latent(argv: list[str]) -> list[str]:

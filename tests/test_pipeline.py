@@ -32,6 +32,39 @@ def pair_folders(tmp_path_factory, demo):
 
 
 @pytest.mark.slow
+def test_generate_from_python_is_the_command_lines_run(pair_folders, tmp_path):
+    """framework.pipeline.generate: the run.py job from Python, folder for folder the same files
+    (a path with a space in it included), the metrics returned; an input error raised, not printed,
+    and no run folder; a setting it refuses, the same error as at the command line."""
+    import filecmp
+    import shutil
+
+    from framework.errors import InputError
+    from framework.pipeline import generate
+
+    spaced = tmp_path / "my heads"
+    shutil.copytree(pair_folders, spaced)
+    m = generate("seed=0", source=spaced / "source",
+                 target=spaced / "target", groundtruth=spaced / "truth", output_dir=tmp_path / "py",
+                 backend="deformation_transfer")
+    run_cli(f"source.path={pair_folders / 'source'}", f"target.path={pair_folders / 'target'}",
+            f"target.groundtruth={pair_folders / 'truth'}", f"output_dir={tmp_path / 'cli'}",
+            "backend=deformation_transfer", "tracking=none", "seed=0")
+    objs = sorted((tmp_path / "cli" / "blendshapes").glob("*.obj"))
+    assert len(objs) == 51 and set(m["shapes"]) == {o.stem for o in objs}
+    for o in objs:
+        assert filecmp.cmp(o, tmp_path / "py" / "blendshapes" / o.name, shallow=False), o.name
+    cli = json.loads((tmp_path / "cli" / "metrics.json").read_text())
+    assert m["summary"]["all"]["rel_mean"] == pytest.approx(cli["summary"]["all"]["rel_mean"], abs=1e-12)
+    assert m["output_dir"] == str(tmp_path / "py") and m["backend"] == "deformation_transfer"
+    with pytest.raises(InputError, match="nowhere"):
+        generate(target=tmp_path / "nowhere", output_dir=tmp_path / "bad", backend="wrap")
+    with pytest.raises(InputError, match="must be 'auto' or 'off'"):
+        generate("symmetry=yes", output_dir=tmp_path / "bad", backend="wrap")
+    assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.slow
 def test_cli_on_folders_writes_the_run_folder(pair_folders, tmp_path):
     out = tmp_path / "out"
     p = run_cli(f"source.path={pair_folders / 'source'}", f"target.path={pair_folders / 'target'}",
