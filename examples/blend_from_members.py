@@ -39,8 +39,11 @@ def _shapes(run: Path) -> dict[str, np.ndarray]:
     return {p.stem: read_obj(p, vertices_only=True).vertices for p in sorted((run / "blendshapes").glob("*.obj"))}
 
 
-def _grown(run: Path) -> set[str]:
-    rep = json.loads((run / "metrics.json").read_text()).get("report", {})
+def _report(run: Path) -> dict:
+    return json.loads((run / "metrics.json").read_text()).get("report", {})
+
+
+def _grown(run: Path, rep: dict) -> set[str]:
     if "rig/grown" in rep:
         return set(rep["rig/grown"])
     src = run / "shape_sources.json"
@@ -73,9 +76,10 @@ def main(argv=None) -> int:
         target = load_character(case / "target")
         truth = load_shapes(case / "truth", target)
         A, B = _shapes(rr), _shapes(lat)
-        grown = _grown(rr)
+        rep = _report(rr)
+        grown = _grown(rr, rep)
         # the backend's own rule: no learned member where the rig says another artist made it
-        away = blend.another_artist(json.loads((rr / "metrics.json").read_text()).get("report", {}))
+        away = blend.another_artist(rep)
         mixed = A if away else blend._mix(A, B, blend.weights(A, B, set(target.blendshapes), grown))
         # then the run's symmetry stage, as a backend=blend run has it (the members' runs had it
         # too, but a pair mixed with other weights on its two sides is no longer mirror images)

@@ -345,17 +345,6 @@ def _print_summary(m: dict[str, Any]) -> None:
 LATENT_PARTS = ("extractor", "converter", "miner", "features")
 
 
-def _override_value(value) -> str:
-    """A value for a Hydra override: as it is where the grammar takes it, else quoted (a path with
-    spaces, brackets or an '=')."""
-    import re
-
-    text = str(value)
-    if re.fullmatch(r"[A-Za-z0-9_./~:+\-]+", text):
-        return text
-    return "'" + text.replace("\\", "\\\\").replace("'", "\\'") + "'"
-
-
 def generate(*overrides: str, source=None, target=None, groundtruth=None, output_dir=None,
              backend: str | None = None, tracking: str | None = "none") -> dict[str, Any]:
     """``python run.py OVERRIDES`` from Python: the same config, the same stages around the backend
@@ -379,11 +368,14 @@ def generate(*overrides: str, source=None, target=None, groundtruth=None, output
     """
     from hydra import compose, initialize_config_dir
 
+    from .batch import hydra_quote
+
     args = list(overrides)
-    for key, value in (("source.path", source), ("target.path", target), ("target.groundtruth", groundtruth),
-                       ("output_dir", output_dir), ("backend", backend), ("tracking", tracking)):
-        if value is not None:
-            args.append(f"{key}={_override_value(value)}")
+    for key, path in (("source.path", source), ("target.path", target), ("target.groundtruth", groundtruth),
+                      ("output_dir", output_dir)):
+        if path is not None:
+            args.append(f"{key}={hydra_quote(str(path))}")   # spaces, commas, '=' in a path
+    args += [f"{key}={name}" for key, name in (("backend", backend), ("tracking", tracking)) if name is not None]
     if not (CONFIGS / "config.yaml").exists():
         raise InputError(CONFIGS, "generate() composes the checkout's configs/ as run.py does; it is not there "
                                   "(an installed copy without its checkout)")
