@@ -317,6 +317,11 @@ def _print_summary(m: dict[str, Any]) -> None:
         if rep.get("rig/grown_shared"):
             print(f"  grown as the shape they move like: "
                   + ", ".join(f"{n} x{g:.2f} ({p})" for n, (g, p) in rep["rig/grown_shared"].items()))
+        if rep.get("rig/sized_down"):
+            down = rep["rig/sized_down"]
+            print(f"  another artist's rig: {len(down)} shapes it does not make (or makes in part) move "
+                  f"{min(down.values()):.2f}-{max(down.values()):.2f} x as far as their transfer (threshold scale "
+                  f"{rep['rig/size_trust']:.2f}; backend.size_trust=false keeps the transfer's size)")
     elif rep.get("dictionary/taken"):
         print(f"  the target's animation uses {rep['dictionary/atoms_used']:.0%} of the ARKit shapes: "
               f"shapes refined by its dictionary (per shape: shape_sources.json)")

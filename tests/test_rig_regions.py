@@ -449,6 +449,47 @@ def test_transfers_far_from_the_rig_lower_the_thresholds(demo_vroid, demo_vroid_
     assert e_on < e_off, (e_on, e_off)
 
 
+def test_on_another_artists_rig_what_the_rig_does_not_make_moves_as_far_as_the_transfers_are_trusted(
+        demo_vroid, demo_vroid_result):
+    """Transfers that explain the rig only to q below ``calibrate`` (each vertex's motion turned by a
+    random error of 0.8 its size): a shape the rig does not make (beta 0, "geometric transfer") moves
+    k = q / calibrate as far as without the rule, a shape the rig makes (beta 1) and a named blink
+    keep their size, and the per-shape error falls (a motion of uncertain direction errs least
+    below its own size). With the target's own style (k = 1) nothing changes."""
+    import re
+
+    s, t, truth, _ = demo_vroid
+    dt, rr, _ = demo_vroid_result
+    assert rr.report_["rig/size_trust"] == 1.0 and not any(
+        "x its size" in v for v in rr.report_["sources"].values())
+    rng = np.random.default_rng(4)
+    noisy = {}
+    for n, x in dt.items():
+        d = x.astype(np.float64) - t.neutral
+        u = rng.normal(size=d.shape)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        noisy[n] = (t.neutral + d + 0.8 * np.linalg.norm(d, axis=1, keepdims=True) * u).astype(np.float32)
+    on, off = create("backend", "rig_regions"), create("backend", "rig_regions", size_trust=False)
+    on.report_, off.report_ = {}, {}
+    a, b = on.refine(noisy, t), off.refine(noisy, t)
+    k = on.report_["rig/threshold_scale"]
+    assert k < 0.9 and on.report_["rig/size_trust"] == k and off.report_["rig/size_trust"] == 1.0
+    N = t.neutral.astype(np.float64)
+    geometric = made = 0
+    for n, src in off.report_["sources"].items():
+        if src.startswith("geometric transfer"):
+            np.testing.assert_allclose(a[n] - N, k * (b[n] - N), atol=1e-5 * t.diagonal)
+            assert f"at {k:.2f} x its size" in on.report_["sources"][n], on.report_["sources"][n]
+            geometric += 1
+        elif n in off.report_["rig/named"] or re.match(r"^[0-9.]+ from ", src):
+            np.testing.assert_allclose(a[n], b[n], atol=1e-6 * t.diagonal)
+            assert "x its size" not in on.report_["sources"][n]
+            made += 1
+    assert geometric >= 5 and made >= 3, (geometric, made)
+    e_on, e_off = (evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for x in (a, b))
+    assert e_on < e_off - 0.01, (e_on, e_off)
+
+
 def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid, tmp_path):
     """`python run.py backend=rig_regions` on a VRoid-rigged target: the log names the blinks taken
     from the controllers named so, the shapes at their controller's size and those grown as the
@@ -682,6 +723,11 @@ def test_another_artists_performance_takes_its_blinks_from_the_recovered_control
     assert "recovered from the performance (it closes that eye alone)" in rep["sources"]["eyeBlinkLeft"]
     line = next(x for x in p.stdout.splitlines() if "the artist's blinks, from" in x)
     assert "recovered from its performance that close one eye alone" in line and "eyeBlinkRight = " in line
+    # another artist's rig: the shapes it does not make move as far as the transfers are trusted
+    k, down = rep["rig/size_trust"], rep["rig/sized_down"]
+    assert k == rep["rig/threshold_scale"] and down and all(k - 1e-4 <= v < 1 for v in down.values())
+    line = next(x for x in p.stdout.splitlines() if "another artist's rig:" in x)
+    assert f"{len(down)} shapes" in line and f"threshold scale {k:.2f}" in line, line
     e_on, e_off = (evaluate(o, truth, t) for o in (out_on, out_off))
     for n in ("eyeBlinkLeft", "eyeBlinkRight"):
         assert e_on["per_shape"][n]["rel"] < e_off["per_shape"][n]["rel"] - 0.1, (n, e_on["per_shape"][n], e_off["per_shape"][n])

@@ -24,7 +24,9 @@ that the recipes reproduce the rig. Then, for each ARKit shape:
    only in proportion to e / ``explained_low`` (``unmix_as_explained``). These thresholds and the
    controller-size test below are scaled by q / ``calibrate`` when the transfers explain only a
    share q of the rig (a target whose artist moves its face unlike the source: even a shape's
-   own controller explains its transfer only about that far);
+   own controller explains its transfer only about that far), and there a shape the rig does not
+   make moves only q / ``calibrate`` as far as its transfer (``size_trust``: the transfer carries the
+   source artist's sizes);
 5. sizes: a shape that one controller makes alone (a blink out of "Fcl_EYE_Close_L") moves as far
    as that controller, each controller sizing only the shape it explains best, a shape and its
    mirror (eyeBlinkLeft, eyeBlinkRight) claiming controllers together; a shape that moves the
@@ -480,6 +482,19 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             the blinks already, and their sizes, estimates from the frames, are no better than
             the transfer's there (0.6-1.9 x the truth's on the synthetic performances).
         blink_alone: see ``recovered_blinks``.
+        size_trust: where the transfers explain the rig less than ``calibrate`` (threshold scale
+            k < 1: another artist made the target's rig, and the source's sizes are not its), a
+            shape the rig does not make (its mix unused, beta 0) moves k as far as its transfer, one
+            it makes in part k + (1 - k) beta as far; shapes the rig makes and those a controller
+            sizes keep their size. Where neither the size nor the direction is known, the smaller
+            motion errs less (an undershoot of the right direction errs at most its own size, an
+            overshoot without bound): the artist head (ICT source) 0.839 / 0.517 -> 0.737 / 0.484
+            per-shape mean / global over its four realistic rigs, the MakeHuman source onto the
+            held-out stylized heads 0.692 / 0.524 -> 0.684 / 0.539 (its big mouth and jaw
+            transfers are short already); cosines unchanged. Shrinking the shapes the rig makes too
+            measured worse on both. ``rig/size_trust`` reports k (1 on every case whose transfers
+            explain the rig: all ICT-source stylized ones), ``rig/sized_down`` each factor. False:
+            the transfer's size.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -492,7 +507,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
                  named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
                  recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True,
-                 recovered_blinks: bool = True, blink_alone: float = 0.8):
+                 recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
         self.init = init
         self.support = support
@@ -523,6 +538,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.recipe_size = bool(recipe_size)
         self.recovered_blinks = bool(recovered_blinks)
         self.blink_alone = float(blink_alone)
+        self.size_trust = bool(size_trust)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -624,6 +640,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
         shared = {n: v for n, v in shared.items() if n not in by_recipe}
         growth = {n: v for n, (v, _) in {**shared, **by_recipe}.items()}
+        # another artist's rig: a size that comes from the transfer is trusted as far as the transfers
+        # explain the rig (a controller's size is the artist's and stays)
+        trusted = kappa if self.size_trust else 1.0
+        self.report_["rig/size_trust"] = trusted
+        sized_down: dict[str, float] = {}
         for n, f in fits.items():
             if n in named:
                 what, part, cos, _ = named[n]
@@ -648,8 +669,17 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                     mix = mix * (np.sqrt(gb) * grow / nm)
             beta = float(np.clip((e - low) / max(high - low, 1e-9), 0, 1))
             d = g + beta * m[:, None] * (mix - g)
+            # the transfer's share of the shape (1 - beta) moves as far as it is trusted
+            size = 1.0 if n in grown else trusted + (1.0 - trusted) * beta
+            if size < 1.0:
+                d = size * d
+                sized_down[n] = round(size, 4)
             out[n] = (N0 + d).astype(np.float32)
             sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
+            if size < 1.0:
+                sources[n] += (f", at {size:.2f} x its size (the rig does not make it, and the transfers "
+                               f"explain {self.report_.get('rig/transfer_explains_rig', 0.0):.2f} of the rig: "
+                               f"another artist's motions)")
             if n in grown:
                 sources[n] += f", at its controller's size ({grown[n]:.2f} x the transfer's)"
             elif n in shared:
@@ -671,6 +701,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                                 "recovered controllers that close one eye alone"),
             "rig/grown_shared": {n: [round(v, 4), p] for n, (v, p) in shared.items()},
             "rig/grown_by_recipe": {n: [round(v, 4), p] for n, (v, p) in by_recipe.items()},
+            "rig/sized_down": sized_down,
             "sources": sources,
         })
         return out
