@@ -319,9 +319,10 @@ def _print_summary(m: dict[str, Any]) -> None:
                   + ", ".join(f"{n} x{g:.2f} ({p})" for n, (g, p) in rep["rig/grown_shared"].items()))
         if rep.get("rig/sized_down"):
             down = rep["rig/sized_down"]
+            switch = "backend.size_trust" if m.get("backend") == "rig_regions" else "+backend.rig.size_trust"
             print(f"  another artist's rig: {len(down)} shapes it does not make (or makes in part) move "
                   f"{min(down.values()):.2f}-{max(down.values()):.2f} x as far as their transfer (threshold scale "
-                  f"{rep['rig/size_trust']:.2f}; backend.size_trust=false keeps the transfer's size)")
+                  f"{rep['rig/size_trust']:.2f}; {switch}=false keeps the transfer's size)")
     elif rep.get("dictionary/taken"):
         print(f"  the target's animation uses {rep['dictionary/atoms_used']:.0%} of the ARKit shapes: "
               f"shapes refined by its dictionary (per shape: shape_sources.json)")
