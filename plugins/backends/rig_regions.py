@@ -640,8 +640,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
         shared = {n: v for n, v in shared.items() if n not in by_recipe}
         growth = {n: v for n, (v, _) in {**shared, **by_recipe}.items()}
-        # another artist's rig: a size that comes from the transfer is trusted as far as the transfers
-        # explain the rig (a controller's size is the artist's and stays)
+        # another artist's rig: what the rig does not make moves as far as the transfers are trusted (the
+        # shapes it makes keep the transfer's size, measured better; a controller's size is the artist's)
         trusted = kappa if self.size_trust else 1.0
         self.report_["rig/size_trust"] = trusted
         sized_down: dict[str, float] = {}
@@ -677,7 +677,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             out[n] = (N0 + d).astype(np.float32)
             sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
             if size < 1.0:
-                sources[n] += (f", at {size:.2f} x its size (the rig does not make it, and the transfers "
+                made_by = "does not make it" if beta <= 0 else "makes it only in part"
+                sources[n] += (f", at {size:.2f} x its size (the rig {made_by}, and the transfers "
                                f"explain {self.report_.get('rig/transfer_explains_rig', 0.0):.2f} of the rig: "
                                f"another artist's motions)")
             if n in grown:
