@@ -4,7 +4,7 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from framework.pipeline import cli_job, latent_parts_mean_latent
+from framework.pipeline import check_overrides, cli_job, latent_parts_mean_latent
 from framework.registry import load_plugins
 
 load_plugins()  # registers every plugin's config before Hydra composes
@@ -17,4 +17,5 @@ def main(cfg: DictConfig):
 
 if __name__ == "__main__":
     sys.argv[1:] = latent_parts_mean_latent(sys.argv[1:])  # extractor=vae converter=mlp: the seed's pipeline
+    check_overrides(sys.argv[1:])  # a misspelt backend or setting: one line, exit status 2
     main()

@@ -372,8 +372,6 @@ def generate(*overrides: str, source=None, target=None, groundtruth=None, output
         InputError: an input or setting that cannot be used (before any run folder is written;
             the command line prints this as its one-line error).
     """
-    from hydra import compose, initialize_config_dir
-
     from .batch import hydra_quote
 
     args = list(overrides)
@@ -385,10 +383,95 @@ def generate(*overrides: str, source=None, target=None, groundtruth=None, output
     if not (CONFIGS / "config.yaml").exists():
         raise InputError(CONFIGS, "generate() composes the checkout's configs/ as run.py does; it is not there "
                                   "(an installed copy without its checkout)")
+    return run(compose_config(latent_parts_mean_latent(args)))
+
+
+def compose_config(overrides: list[str], hydra_config: bool = False):
+    """The checkout's config with ``overrides`` applied, as Hydra composes it for run.py.
+
+    Raises:
+        InputError: an override Hydra cannot apply -- a misspelt backend or setting, a value of the
+            wrong type, a sweep without ``--multirun``, bad grammar -- in one line naming the override
+            and what it takes (Hydra's own message is several lines, with its search path).
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+
     load_plugins()  # registers every plugin's config before Hydra composes
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        cfg = compose("config", overrides=latent_parts_mean_latent(args))
-    return run(cfg)
+    try:
+        with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+            return compose("config", overrides=list(overrides), return_hydra_config=hydra_config)
+    except HydraException as e:
+        raise _override_error(e, list(overrides)) from None
+
+
+def check_overrides(argv: list[str]) -> None:
+    """run.py's check before Hydra runs the job: a command line whose overrides Hydra cannot apply
+    ends in one line on stderr and exit status 2, like an input error. Left to Hydra: its flags
+    (``--multirun``, ``--cfg``, ``--help``: sweeps and what they print are Hydra's),
+    ``debug=true`` and ``HYDRA_FULL_ERROR=1``."""
+    if os.environ.get("HYDRA_FULL_ERROR") == "1" or any(a.startswith("-") for a in argv) or \
+            any(a.lstrip("+").split("=", 1)[0] == "debug" and a.split("=", 1)[-1].lower() == "true" for a in argv):
+        return
+    try:
+        compose_config(argv, hydra_config=True)
+    except InputError as e:
+        print(f"blendforge: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _override_error(e: Exception, overrides: list[str]) -> InputError:
+    """Hydra's composition error as one line: the override it is about, and what it takes."""
+    import difflib
+    import re
+
+    from hydra.errors import MissingConfigException
+
+    def given(key: str) -> str:  # the override as typed, found by its key
+        return next((a for a in overrides if a.lstrip("+~").split("=", 1)[0] == key), key)
+
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    if isinstance(e, MissingConfigException) and e.options and e.missing_cfg_file:
+        group, _, name = str(e.missing_cfg_file).rpartition("/")
+        near = difflib.get_close_matches(name, e.options, n=1)
+        return InputError(given(group), f"no such {group.split('/')[-1]}"
+                                        f"{f' (did you mean {near[0]}?)' if near else ''}; "
+                                        f"choose one of {', '.join(e.options)}")
+    m = re.match(r"(?:Could not override '([^']+)'|Error merging override ([^=\s]+)=)", lines[0]) if lines else None
+    cause = e.__cause__
+    if m:
+        key = m.group(1) or m.group(2)
+        first = str(cause).splitlines()[0] if cause is not None else ""
+        if "not in" in first:  # no such key: say which the node has
+            parent, _, leaf = key.rpartition(".")
+            node = _node_at(parent, [a for a in overrides if a.lstrip("+~").split("=", 1)[0] != key])
+            keys = [k for k in node or {} if not k.startswith("_")]
+            near = difflib.get_close_matches(leaf, keys, n=1)
+            name = f"{parent}={node['_name_']}" if node and "_name_" in node else parent or "the config"
+            has = f"; {name} takes {', '.join(keys)}" if keys else ""
+            return InputError(given(key), f"no such setting{f' (did you mean {near[0]}?)' if near else ''}{has} "
+                                          f"(+{key}=... adds a new key)")
+        return InputError(given(key), first or lines[0])  # a value of the wrong type: OmegaConf's line
+    if lines and lines[0].startswith("Ambiguous value for argument"):
+        arg = re.search(r"'(.+)'", lines[0])
+        return InputError(arg.group(1) if arg else "command line", "a comma makes it a sweep: add --multirun "
+                                                                  "(or quote it, key='a,b'; a list is key=[a,b])")
+    keep = [ln for ln in lines if not ln.startswith(("See https://", "Config search path", "provider="))]
+    return InputError("command line", "; ".join(keep) or type(e).__name__)
+
+
+def _node_at(path: str, overrides: list[str]) -> dict | None:
+    """The config node at ``path`` (dotted; '' the root) with ``overrides``, as a dict, or None."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    try:
+        with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+            cfg = compose("config", overrides=overrides)
+    except Exception:  # the other overrides fail too: say less rather than guess
+        return None
+    node = OmegaConf.select(cfg, path) if path else cfg
+    return OmegaConf.to_container(node) if OmegaConf.is_dict(node) else None
 
 
 def latent_parts_mean_latent(argv: list[str]) -> list[str]:

@@ -150,6 +150,39 @@ def test_a_setting_a_backend_refuses_is_one_line_not_a_traceback(tmp_path, setti
     assert "Traceback" not in p.stderr and not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("setting, named, says", [
+    ("backend=rig_region", "backend=rig_region", "no such backend (did you mean rig_regions?); choose one of blend, "),
+    ("backend=rig_regions backend.calibrat=0.9", "backend.calibrat=0.9",
+     "no such setting (did you mean calibrate?); backend=rig_regions takes "),
+    ("backend.calibrate=0.9", "backend.calibrate=0.9", "no such setting; backend=blend takes latent_weight"),
+    ("backend=rig_regions backend.calibrate=abc", "backend.calibrate=abc", "Value 'abc' of type 'str' could not be converted to Float"),
+    ("backend=wrap,rig_regions", "backend=wrap,rig_regions", "a comma makes it a sweep: add --multirun"),
+    ("extractor=vea", "extractor=vea", "no such extractor (did you mean vae?); choose one of pca, vae")])
+def test_an_override_hydra_cannot_apply_is_one_line(tmp_path, setting, named, says):
+    p = run_cli(*setting.split(), f"output_dir={tmp_path / 'out'}", "tracking=none", check=False)
+    assert p.returncode == 2, p.stderr[-2000:]
+    lines = [ln for ln in p.stderr.strip().splitlines() if not ln.startswith("blendforge: extractor/")]
+    assert len(lines) == 1 and lines[0].startswith(f"blendforge: error: {named}: {says}"), p.stderr[-2000:]
+    assert not (tmp_path / "out").exists()
+
+
+def test_hydra_flags_and_full_errors_still_reach_hydra(tmp_path):
+    p = run_cli("backend=rig_regions", "--cfg", "job", check=False)  # Hydra prints the composed job config
+    assert p.returncode == 0 and "_name_: rig_regions" in p.stdout, p.stderr[-2000:]
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), "backend=rig_region", f"output_dir={tmp_path}"],
+                       cwd=REPO, capture_output=True, text=True, timeout=300, env={**os.environ, "HYDRA_FULL_ERROR": "1"})
+    assert p.returncode == 1 and "Traceback" in p.stderr and "MissingConfigException" in p.stderr
+
+
+def test_generate_raises_an_input_error_for_an_override_hydra_cannot_apply(tmp_path):
+    from framework.errors import InputError
+    from framework.pipeline import generate
+
+    with pytest.raises(InputError, match=r"^backend\.calibrat=0\.9: no such setting \(did you mean calibrate\?\)"):
+        generate("backend.calibrat=0.9", output_dir=tmp_path / "out", backend="rig_regions")
+    assert not (tmp_path / "out").exists()
+
+
 def test_blendforge_commands_end_input_errors_in_one_line(tmp_path):
     for args, named in ((["retarget", str(tmp_path / "nowhere"), "take.csv"], tmp_path / "nowhere"),
                         (["view", str(tmp_path)], tmp_path),
