@@ -62,6 +62,9 @@ def main(argv=None) -> int:
     ap.add_argument("overrides", nargs="*", help="as for run.py: backend=wrap tracking=none hydra/launcher=joblib ...")
     a = ap.parse_intermixed_args(argv)
     chars = find_characters(a.folder)
+    from .pipeline import compose_config  # a misspelt backend or setting: one line now, not N jobs' errors
+
+    compose_config([o for o in a.overrides if "," not in o], hydra_config=True)  # a comma may be a sweep
     print(f"blendforge batch: {len(chars)} characters in {a.folder}: "
           f"{', '.join(c.name for c in chars[:8])}{' ...' if len(chars) > 8 else ''}", flush=True)
     return subprocess.call(batch_command(chars, Path(a.output), a.overrides))

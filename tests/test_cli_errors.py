@@ -184,9 +184,14 @@ def test_generate_raises_an_input_error_for_an_override_hydra_cannot_apply(tmp_p
 
 
 def test_blendforge_commands_end_input_errors_in_one_line(tmp_path):
+    chars = tmp_path / "chars" / "hero"
+    chars.mkdir(parents=True)
+    (chars / "neutral.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     for args, named in ((["retarget", str(tmp_path / "nowhere"), "take.csv"], tmp_path / "nowhere"),
                         (["view", str(tmp_path)], tmp_path),
-                        (["batch", str(tmp_path), "--output", str(tmp_path / "o")], tmp_path)):
+                        (["batch", str(tmp_path), "--output", str(tmp_path / "o")], tmp_path),
+                        (["batch", str(chars.parent), "--output", str(tmp_path / "o"), "backend=rig_region"],
+                         "backend=rig_region: no such backend (did you mean rig_regions?)")):
         p = subprocess.run([sys.executable, "-m", "framework.cli", *args], cwd=REPO, capture_output=True,
                            text=True, timeout=300)
         assert p.returncode == 2 and p.stderr.strip().splitlines() == [p.stderr.strip()], p.stderr
