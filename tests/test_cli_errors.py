@@ -141,29 +141,24 @@ def test_a_single_run_with_a_bad_input_prints_one_line(good_target, demo, tmp_pa
     ("backend.latent_min_scale=1.5", "backend=blend", "latent_min_scale must lie in [0, 1]"),
     ("landmarks=maybe", "landmarks", "must be one of 'auto', 'fill', 'off', got 'maybe'"),
     ("parts=none", "parts", "must be 'auto' or 'off', got 'none'"),
-    ("symmetry=yes", "symmetry", "must be 'auto' or 'off', got 'yes'")])
-def test_a_setting_a_backend_refuses_is_one_line_not_a_traceback(tmp_path, setting, named, says):
-    p = run_cli(*setting.split(), f"output_dir={tmp_path / 'out'}", "tracking=none", check=False)
-    assert p.returncode == 2, p.stderr[-2000:]
-    last = p.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"blendforge: error: {named}:") and says in last, p.stderr[-2000:]
-    assert "Traceback" not in p.stderr and not (tmp_path / "out").exists()
-
-
-@pytest.mark.parametrize("setting, named, says", [
+    ("symmetry=yes", "symmetry", "must be 'auto' or 'off', got 'yes'"),
+    # overrides Hydra cannot apply: checked before Hydra runs the job, the only line on stderr
     ("backend=rig_region", "backend=rig_region", "no such backend (did you mean rig_regions?); choose one of blend, "),
     ("backend=rig_regions backend.calibrat=0.9", "backend.calibrat=0.9",
      "no such setting (did you mean calibrate?); backend=rig_regions takes "),
     ("backend.calibrate=0.9", "backend.calibrate=0.9", "no such setting; backend=blend takes latent_weight"),
-    ("backend=rig_regions backend.calibrate=abc", "backend.calibrate=abc", "Value 'abc' of type 'str' could not be converted to Float"),
+    ("backend=rig_regions backend.calibrate=abc", "backend.calibrate=abc",
+     "Value 'abc' of type 'str' could not be converted to Float"),
     ("backend=wrap,rig_regions", "backend=wrap,rig_regions", "a comma makes it a sweep: add --multirun"),
     ("extractor=vea", "extractor=vea", "no such extractor (did you mean vae?); choose one of pca, vae")])
-def test_an_override_hydra_cannot_apply_is_one_line(tmp_path, setting, named, says):
+def test_a_setting_a_backend_or_hydra_refuses_is_one_line_not_a_traceback(tmp_path, setting, named, says):
     p = run_cli(*setting.split(), f"output_dir={tmp_path / 'out'}", "tracking=none", check=False)
     assert p.returncode == 2, p.stderr[-2000:]
-    lines = [ln for ln in p.stderr.strip().splitlines() if not ln.startswith("blendforge: extractor/")]
-    assert len(lines) == 1 and lines[0].startswith(f"blendforge: error: {named}: {says}"), p.stderr[-2000:]
-    assert not (tmp_path / "out").exists()
+    lines = p.stderr.strip().splitlines()
+    assert lines[-1].startswith(f"blendforge: error: {named}:") and says in lines[-1], p.stderr[-2000:]
+    assert "Traceback" not in p.stderr and not (tmp_path / "out").exists()
+    if says.startswith(("no such", "Value", "a comma")):  # said before the job: nothing else on stderr
+        assert [ln for ln in lines if not ln.startswith("blendforge: extractor/")] == lines[-1:], p.stderr
 
 
 def test_hydra_flags_and_full_errors_still_reach_hydra(tmp_path):
