@@ -448,7 +448,8 @@ def _override_error(e: Exception, overrides: list[str]) -> InputError:
             keys = [k for k in node or {} if not k.startswith("_")]
             near = difflib.get_close_matches(leaf, keys, n=1)
             name = f"{parent}={node['_name_']}" if node and "_name_" in node else parent or "the config"
-            has = f"; {name} takes {', '.join(keys)}" if keys else ""
+            has = f"; {name} takes {', '.join(keys)}" if keys else \
+                f"; {parent} is empty until the run (a member's settings, each added with +)" if node == {} else ""
             return InputError(given(key), f"no such setting{f' (did you mean {near[0]}?)' if near else ''}{has} "
                                           f"(+{key}=... adds a new key)")
         return InputError(given(key), first or lines[0])  # a value of the wrong type: OmegaConf's line

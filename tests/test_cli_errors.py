@@ -147,6 +147,8 @@ def test_a_single_run_with_a_bad_input_prints_one_line(good_target, demo, tmp_pa
     ("backend=rig_regions backend.calibrat=0.9", "backend.calibrat=0.9",
      "no such setting (did you mean calibrate?); backend=rig_regions takes "),
     ("backend.calibrate=0.9", "backend.calibrate=0.9", "no such setting; backend=blend takes latent_weight"),
+    ("backend.rig.size_trust=false", "backend.rig.size_trust=false",
+     "no such setting; backend.rig is empty until the run (a member's settings, each added with +)"),
     ("backend=rig_regions backend.calibrate=abc", "backend.calibrate=abc",
      "Value 'abc' of type 'str' could not be converted to Float"),
     ("backend=wrap,rig_regions", "backend=wrap,rig_regions", "a comma makes it a sweep: add --multirun"),
