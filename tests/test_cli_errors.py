@@ -139,6 +139,8 @@ def test_a_single_run_with_a_bad_input_prints_one_line(good_target, demo, tmp_pa
     ("backend=hybrid backend.shares=[0.5,2]", "backend=hybrid", "shares must be values in [0, 1]"),
     ("backend=blend backend.latent_weight=2", "backend=blend", "latent_weight must lie in [0, 1]"),
     ("backend.latent_min_scale=1.5", "backend=blend", "latent_min_scale must lie in [0, 1]"),
+    ("+backend.rig.calibrat=0.9", "backend=blend",
+     "backend.rig holds the rig_regions member's settings: backend 'rig_regions' does not take calibrat"),
     ("landmarks=maybe", "landmarks", "must be one of 'auto', 'fill', 'off', got 'maybe'"),
     ("parts=none", "parts", "must be 'auto' or 'off', got 'none'"),
     ("symmetry=yes", "symmetry", "must be 'auto' or 'off', got 'yes'"),

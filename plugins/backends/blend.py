@@ -70,6 +70,11 @@ class BlendBackend(Backend):
         self.rig = dict(rig or {})
         self.latent = dict(latent or {})
         self.seed = seed
+        for key, member in (("rig", "rig_regions"), ("latent", "latent")):  # a misspelt setting: now, not mid-run
+            try:
+                create("backend", member, **{"seed": seed, **getattr(self, key)})
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"backend.{key} holds the {member} member's settings: {e}") from None
 
     def _members(self):
         rig = create("backend", "rig_regions", **{"seed": self.seed, **self.rig})
