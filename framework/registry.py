@@ -148,6 +148,18 @@ def get(kind: str, name: str) -> type:
     return _REGISTRY[kind][name]
 
 
+def check_name(setting: str, kind: str, name: str) -> str:
+    """``name`` when a plugin of ``kind`` is registered so (after loading the plugins), else a
+    ValueError naming ``setting``: a constructor that makes that plugin later says it when it is made,
+    not minutes into the run."""
+    load_plugins()
+    try:
+        get(kind, name)
+    except RegistryError as e:
+        raise ValueError(f"{setting}: {e}") from None
+    return name
+
+
 def create(kind: str, name: str, **cfg):
     """Instantiate the plugin ``name`` of ``kind`` with keyword arguments ``cfg``.
 

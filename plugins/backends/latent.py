@@ -15,7 +15,7 @@ import numpy as np
 
 from framework.dataset import character_frames
 from framework.interfaces import Backend, FrameSet
-from framework.registry import create, load_plugins, register
+from framework.registry import check_name, create, load_plugins, register
 
 
 def _size(n_bytes: float) -> str:
@@ -65,7 +65,7 @@ class LatentBackend(Backend):
                  geometric: str | None = None, explained: list[float] = (0.8, 0.97),
                  complete_at: float = 0.3, collapse: float | None = 0.9, seed: int = 0):
         self.n_frames = n_frames
-        self.geometric = geometric
+        self.geometric = geometric if geometric is None else check_name("backend.geometric", "backend", geometric)
         self.explained = explained
         self.complete_at = complete_at
         self.collapse = collapse

@@ -22,7 +22,7 @@ import numpy as np
 
 from framework.dataset import character_frames
 from framework.geometry.dr import vertex_adjacency
-from framework.registry import create, load_plugins, register
+from framework.registry import check_name, create, load_plugins, register
 
 from .wrap import WrapBackend
 
@@ -153,7 +153,7 @@ class RigDictionaryBackend(MixedExpressions, WrapBackend):
                  prior: float = 0.05, support: float = 0.05, n_frames: int = 1200,
                  min_usage: float = 0.05, seed: int = 0):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
-        self.init = init
+        self.init = check_name("backend.init", "backend", init)
         self.iterations = iterations
         self.sparsity = sparsity
         self.prior = prior

@@ -67,7 +67,7 @@ import numpy as np
 
 from framework import landmarks as lm
 from framework.arkit import blink_controller, mirror_name
-from framework.registry import register
+from framework.registry import check_name, register
 
 from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_starts,
                              region_masks)
@@ -509,7 +509,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True,
                  recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance)
-        self.init = init
+        self.init = check_name("backend.init", "backend", init)
         self.support = support
         self.one_sided = one_sided
         self.split_width = split_width

@@ -15,7 +15,7 @@ from tqdm.auto import tqdm
 
 from framework.dataset import animation_frame_ids
 from framework.interfaces import Pairs, PairMiner
-from framework.registry import create, load_plugins, register
+from framework.registry import check_name, create, load_plugins, register
 
 
 @register("miner", "transfer")
@@ -30,7 +30,7 @@ class TransferPairMiner(PairMiner):
     """
 
     def __init__(self, backend: str = "deformation_transfer", n_pairs: int = 0, chunk: int = 64):
-        self.backend = backend
+        self.backend = check_name("miner.backend", "backend", backend)
         self.n_pairs = n_pairs
         self.chunk = chunk
 
