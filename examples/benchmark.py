@@ -86,12 +86,29 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
     worse = ["", "Cases where a backend's mean error is above deformation_transfer's: " + ", ".join(
         f"{b} {sum(1 for c in results if results[c][b]['summary']['all']['rel_mean'] > results[c]['deformation_transfer']['summary']['all']['rel_mean'])}"
         f"/{len(results)}" for b in backends if b != "deformation_transfer")] if "deformation_transfer" in backends else []
+    shapes = per_shape(results, backends, [c for c in results if infos[c].get("rig", "full") != "full"])
     secs = ["| case | " + " | ".join(f"{b} s" for b in backends) + " |", "|---|" + "---|" * len(backends)]
     for case, row in results.items():
         secs.append(f"| {case} | " + " | ".join(f"{row[b]['seconds']:.1f}" for b in backends) + " |")
     return ("Relative error |R-G|/|G-N| per shape, mean / global (all shapes' motion together) / mean "
             "cosine (lower, lower, higher is better; 1 = the neutral).\n\n" + "\n".join(lines) + "\n\n" +
-            "\n".join(means) + "\n" + "\n".join(worse) + "\n\nSeconds per run (2-core CPU):\n\n" + "\n".join(secs) + "\n")
+            "\n".join(means) + "\n" + "\n".join(worse) + "\n" + shapes +
+            "\nSeconds per run (2-core CPU):\n\n" + "\n".join(secs) + "\n")
+
+
+def per_shape(results: dict, backends: list[str], cases: list[str]) -> str:
+    """Markdown: each ARKit shape's relative error per backend, the mean over ``cases`` (the
+    realistic ones), the shapes the last backend errs most on first; '' without such cases."""
+    if not cases:
+        return ""
+    names = sorted({n for c in cases for n in results[c][backends[-1]].get("per_shape", {})})
+    mean = {n: [np.mean([results[c][b]["per_shape"][n]["rel"] for c in cases
+                         if n in results[c][b].get("per_shape", {})] or [np.nan]) for b in backends] for n in names}
+    lines = [f"\nPer shape over the {len(cases)} realistic cases (mean relative error):\n",
+             "| shape | " + " | ".join(backends) + " |", "|---|" + "---|" * len(backends)]
+    lines += [f"| {n} | " + " | ".join(f"{v:.3f}" for v in mean[n]) + " |"
+              for n in sorted(names, key=lambda n: -mean[n][-1])]
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:

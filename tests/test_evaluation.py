@@ -31,3 +31,27 @@ def test_summaries_and_subsets():
     expected_global = np.sqrt(0.2 ** 2 * 6 / (0.2 ** 2 * 6 + 0.1 ** 2 * 18))
     assert abs(s["rel_global"] - expected_global) < 1e-5
     assert ev["summary"]["seed7"]["n_shapes"] == 2
+
+
+def test_the_benchmarks_per_shape_table_means_each_shape_over_the_realistic_cases():
+    """examples/benchmark.py's per-shape table: each shape's mean relative error over the cases
+    given, one column per backend, the last backend's worst shape first; no cases, no table."""
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("benchmark_script", REPO / "examples" / "benchmark.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    ps = lambda **r: {n: {"rel": v} for n, v in r.items()}  # noqa: E731
+    results = {"a": {"dt": {"per_shape": ps(jawOpen=0.4, eyeBlinkLeft=0.2)},
+                     "new": {"per_shape": ps(jawOpen=0.1, eyeBlinkLeft=0.3)}},
+               "b": {"dt": {"per_shape": ps(jawOpen=0.6, eyeBlinkLeft=0.4)},
+                     "new": {"per_shape": ps(jawOpen=0.4, eyeBlinkLeft=0.1)}},
+               "full": {"dt": {"per_shape": ps(jawOpen=9.0, eyeBlinkLeft=9.0)},
+                        "new": {"per_shape": ps(jawOpen=9.0, eyeBlinkLeft=9.0)}}}
+    table = bench.per_shape(results, ["dt", "new"], ["a", "b"])
+    rows = [ln for ln in table.splitlines() if ln.startswith("| jaw") or ln.startswith("| eye")]
+    assert "over the 2 realistic cases" in table
+    assert rows == ["| jawOpen | 0.500 | 0.250 |", "| eyeBlinkLeft | 0.300 | 0.200 |"]  # the new one's worst first
+    assert bench.per_shape(results, ["dt", "new"], []) == ""
