@@ -151,12 +151,6 @@ def test_a_single_run_with_a_bad_input_prints_one_line(good_target, demo, tmp_pa
     ("backend=rig_region", "backend=rig_region", "no such backend (did you mean rig_regions?); choose one of blend, "),
     ("backend=rig_regions backend.calibrat=0.9", "backend.calibrat=0.9",
      "no such setting (did you mean calibrate?); backend=rig_regions takes "),
-    ("backend.calibrate=0.9", "backend.calibrate=0.9", "no such setting; backend=blend takes latent_weight"),
-    ("backend.rig.size_trust=false", "backend.rig.size_trust=false",
-     "no such setting; backend.rig is empty until the run (a member's settings, each added with +)"),
-    ("backend=rig_regions backend.calibrate=abc", "backend.calibrate=abc",
-     "Value 'abc' of type 'str' could not be converted to Float"),
-    ("backend=wrap,rig_regions", "backend=wrap,rig_regions", "a comma makes it a sweep: add --multirun"),
     ("extractor=vea", "extractor=vea", "no such extractor (did you mean vae?); choose one of pca, vae")])
 def test_a_setting_a_backend_or_hydra_refuses_is_one_line_not_a_traceback(tmp_path, setting, named, says):
     p = run_cli(*setting.split(), f"output_dir={tmp_path / 'out'}", "tracking=none", check=False)
@@ -166,6 +160,25 @@ def test_a_setting_a_backend_or_hydra_refuses_is_one_line_not_a_traceback(tmp_pa
     assert "Traceback" not in p.stderr and not (tmp_path / "out").exists()
     if says.startswith(("no such", "Value", "a comma")):  # said before the job: nothing else on stderr
         assert [ln for ln in lines if not ln.startswith("blendforge: extractor/")] == lines[-1:], p.stderr
+
+
+@pytest.mark.parametrize("setting, says", [
+    ("backend.calibrate=0.9", "backend.calibrate=0.9: no such setting; backend=blend takes latent_weight"),
+    ("backend.rig.size_trust=false", "backend.rig.size_trust=false: no such setting; backend.rig is empty until the "
+                                     "run (a member's settings, each added with +)"),
+    ("backend=rig_regions backend.calibrate=abc",
+     "backend.calibrate=abc: Value 'abc' of type 'str' could not be converted to Float"),
+    ("backend=wrap,rig_regions", "backend=wrap,rig_regions: a comma makes it a sweep: add --multirun"),
+    ("output_dir", "command line: Error parsing override 'output_dir'; missing EQUAL")])
+def test_run_pys_check_of_the_overrides_says_each_in_one_line(capsys, setting, says):
+    """The check run.py makes before Hydra runs the job (the command line's cases are above)."""
+    from framework.pipeline import check_overrides
+
+    with pytest.raises(SystemExit) as e:
+        check_overrides(setting.split())
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith(f"blendforge: error: {says}") and err.count("\n") == 1, err
+    check_overrides(["+backend.rig.size_trust=false", "hydra/launcher=joblib", "hydra.run.dir=x"])  # these apply
 
 
 def test_hydra_flags_and_full_errors_still_reach_hydra(tmp_path):
