@@ -394,15 +394,25 @@ def compose_config(overrides: list[str], hydra_config: bool = False):
             wrong type, a sweep without ``--multirun``, bad grammar -- in one line naming the override
             and what it takes (Hydra's own message is several lines, with its search path).
     """
-    from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
 
-    load_plugins()  # registers every plugin's config before Hydra composes
     try:
-        with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-            return compose("config", overrides=list(overrides), return_hydra_config=hydra_config)
+        return _compose(list(overrides), hydra_config)
     except HydraException as e:
         raise _override_error(e, list(overrides)) from None
+
+
+def _compose(overrides: list[str], hydra_config: bool = False):
+    from hydra import compose, initialize_config_dir
+
+    load_plugins()  # registers every plugin's config before Hydra composes
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        return compose("config", overrides=overrides, return_hydra_config=hydra_config)
+
+
+def _override_key(arg: str) -> str:
+    """The key an override sets: ``backend.rig.calibrate`` for ``+backend.rig.calibrate=0.9``."""
+    return arg.split("=", 1)[0].lstrip("+~")
 
 
 def check_overrides(argv: list[str]) -> None:
@@ -411,7 +421,7 @@ def check_overrides(argv: list[str]) -> None:
     (``--multirun``, ``--cfg``, ``--help``: sweeps and what they print are Hydra's),
     ``debug=true`` and ``HYDRA_FULL_ERROR=1``."""
     if os.environ.get("HYDRA_FULL_ERROR") == "1" or any(a.startswith("-") for a in argv) or \
-            any(a.lstrip("+").split("=", 1)[0] == "debug" and a.split("=", 1)[-1].lower() == "true" for a in argv):
+            any(_override_key(a) == "debug" and a.split("=", 1)[-1].lower() == "true" for a in argv):
         return
     try:
         compose_config(argv, hydra_config=True)
@@ -428,7 +438,7 @@ def _override_error(e: Exception, overrides: list[str]) -> InputError:
     from hydra.errors import MissingConfigException
 
     def given(key: str) -> str:  # the override as typed, found by its key
-        return next((a for a in overrides if a.lstrip("+~").split("=", 1)[0] == key), key)
+        return next((a for a in overrides if _override_key(a) == key), key)
 
     lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
     if isinstance(e, MissingConfigException) and e.options and e.missing_cfg_file:
@@ -444,7 +454,7 @@ def _override_error(e: Exception, overrides: list[str]) -> InputError:
         first = str(cause).splitlines()[0] if cause is not None else ""
         if "not in" in first:  # no such key: say which the node has
             parent, _, leaf = key.rpartition(".")
-            node = _node_at(parent, [a for a in overrides if a.lstrip("+~").split("=", 1)[0] != key])
+            node = _node_at(parent, [a for a in overrides if _override_key(a) != key])
             keys = [k for k in node or {} if not k.startswith("_")]
             near = difflib.get_close_matches(leaf, keys, n=1)
             name = f"{parent}={node['_name_']}" if node and "_name_" in node else parent or "the config"
@@ -463,12 +473,10 @@ def _override_error(e: Exception, overrides: list[str]) -> InputError:
 
 def _node_at(path: str, overrides: list[str]) -> dict | None:
     """The config node at ``path`` (dotted; '' the root) with ``overrides``, as a dict, or None."""
-    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
     try:
-        with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-            cfg = compose("config", overrides=overrides)
+        cfg = _compose(overrides)
     except Exception:  # the other overrides fail too: say less rather than guess
         return None
     node = OmegaConf.select(cfg, path) if path else cfg
@@ -480,7 +488,7 @@ def latent_parts_mean_latent(argv: list[str]) -> list[str]:
     latent pipeline (``extractor=vae converter=mlp``, the design card's command) or the seed's
     ``experiment=paper`` without choosing a backend; the default backend is ``blend``.
     """
-    keys = [a.split("=", 1)[0].lstrip("+~") for a in argv if "=" in a and not a.startswith("-")]
+    keys = [_override_key(a) for a in argv if "=" in a and not a.startswith("-")]
     if "backend" in keys:
         return list(argv)
     latent = any(k in LATENT_PARTS for k in keys) or any(

@@ -70,15 +70,17 @@ class BlendBackend(Backend):
         self.rig = dict(rig or {})
         self.latent = dict(latent or {})
         self.seed = seed
-        for key, member in (("rig", "rig_regions"), ("latent", "latent")):  # a misspelt setting: now, not mid-run
-            try:
-                create("backend", member, **{"seed": seed, **getattr(self, key)})
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"backend.{key} holds the {member} member's settings: {e}") from None
+        for key, name in (("rig", "rig_regions"), ("latent", "latent")):
+            self._member(key, name)  # a misspelt member setting: said now, not after the inputs have loaded
+
+    def _member(self, key: str, name: str) -> Backend:
+        try:
+            return create("backend", name, **{"seed": self.seed, **getattr(self, key)})
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"backend.{key} holds the {name} member's settings: {e}") from None
 
     def _members(self):
-        rig = create("backend", "rig_regions", **{"seed": self.seed, **self.rig})
-        lat = create("backend", "latent", **{"seed": self.seed, **self.latent})
+        rig, lat = self._member("rig", "rig_regions"), self._member("latent", "latent")
         lat.use_components({k: getattr(self, k) for k in self.components if getattr(self, k, None) is not None})
         for m in (rig, lat):
             m.log = self.log

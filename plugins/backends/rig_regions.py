@@ -671,16 +671,15 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             d = g + beta * m[:, None] * (mix - g)
             # the transfer's share of the shape (1 - beta) moves as far as it is trusted
             size = 1.0 if n in grown else trusted + (1.0 - trusted) * beta
+            sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
             if size < 1.0:
                 d = size * d
                 sized_down[n] = round(size, 4)
-            out[n] = (N0 + d).astype(np.float32)
-            sources[n] = self._describe(e, beta, c, atoms, w, atom_names, side, how_g)
-            if size < 1.0:
                 made_by = "does not make it" if beta <= 0 else "makes it only in part"
                 sources[n] += (f", at {size:.2f} x its size (the rig {made_by}, and the transfers "
                                f"explain {self.report_.get('rig/transfer_explains_rig', 0.0):.2f} of the rig: "
                                f"another artist's motions)")
+            out[n] = (N0 + d).astype(np.float32)
             if n in grown:
                 sources[n] += f", at its controller's size ({grown[n]:.2f} x the transfer's)"
             elif n in shared:
