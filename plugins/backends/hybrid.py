@@ -21,35 +21,17 @@ import numpy as np
 from framework.registry import register
 
 from .deformation_transfer import DeformationTransferBackend
-from .rig_regions import rig_atoms
+from .rig_regions import gram_nnls, rig_atoms
 
 
 def explained_share(shapes: np.ndarray, atoms: np.ndarray) -> np.ndarray:
     """(J,) share of each atom (J, V, 3) that a non-negative mix of ``shapes`` (K, V, 3) explains:
     1 - min_{c >= 0} |atom - sum_k c_k shape_k|^2 / |atom|^2.
 
-    Solved on the K x K Gram matrix (|A c - b|^2 = |R c - y|^2 + |b|^2 - |y|^2 with R^T R = A^T A,
-    R^T y = A^T b), so each atom costs a K-sized NNLS whatever the mesh's size.
+    Solved on the K x K Gram matrix (:func:`gram_nnls`), so each atom costs a K-sized NNLS
+    whatever the mesh's size.
     """
-    from scipy.linalg import cholesky, solve_triangular
-    from scipy.optimize import nnls
-
-    K = len(shapes)
-    A = np.asarray(shapes, np.float64).reshape(K, -1)
-    G = A @ A.T
-    G += max(1e-10 * np.trace(G) / max(K, 1), 1e-300) * np.eye(K)   # shapes that do not move stay solvable
-    R = cholesky(G, lower=False)
-    out = np.zeros(len(atoms))
-    for j, a in enumerate(atoms):
-        b = np.asarray(a, np.float64).ravel()
-        bb = float(b @ b)
-        if bb <= 0:
-            continue
-        y = solve_triangular(R, A @ b, trans="T")
-        c = nnls(R, y, maxiter=50 * K)[0]
-        res = bb - float(y @ y) + float(((R @ c - y) ** 2).sum())
-        out[j] = 1.0 - max(res, 0.0) / bb
-    return out
+    return gram_nnls(shapes, atoms)[1]
 
 
 @register("backend", "hybrid")

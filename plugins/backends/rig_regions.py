@@ -131,6 +131,44 @@ def nonneg_fit(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
     return nnls(A, b, maxiter=50 * K)[0]
 
 
+def gram_nnls(A: np.ndarray, B: np.ndarray, maxiter: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """argmin_{c >= 0} |A^T c - b|^2 for each row b of B, and the share of b it explains.
+
+    Solved on the K x K Gram matrix (|A^T c - b|^2 = |R c - y|^2 + |b|^2 - |y|^2 with R^T R = A A^T,
+    R^T y = A b), so each row costs a K-sized NNLS whatever P is (a mesh's 3V coordinates: on a
+    4,409-vertex head 13,227 rows per NNLS otherwise). A ridge of 1e-10 of the mean diagonal keeps
+    shapes that do not move solvable.
+
+    Args:
+        A: (K, P) the shapes mixed.
+        B: (J, P) the rows fitted.
+        maxiter: NNLS iterations per shape.
+
+    Returns:
+        (J, K) coefficients c >= 0 and (J,) shares 1 - |A^T c - b|^2 / |b|^2 (0 for a row that is zero).
+    """
+    from scipy.linalg import cholesky, solve_triangular
+    from scipy.optimize import nnls
+
+    A = np.asarray(A, np.float64).reshape(len(A), -1)
+    B = np.asarray(B, np.float64).reshape(len(B), -1)
+    K = len(A)
+    out, share = np.zeros((len(B), K)), np.zeros(len(B))
+    if K == 0 or not len(B):
+        return out, share
+    G = A @ A.T
+    G += max(1e-10 * np.trace(G) / K, 1e-300) * np.eye(K)
+    R = cholesky(G, lower=False)
+    Y = solve_triangular(R, A @ B.T, trans="T")                              # (K, J)
+    bb = np.einsum("ij,ij->i", B, B)
+    for j in np.nonzero(bb > 0)[0]:
+        y = Y[:, j]
+        out[j] = c = nnls(R, y, maxiter=maxiter * K)[0]
+        res = bb[j] - float(y @ y) + float(((R @ c - y) ** 2).sum())
+        share[j] = 1.0 - max(res, 0.0) / bb[j]
+    return out, share
+
+
 def greedy_select(K: int, max_atoms: int, fit, min_gain: float = 0.01) -> np.ndarray:
     """Greedy forward selection of at most ``max_atoms`` of K columns: ``fit(ids)`` gives the share
     explained and the coefficients of the columns ``ids`` refitted together; the column that most
@@ -158,13 +196,7 @@ def sparse_nonneg_fit(A: np.ndarray, b: np.ndarray, max_atoms: int, min_gain: fl
     """Greedy forward selection: add the column of A (P, K) that most raises the share of b
     explained, refit the chosen ones by NNLS, stop at ``max_atoms`` or when a column adds less
     than ``min_gain``. Returns c (K,) >= 0 with at most ``max_atoms`` non-zeros."""
-    bb = max(float(b @ b), 1e-30)
-
-    def fit(ids):
-        ck = nonneg_fit(A[:, ids], b, ridge=0.0)
-        return 1.0 - float(((A[:, ids] @ ck - b) ** 2).sum()) / bb, ck
-
-    return greedy_select(A.shape[1], max_atoms, fit, min_gain)
+    return sparse_gram_fit(A.T @ A, A.T @ b, float(b @ b), max_atoms, min_gain)
 
 
 def sparse_gram_fit(gram: np.ndarray, b: np.ndarray, bb: float, max_atoms: int,
@@ -206,7 +238,6 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
     Returns:
         T (K, V, 3) and the recipes W (J, K).
     """
-    from scipy.optimize import nnls
 
     K = len(G)
     Gf, Rf = G.reshape(K, -1), R.reshape(len(R), -1)
@@ -218,7 +249,7 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
             gram = T @ T.T
             W = np.stack([sparse_gram_fit(gram, T @ r, float(r @ r), max_shapes) for r in Rf])
         else:
-            W = np.stack([nnls(T.T, r, maxiter=40 * K)[0] for r in Rf])
+            W = gram_nnls(T, Rf, maxiter=40)[0]
         WtW = W.T @ W
         mu = prior * float(np.trace(WtW)) / K + 1e-12
         T = Gf + M * (np.linalg.solve(WtW + mu * np.eye(K), W.T @ Rf + mu * Gf) - Gf)
