@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from framework.geometry import DeformationRepresentation, choose_anchor
 from framework.interfaces import Features
 from framework.registry import register
 
@@ -23,6 +22,8 @@ class DRFeatures(Features):
         self.refine = refine
 
     def _fit(self, character, frames):
+        from framework.geometry.dr import DeformationRepresentation, choose_anchor  # torch: only where DR runs
+
         anchor = choose_anchor(character.neutral, frames)
         self.dr_ = DeformationRepresentation(character.neutral, character.triangles, anchor=anchor)
 

@@ -5,7 +5,8 @@ import pytest
 from conftest import tetra_character
 from framework.errors import ShapeError
 from framework.geometry import DeformationRepresentation, choose_anchor
-from framework.geometry.dr import _exp_rotation, _log_rotation, cotangent_weights
+from framework.geometry.dr import _exp_rotation, _log_rotation
+from framework.geometry.operators import cotangent_weights
 
 
 def _rotation(axis, angle):

@@ -25,43 +25,11 @@ import scipy.sparse.linalg as spla
 import torch
 
 from ..errors import ShapeError
+from .operators import cotangent_weights, vertex_adjacency
 
 #: index pairs of the 6 stored entries of S (upper triangle, row major)
 _SYM = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 FEATURE_DIM = 9
-
-
-def vertex_adjacency(triangles: np.ndarray, n: int) -> sp.csr_matrix:
-    """(n, n) symmetric 0/1 matrix of the mesh's edges (a degenerate triangle's repeated vertex
-    gives a 1 on the diagonal)."""
-    T = np.asarray(triangles, np.int64)
-    i = np.concatenate([T[:, 0], T[:, 1], T[:, 2]])
-    j = np.concatenate([T[:, 1], T[:, 2], T[:, 0]])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    return ((A + A.T) > 0).astype(np.float64).tocsr()
-
-
-def cotangent_weights(V: np.ndarray, F: np.ndarray, floor: float = 1e-4) -> sp.csr_matrix:
-    """Symmetric (V, V) matrix of edge weights c_ij = (cot a + cot b) / 2, clamped to >= 0.
-
-    Negative weights (obtuse triangles) are clamped to ``floor`` times the mean weight so that
-    the graph stays connected and the Laplacian stays positive semi-definite.
-
-    Args:
-        V: (V, 3) vertices.
-        F: (T, 3) triangles.
-    """
-    import igl
-
-    L = igl.cotmatrix(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
-    C = sp.csr_matrix(L, dtype=np.float64)
-    C.setdiag(0)
-    C.eliminate_zeros()
-    C.data[~np.isfinite(C.data)] = 0.0  # zero-area triangles of artist meshes
-    finite = np.abs(C.data[C.data != 0])
-    mean = float(finite.mean()) if len(finite) else 1.0
-    C.data = np.maximum(C.data, floor * mean)
-    return C
 
 
 @contextlib.contextmanager
@@ -426,7 +394,6 @@ class DeformationRepresentation:
 def piece_anchors(vertices: np.ndarray, triangles: np.ndarray, anchor=0) -> np.ndarray:
     """The anchors given, plus the least-z vertex of every connected piece (isolated vertices
     included) that has none: one pinned vertex per piece keeps every solve non-singular."""
-    import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
     n = len(vertices)

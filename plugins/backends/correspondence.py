@@ -13,7 +13,7 @@ from framework import landmarks as lm
 from framework.cache import content_key
 from framework.character import Character
 from framework.errors import InputError
-from framework.geometry.dr import vertex_adjacency
+from framework.geometry.operators import vertex_adjacency
 from framework.geometry.registration import (Registration, face_normals, register_landmarks_nicp,
                                              vertex_normals)
 

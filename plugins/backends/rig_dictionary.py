@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from framework.dataset import character_frames
-from framework.geometry.dr import vertex_adjacency
+from framework.geometry.operators import vertex_adjacency
 from framework.registry import check_name, create, load_plugins, register
 
 from .wrap import WrapBackend

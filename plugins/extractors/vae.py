@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from framework.dataset import animation_frame_ids
-from framework.geometry.dr import vertex_adjacency
+from framework.geometry.operators import vertex_adjacency
 from framework.interfaces import Extractor
 from framework.registry import register
 
