@@ -264,3 +264,18 @@ def test_optuna_tunes_a_backend_against_the_truth(tmp_path):
     assert 0.02 <= best["best_params"]["backend.max_distance"] <= 0.08
     p = run_cli("objective=all.nope", "backend=wrap", f"output_dir={tmp_path / 'x'}", "tracking=none", check=False)
     assert p.returncode == 2 and "objective=all.nope: no such summary number" in p.stderr
+
+
+def test_a_run_that_computes_no_dr_features_does_not_import_torch(pair_folders, tmp_path):
+    """torch is the learned pipeline's (DR features, VAE, MLP); a classical or rig backend's run
+    starts without it (it costs seconds of every start), and the learned one still gets it."""
+    code = ("import sys\nfrom framework.pipeline import generate\n"
+            "m = generate(source=sys.argv[1], target=sys.argv[2], output_dir=sys.argv[3], backend=sys.argv[4])\n"
+            "print(len(m['shapes']), 'torch' in sys.modules)")
+    for backend in ("deformation_transfer", "rig_regions"):
+        p = subprocess.run([sys.executable, "-c", code, str(pair_folders / "source"), str(pair_folders / "target"),
+                            str(tmp_path / backend), backend], cwd=REPO, capture_output=True, text=True, timeout=900)
+        assert p.returncode == 0, p.stderr
+        assert p.stdout.split()[-2:] == ["51", "False"], (backend, p.stdout[-300:])
+    from framework.geometry import DeformationRepresentation  # named lazily, still there
+    assert DeformationRepresentation.__module__ == "framework.geometry.dr"
