@@ -656,6 +656,45 @@ def test_a_performances_controllers_are_recovered_at_their_size():
     assert performance_controllers(rng.normal(size=(300, 500)), max_atoms=20) is None
 
 
+def test_the_lazy_search_for_a_performances_controllers_chooses_as_refitting_every_frame_does():
+    """performance_controllers refits only the frames whose last residual could still be the worst
+    (a residual only falls as frames join): on random cones it picks the same frames, in the same
+    order, as the plain greedy that refits every frame each round (written out here), and sizes
+    them alike."""
+    from scipy.optimize import nnls
+
+    from plugins.backends.hybrid import explained_share
+    from plugins.backends.rig_regions import performance_controllers
+
+    def plain(F, tol=0.05):
+        Y = F / np.linalg.norm(F, axis=1, keepdims=True)
+        chosen = [int(np.argmax(np.linalg.norm(F, axis=1)))]
+        while True:
+            r = np.sqrt(np.clip(1.0 - explained_share(Y[chosen], Y), 0.0, None))
+            if r.max() < tol:
+                return chosen
+            chosen.append(int(np.argmax(r)))
+
+    rng = np.random.default_rng(11)
+    for K, P, n in ((9, 300, 500), (15, 400, 700)):
+        C = np.abs(rng.normal(size=(K, P))) * (rng.random((K, P)) < 0.4)
+        W = rng.uniform(0.1, 1.0, (n, K)) * (rng.random((n, K)) < 3.0 / K)
+        W[:K] += np.eye(K)                                           # each controller shown alone once
+        F = W @ C + 1e-3 * np.abs(rng.normal(size=(n, P)))           # no two residuals tie
+        F = F[np.linalg.norm(F, axis=1) > 0.05 * np.linalg.norm(F, axis=1).max()]
+        want = plain(F)
+        ids, size = performance_controllers(F, sketch=10 ** 6, max_atoms=100)
+        assert len(want) > K // 2
+        assert set(ids.tolist()) <= set(want) and ids.tolist() == [i for i in want if i in set(ids.tolist())]
+        A = F[ids].T
+        ref = np.ones(len(ids))
+        for y in F:                                                  # sized as the docstring says
+            c = nnls(A, y)[0]
+            alone = c * np.linalg.norm(A, axis=0) >= 0.97 * np.linalg.norm(y)
+            ref = np.where(alone & (c > ref), c, ref)
+        np.testing.assert_allclose(size, ref, rtol=1e-6)
+
+
 def test_a_recovered_controller_that_closes_one_eye_alone_is_its_blink_at_its_size():
     """Of the controllers recovered from a performance, the blink takes the one that, on its eye's
     half, moves mostly inside the blink's region and as the transfer does there, at its own size:

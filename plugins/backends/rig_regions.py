@@ -333,6 +333,9 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
         (ids of the chosen frames, each one's size: the controller is ``size * F[id]``), or None
         when ``max_atoms`` frames do not explain the performance to ``tol`` (not a rig's mixes).
     """
+    import heapq
+
+    from scipy.linalg import cholesky, solve_triangular
     from scipy.optimize import nnls
 
     n = np.linalg.norm(F, axis=1)
@@ -350,22 +353,41 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
     cand = distinct_frames(Y, pool, seed) if len(Y) > pool else np.arange(len(Y))
     Uc = U[cand]
 
-    from .hybrid import explained_share
-
     def residuals(chosen, X):
         """Relative NNLS residuals of the unit rows X from the chosen frames (on their Gram matrix)."""
-        return np.sqrt(np.clip(1.0 - explained_share(U[chosen], X), 0.0, None))
+        return np.sqrt(np.clip(1.0 - gram_nnls(U[chosen], X)[1], 0.0, None))
 
+    # Lazy greedy: a candidate's residual only falls as frames join (a larger cone explains it
+    # better), so its last residual bounds its current one: only candidates whose bound reaches
+    # the worst residual found so far are refitted, a few NNLS a round instead of every candidate.
+    # Residuals within ``TIE`` of the worst count as equal, and the first candidate among them joins
+    # (many frames are explained by none of the first few, residual 1).
+    TIE = 1e-9
     chosen = [int(np.argmax(yn))]
-    active = np.arange(len(cand))           # candidates not yet explained (a residual only falls as atoms join)
+    heap = [(-np.inf, i) for i in range(len(cand))]        # (-bound, candidate); -inf: never fitted
     while True:
-        r = residuals(chosen, Uc[active])
-        active = active[r >= tol]
-        if not len(active):
+        C = U[chosen]
+        G = C @ C.T
+        G += max(1e-10 * np.trace(G) / len(chosen), 1e-300) * np.eye(len(chosen))
+        R = cholesky(G, lower=False)
+        worst, seen = -1.0, []
+        while heap and -heap[0][0] >= max(tol, worst - TIE):
+            _, i = heapq.heappop(heap)
+            y = solve_triangular(R, C @ Uc[i], trans="T")
+            c = nnls(R, y, maxiter=50 * len(chosen))[0]
+            r = float(np.sqrt(max(1.0 - float(y @ y) + float(((R @ c - y) ** 2).sum()), 0.0)))
+            if r >= tol:                                    # an explained candidate never comes back
+                seen.append((r, i))
+                worst = max(worst, r)
+        if not seen:
             break
         if len(chosen) >= max_atoms:
             return None
-        chosen.append(int(cand[active[int(np.argmax(r[r >= tol]))]]))
+        pick = min(i for r, i in seen if r >= worst - TIE)
+        for r, i in seen:
+            if i != pick:
+                heapq.heappush(heap, (-r, i))
+        chosen.append(int(cand[pick]))
     pruned = True
     while pruned and len(chosen) > 1:
         pruned = False
@@ -374,13 +396,9 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
             if residuals(others, U[[j]])[0] < tol:
                 chosen, pruned = others, True
                 break
-    A = Y[chosen].T
-    an = np.linalg.norm(A, axis=0)
-    size = np.ones(len(chosen))
-    for y, ny in zip(Y, yn):
-        c = nnls(A, y, maxiter=30 * len(chosen) + 50)[0]
-        alone = c * an >= 0.97 * ny
-        size = np.where(alone & (c > size), c, size)
+    Cw = gram_nnls(Y[chosen], Y)[0]                         # (frames, chosen): every frame's mix
+    alone = Cw * yn[chosen][None, :] >= 0.97 * yn[:, None]
+    size = np.maximum(1.0, np.where(alone, Cw, 1.0).max(0))
     return keep[np.array(chosen)], size
 
 
