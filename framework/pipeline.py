@@ -312,10 +312,10 @@ def _print_summary(m: dict[str, Any]) -> None:
             print(f"  the artist's blinks, from {whence}: "
                   + ", ".join(f"{n} = {w} (x{rep['rig/grown'][n]:.2f} the transfer's size)" for n, w in named.items()))
         if grown:
-            print(f"  at their controller's size (farther than the transfer): "
+            print("  at their controller's size (farther than the transfer): "
                   + ", ".join(f"{n} x{g:.2f}" for n, g in grown.items()))
         if rep.get("rig/grown_shared"):
-            print(f"  grown as the shape they move like: "
+            print("  grown as the shape they move like: "
                   + ", ".join(f"{n} x{g:.2f} ({p})" for n, (g, p) in rep["rig/grown_shared"].items()))
         if rep.get("rig/sized_down"):
             down = rep["rig/sized_down"]

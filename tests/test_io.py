@@ -1,6 +1,5 @@
 """Readers and writers on real files, round trips, and clear errors on bad input."""
 import json
-import warnings
 
 import numpy as np
 import pytest
