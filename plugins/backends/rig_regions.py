@@ -147,8 +147,7 @@ def gram_nnls(A: np.ndarray, B: np.ndarray, maxiter: int = 50) -> tuple[np.ndarr
     Returns:
         (J, K) coefficients c >= 0 and (J,) shares 1 - |A^T c - b|^2 / |b|^2 (0 for a row that is zero).
     """
-    from scipy.linalg import cholesky, solve_triangular
-    from scipy.optimize import nnls
+    from scipy.linalg import solve_triangular
 
     A = np.asarray(A, np.float64).reshape(len(A), -1)
     B = np.asarray(B, np.float64).reshape(len(B), -1)
@@ -156,17 +155,31 @@ def gram_nnls(A: np.ndarray, B: np.ndarray, maxiter: int = 50) -> tuple[np.ndarr
     out, share = np.zeros((len(B), K)), np.zeros(len(B))
     if K == 0 or not len(B):
         return out, share
-    G = A @ A.T
-    G += max(1e-10 * np.trace(G) / K, 1e-300) * np.eye(K)
-    R = cholesky(G, lower=False)
+    R = _gram_factor(A)
     Y = solve_triangular(R, A @ B.T, trans="T")                              # (K, J)
     bb = np.einsum("ij,ij->i", B, B)
     for j in np.nonzero(bb > 0)[0]:
-        y = Y[:, j]
-        out[j] = c = nnls(R, y, maxiter=maxiter * K)[0]
-        res = bb[j] - float(y @ y) + float(((R @ c - y) ** 2).sum())
-        share[j] = 1.0 - max(res, 0.0) / bb[j]
+        out[j], res = _gram_fit(R, Y[:, j], bb[j], maxiter)
+        share[j] = 1.0 - res / bb[j]
     return out, share
+
+
+def _gram_factor(A: np.ndarray) -> np.ndarray:
+    """R (K, K), upper triangular, with R^T R = A A^T + a ridge of 1e-10 of its mean diagonal."""
+    from scipy.linalg import cholesky
+
+    G = A @ A.T
+    G += max(1e-10 * np.trace(G) / len(A), 1e-300) * np.eye(len(A))
+    return cholesky(G, lower=False)
+
+
+def _gram_fit(R: np.ndarray, y: np.ndarray, bb: float, maxiter: int) -> tuple[np.ndarray, float]:
+    """One row of :func:`gram_nnls`: c >= 0 minimising |R c - y|^2 (y = R^-T A b) and the residual
+    |A^T c - b|^2 = |b|^2 - |y|^2 + |R c - y|^2 (``bb`` = |b|^2), clipped at 0."""
+    from scipy.optimize import nnls
+
+    c = nnls(R, y, maxiter=maxiter * len(R))[0]
+    return c, max(bb - float(y @ y) + float(((R @ c - y) ** 2).sum()), 0.0)
 
 
 def greedy_select(K: int, max_atoms: int, fit, min_gain: float = 0.01) -> np.ndarray:
@@ -238,7 +251,6 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
     Returns:
         T (K, V, 3) and the recipes W (J, K).
     """
-
     K = len(G)
     Gf, Rf = G.reshape(K, -1), R.reshape(len(R), -1)
     M = np.repeat(masks, 3, axis=1)
@@ -335,8 +347,7 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
     """
     import heapq
 
-    from scipy.linalg import cholesky, solve_triangular
-    from scipy.optimize import nnls
+    from scipy.linalg import solve_triangular
 
     n = np.linalg.norm(F, axis=1)
     if not len(n) or n.max() <= 0:
@@ -367,15 +378,11 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
     heap = [(-np.inf, i) for i in range(len(cand))]        # (-bound, candidate); -inf: never fitted
     while True:
         C = U[chosen]
-        G = C @ C.T
-        G += max(1e-10 * np.trace(G) / len(chosen), 1e-300) * np.eye(len(chosen))
-        R = cholesky(G, lower=False)
+        R = _gram_factor(C)
         worst, seen = -1.0, []
         while heap and -heap[0][0] >= max(tol, worst - TIE):
             _, i = heapq.heappop(heap)
-            y = solve_triangular(R, C @ Uc[i], trans="T")
-            c = nnls(R, y, maxiter=50 * len(chosen))[0]
-            r = float(np.sqrt(max(1.0 - float(y @ y) + float(((R @ c - y) ** 2).sum()), 0.0)))
+            r = float(np.sqrt(_gram_fit(R, solve_triangular(R, C @ Uc[i], trans="T"), 1.0, 50)[1]))
             if r >= tol:                                    # an explained candidate never comes back
                 seen.append((r, i))
                 worst = max(worst, r)
