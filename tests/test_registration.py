@@ -45,7 +45,8 @@ def test_closest_points_and_barycentric_against_brute_force():
 def test_the_registration_oracle_knows_a_synthetic_cases_true_correspondence(tmp_path, capsys):
     """examples/registration_oracle.py: a synthetic case's source vertices at their true places
     lie on the target's surface, the landmark registration is off by a fraction of a percent of
-    the head, and the wrap from the true correspondence is closer to the truth than from it."""
+    the head, the registration slid by the target's performance is closer to those places, and
+    the wrap from the true correspondence is closer to the truth than from the registration."""
     import importlib.util
     import json
 
@@ -68,6 +69,91 @@ def test_the_registration_oracle_knows_a_synthetic_cases_true_correspondence(tmp
     assert oracle.main(["--cases", str(tmp_path), "--backends", "wrap", "--ict", str(ICT_NPZ)]) == 0
     row = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| oracle_anime")][0]
     cells = [c.strip() for c in row.strip("|").split("|")]
-    err = float(cells[1].rstrip("%"))
+    err, slid = (float(c.strip().rstrip("%")) for c in cells[1].split(","))
     registered, true = (float(c.split("/")[0]) for c in cells[2:4])
     assert 0.1 < err < 3.0 and true < 0.9 * registered
+    assert slid < 0.9 * err   # its 50-frame performance slides the source closer to its true places
+
+
+def _sheet_with_bumps(n: int = 31, seed: int = 0):
+    """A flat sheet (n x n vertices on the unit square) and six shapes that each move a
+    Gaussian patch of it, up and sideways, so that where a point is shows in how it moves."""
+    from framework.character import Character
+
+    u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    V = np.stack([u.ravel(), v.ravel(), np.zeros(n * n)], 1).astype(np.float32)
+    ids = np.arange(n * n).reshape(n, n)
+    a, b, c, d = ids[:-1, :-1].ravel(), ids[1:, :-1].ravel(), ids[1:, 1:].ravel(), ids[:-1, 1:].ravel()
+    quads = np.stack([a, b, c, d], 1).astype(np.int32)
+    rng = np.random.default_rng(seed)
+    shapes = {}
+    for k in range(6):
+        cx, cy = rng.uniform(0.25, 0.75, 2)
+        g = np.exp(-((V[:, 0] - cx) ** 2 + (V[:, 1] - cy) ** 2) / (2 * 0.1 ** 2))
+        direction = np.array([0.3 * rng.normal(), 0.3 * rng.normal(), 1.0])
+        shapes[f"shape{k}"] = (V + 0.05 * g[:, None] * direction).astype(np.float32)
+    return Character("sheet", V, quads, blendshapes=shapes)
+
+
+def _slid_registration(source, target, slide):
+    """A registration of ``source`` onto ``target`` (the same sheet) that slid every source point
+    by ``slide`` along the surface: what a landmark placement half an edge off does."""
+    from framework.geometry.registration import Registration, surface_map, vertex_normals
+
+    X = source.neutral.astype(np.float64) + np.asarray(slide, np.float64)
+    m = surface_map(target.neutral, vertex_normals(target.neutral, target.triangles), X,
+                    source.triangles, 0.04 * target.diagonal, 0.0)
+    return Registration(X.astype(np.float32), 1.0, np.eye(3), np.zeros(3), m, 0.0, {},
+                        source_faces=np.arange(len(source.triangles)),
+                        target_skin=np.ones(target.n_vertices, bool))
+
+
+def test_the_motion_refinement_slides_a_registration_back_to_where_the_targets_rig_moves_as_the_source():
+    """The target is the source's sheet; its rig controllers are non-negative mixes of the
+    source's shapes, so the true correspondence is the identity. A registration slid by 0.6 of
+    an edge comes back by more than half, and the share of the rig the wrapped shapes leave
+    unexplained falls by more than half."""
+    from plugins.backends.correspondence import motion_refined
+
+    source = _sheet_with_bumps()
+    N = source.neutral
+    D = np.stack([s - N for s in source.blendshapes.values()])
+    mixes = np.array([[1, 0.5, 0, 0, 0, 0], [0, 0, 1, 0, 0.7, 0], [0, 0, 0, 1, 0, 0],
+                      [0.3, 0, 0, 0, 0, 1], [0, 1, 0, 0.4, 0, 0]], np.float64)
+    target = source.replace(name="sheet_rigged", blendshapes={},
+                            rig={f"ctrl{j}": (N + 1.3 * np.tensordot(w, D, 1)).astype(np.float32)
+                                 for j, w in enumerate(mixes)})
+    edge = 1.0 / 30
+    reg = _slid_registration(source, target, [0.5 * edge, -0.35 * edge, 0.0])
+    atoms = np.stack([s - N for s in target.rig.values()]).astype(np.float64)
+    out = motion_refined(reg, source, target, atoms)
+    inner = np.all((N[:, :2] > 0.2) & (N[:, :2] < 0.8), axis=1)        # where the shapes move
+    before = np.linalg.norm(reg.registered - N, axis=1)[inner].mean()
+    after = np.linalg.norm(out.registered - N, axis=1)[inner].mean()
+    assert after < 0.5 * before, (before, after)
+    assert out.report["motion/rounds"] >= 1
+    assert 1 - out.report["motion/explained"] < 0.5 * (1 - out.report["motion/explained_start"])
+    assert out.report["motion/slide"] > 0
+    np.testing.assert_allclose(out.registered[:, 2], 0.0, atol=1e-6)   # still on the target's surface
+    again = _slid_registration(source, target, [0.5 * edge, -0.35 * edge, 0.0])
+    np.testing.assert_array_equal(reg.registered, again.registered)   # the input is left as it was
+
+
+def test_the_motion_refinement_leaves_a_registration_alone_where_the_rig_is_another_artists():
+    """Controllers that no mix of the source's shapes makes (they move the sheet's corners, which
+    no source shape moves) are no evidence of where the source lies: nothing slides."""
+    from plugins.backends.correspondence import motion_refined
+
+    source = _sheet_with_bumps()
+    N = source.neutral
+    corner = np.exp(-((N[:, 0] - 0.05) ** 2 + (N[:, 1] - 0.95) ** 2) / (2 * 0.08 ** 2))
+    rig = {"wink": (N + 0.05 * corner[:, None] * np.array([0.0, 0.0, 1.0])).astype(np.float32),
+           "shift": (N + 0.05 * corner[:, None] * np.array([1.0, 0.0, 0.0])).astype(np.float32)}
+    target = source.replace(name="sheet_other", blendshapes={}, rig=rig)
+    reg = _slid_registration(source, target, [0.015, 0.0, 0.0])
+    atoms = np.stack([s - N for s in rig.values()]).astype(np.float64)
+    out = motion_refined(reg, source, target, atoms)
+    assert out.report["motion/explained_start"] < 0.75
+    assert out.report["motion/rounds"] == 0 and out.report["motion/slide"] == 0.0
+    np.testing.assert_array_equal(out.registered, reg.registered)
+    assert out.target_on_source is reg.target_on_source

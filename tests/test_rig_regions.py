@@ -815,3 +815,36 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     # given rig with both is closer still
     assert err["recovered"] < err["given, same rules"] + 0.01, err
     assert err["given"] < err["given, same rules"] - 0.01, err
+
+
+def test_the_rig_slides_the_registration_per_rig_and_the_classical_transfers_keep_theirs(demo, demo_vroid,
+                                                                                         demo_vroid_result):
+    """``rig_regions`` registers with the target's motions (``motion_registration``): one mesh
+    with two rigs gets two refinements (each kept for its rig, the landmark registration under
+    them the same), the slid registration explains the rig better than the landmarks' and its
+    shapes err less than the same backend's on the landmark registration; deformation transfer,
+    as the literature makes it, does not slide."""
+    from plugins.backends.correspondence import register_pair
+
+    s, t_vroid, truth, _ = demo_vroid
+    t_vrchat = realistic_rig(demo[1], truth, "vrchat", seed=0, jitter=0.0)[0].replace(animation=None)
+    base = register_pair(s, t_vroid)
+    by_vroid = register_pair(s, t_vroid, motion=True)
+    by_vrchat = register_pair(s, t_vrchat, motion=True)
+    assert "motion/explained" not in base.report
+    np.testing.assert_array_equal(register_pair(s, t_vrchat).registered, base.registered)
+    for reg in (by_vroid, by_vrchat):
+        assert reg.report["motion/rounds"] >= 1
+        assert reg.report["motion/explained"] > reg.report["motion/explained_start"] >= 0.75
+        assert 0 < reg.report["motion/slide"] < 0.01
+    assert np.abs(by_vroid.registered - by_vrchat.registered).max() > 1e-4 * t_vroid.diagonal
+    assert register_pair(s, t_vroid, motion=True) is by_vroid                  # cached per rig
+    dt_shapes, rr, result = demo_vroid_result
+    assert rr.report_["registration/motion/rounds"] == by_vroid.report["motion/rounds"]
+    dt = create("backend", "deformation_transfer")
+    again = dt.transfer(s, t_vroid)
+    assert not any("motion" in k for k in dt.report_)
+    np.testing.assert_array_equal(again["jawOpen"], dt_shapes["jawOpen"])
+    still = create("backend", "rig_regions", motion_registration=False).transfer(s, t_vroid)
+    slid, kept = (evaluate(x, truth, t_vroid)["summary"]["all"]["rel_mean"] for x in (result, still))
+    assert slid < kept, (slid, kept)

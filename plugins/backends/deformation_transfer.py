@@ -45,11 +45,15 @@ class DeformationTransferBackend(WrapBackend):
         icp_iterations: ICP iterations at each stiffness.
         max_distance: ICP rejects closest points farther than this (share of the target diagonal).
         prior_weight: weight of the pull towards the wrap result, relative to the gradient term.
+        motion_registration: slide the registration until the source's motions match the target's
+            rig (see ``wrap``); off: Sumner & Popovic's transfer on the landmark registration.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
-                 icp_iterations: int = 3, max_distance: float = 0.05, prior_weight: float = 1e-3):
-        super().__init__(landmarks, stiffness, icp_iterations, max_distance)
+                 icp_iterations: int = 3, max_distance: float = 0.05, prior_weight: float = 1e-3,
+                 motion_registration: bool = False):
+        super().__init__(landmarks, stiffness, icp_iterations, max_distance,
+                         motion_registration=motion_registration)
         self.prior_weight = prior_weight
 
     def _transfer(self, source, target):

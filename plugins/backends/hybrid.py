@@ -49,13 +49,16 @@ class HybridBackend(DeformationTransferBackend):
         max_frames: a target with only an animation is judged on at most this many of its most
             different frames.
         seed: seed of the frame sampling.
+        motion_registration: slide the registration until the source's motions match the target's
+            rig (see ``wrap``); off here, on where ``rig_regions`` starts from this backend.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
                  icp_iterations: int = 3, max_distance: float = 0.05, prior_weight: float = 1e-3,
                  shares: list[float] = (0.0, 0.25, 0.5, 0.75, 1.0), default_share: float = 0.25,
-                 max_frames: int = 100, seed: int = 0):
-        super().__init__(landmarks, stiffness, icp_iterations, max_distance, prior_weight)
+                 max_frames: int = 100, seed: int = 0, motion_registration: bool = False):
+        super().__init__(landmarks, stiffness, icp_iterations, max_distance, prior_weight,
+                         motion_registration=motion_registration)
         self.shares = [float(s) for s in shares]
         if not self.shares or any(not 0.0 <= s <= 1.0 for s in self.shares):
             raise ValueError(f"hybrid: shares must be values in [0, 1], got {list(shares)}")

@@ -84,8 +84,9 @@ def geometric_starts(backend, source, target) -> tuple[dict[str, np.ndarray], di
     settings, and the other starts that backend offers (``alternatives_``, name -> shapes: hybrid's
     deformation transfer alone); its report goes into ``backend.report_``."""
     load_plugins()
+    more = {"motion_registration": True} if getattr(backend, "motion_registration", False) else {}
     geo = create("backend", backend.init, landmarks=backend.landmarks, stiffness=backend.stiffness,
-                 icp_iterations=backend.icp_iterations, max_distance=backend.max_distance)
+                 icp_iterations=backend.icp_iterations, max_distance=backend.max_distance, **more)
     base = geo.transfer(source, target)
     backend.report_.update(geo.report_)
     return base, getattr(geo, "alternatives_", None) or {}

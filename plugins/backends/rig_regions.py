@@ -551,6 +551,12 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             measured worse on both. ``rig/size_trust`` reports k (1 on every case whose transfers
             explain the rig: all ICT-source stylized ones), ``rig/sized_down`` each factor. False:
             the transfer's size.
+        motion_registration: before any transfer, slide the landmark registration along the
+            target's surface until the wrapped source shapes' mixes move as the target's rig
+            controllers (or its performance's most different frames) do
+            (:func:`~plugins.backends.correspondence.motion_refined`); only where the source's
+            motions explain the rig at least 0.75 (not another artist's rig), and only as far as
+            the rig is explained better (``registration/motion/*`` in the report).
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -563,8 +569,10 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  calibrate: float = 0.95, share_growth: bool = True, dictionary_start_margin: float = 0.05,
                  named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
                  recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True,
-                 recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True):
-        super().__init__(landmarks, stiffness, icp_iterations, max_distance)
+                 recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True,
+                 motion_registration: bool = True):
+        super().__init__(landmarks, stiffness, icp_iterations, max_distance,
+                         motion_registration=motion_registration)
         self.init = check_name("backend.init", "backend", init)
         self.support = support
         self.one_sided = one_sided

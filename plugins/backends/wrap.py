@@ -24,13 +24,21 @@ class WrapBackend(Backend):
         stiffness: non-rigid ICP Laplacian weights, relaxed in this order.
         icp_iterations: ICP iterations at each stiffness.
         max_distance: ICP rejects closest points farther than this (share of the target diagonal).
+        fill_distance: a skin vertex whose closest registered point faces away, this close to the
+            surface (share of the diagonal), moves as its neighbours do.
+        motion_registration: slide the registration along the target's surface until the source's
+            motions match the target's rig or animation, where they are its own
+            (:func:`~plugins.backends.correspondence.motion_refined`). Off here: the classical
+            transfers stay as the literature makes them; the rig backends turn it on.
     """
 
     needs_landmarks = True
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
-                 icp_iterations: int = 3, max_distance: float = 0.05, fill_distance: float = 0.01):
+                 icp_iterations: int = 3, max_distance: float = 0.05, fill_distance: float = 0.01,
+                 motion_registration: bool = False):
         self.landmarks = landmarks
+        self.motion_registration = bool(motion_registration)
         self.fill_distance = fill_distance
         self.stiffness = stiffness
         self.icp_iterations = icp_iterations
@@ -38,7 +46,7 @@ class WrapBackend(Backend):
 
     def registration(self, source, target):
         reg = register_pair(source, target, self.landmarks, tuple(self.stiffness),
-                            self.icp_iterations, self.max_distance)
+                            self.icp_iterations, self.max_distance, motion=self.motion_registration)
         self.report_.update({f"registration/{k}": v for k, v in reg.report.items()
                              if not isinstance(v, list)})
         self.report_["registration/residual"] = reg.residual
