@@ -11,7 +11,8 @@ starts from ``register_pair`` (landmarks -> similarity -> thin-plate warp -> non
 script runs each backend on the case as it is (the registration) and with the registration
 replaced by the true correspondence (same similarity, same maps built from it), and prints, per
 case, the registration's error (mean distance of the registered source vertices that move in
-some shape from their true place, over the target's diagonal) and per-shape mean / global
+some shape from their true place, over the target's diagonal), from the landmarks and slid by the
+target's rig (``register_pair(..., motion=True)``, as ``rig_regions`` registers), and per-shape mean / global
 relative error / mean cosine of each backend both ways, then the means. The backends are called
 as the run calls them on the skin (no symmetry stage: ICT-made heads are not symmetric).
 """
@@ -78,8 +79,9 @@ def main(argv=None) -> int:
     src_check, resampling = remesh(generic, SOURCE_EDGE, name="ict_source")   # as benchmark_source, with its resampling
     real = correspondence.register_pair
     sums: dict[tuple[str, str], list] = {}
+    errs: list[list[float]] = []
     cols = [f"{b} {how}" for b in a.backends for how in ("registered", "true")]
-    print("| case | registration error | " + " | ".join(cols) + " |")
+    print("| case | registration error: landmarks, slid by the rig | " + " | ".join(cols) + " |")
     print("|---" * (len(cols) + 2) + "|")
     for case in sorted(Path(a.cases).iterdir()):
         info_path = case / "case.json"
@@ -104,8 +106,8 @@ def main(argv=None) -> int:
             correspondence._CACHE.clear()
             try:
                 if how == "registered":
-                    reg = real(source, target)
-                    err = float(np.linalg.norm(reg.registered - P, axis=1)[moving].mean() / target.diagonal)
+                    err = [float(np.linalg.norm(real(source, target, motion=m).registered - P, axis=1)[moving].mean()
+                                 / target.diagonal) for m in (False, True)]
                 for b in a.backends:
                     s = evaluate(create("backend", b).transfer(source, target), truth, target)["summary"]["all"]
                     sums.setdefault((b, how), []).append((s["rel_mean"], s["rel_global"], s["cos_mean"]))
@@ -113,12 +115,14 @@ def main(argv=None) -> int:
             finally:
                 wrap_module.register_pair = real
         cells = {(b, how): f"{s['rel_mean']:.3f} / {s['rel_global']:.3f} / {s['cos_mean']:.3f}" for b, how, s in row}
-        print(f"| {case.name} | {100 * err:.2f}% | " + " | ".join(cells[(b, how)] for b in a.backends
+        errs.append(err)
+        print(f"| {case.name} | {100 * err[0]:.2f}%, {100 * err[1]:.2f}% | " + " | ".join(cells[(b, how)] for b in a.backends
                                                           for how in ("registered", "true")) + " |", flush=True)
     if sums:
         n = len(next(iter(sums.values())))
         means = {k: np.mean(v, 0) for k, v in sums.items()}
-        print(f"| mean ({n}) | | " + " | ".join("{:.3f} / {:.3f} / {:.3f}".format(*means[(b, how)])
+        e = 100 * np.mean(errs, 0)
+        print(f"| mean ({n}) | {e[0]:.2f}%, {e[1]:.2f}% | " + " | ".join("{:.3f} / {:.3f} / {:.3f}".format(*means[(b, how)])
                                                 for b in a.backends for how in ("registered", "true")) + " |")
     return 0
 

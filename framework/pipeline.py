@@ -286,6 +286,16 @@ def _print_summary(m: dict[str, Any]) -> None:
         print(f"  {kind:7s} rel_mean {s['rel_mean']:.3f}  rel_global {s['rel_global']:.3f}  cos_mean {s['cos_mean']:.3f}"
               f"  ({s['n_shapes']} shapes moving it)")
     rep = m.get("report", {})
+    if "registration/motion/explained_start" in rep:
+        q0, q, k = (rep[f"registration/motion/{x}"] for x in ("explained_start", "explained", "rounds"))
+        if k:
+            print(f"  registration slid by the target's rig: {100 * rep['registration/motion/slide']:.2f}% of the head "
+                  f"on average, its source shapes' mixes now explain {q:.3f} of the rig (the landmarks': {q0:.3f})")
+        else:
+            low = q0 < rep.get("registration/motion/min_explained", 0.0)
+            why = (f"the source's motions explain only {q0:.3f} of its rig: another artist's" if low else
+                   f"no slide explained it better than the landmarks' {q0:.3f}")
+            print(f"  registration from the landmarks alone ({why})")
     if "hybrid/wrap_share" in rep:
         w, ex, ev = rep["hybrid/wrap_share"], rep.get("hybrid/explained") or {}, rep["hybrid/evidence"]
         why = (f"the mix that explains most of {ev}; explained at each wrap share: "

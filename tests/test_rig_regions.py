@@ -493,7 +493,7 @@ def test_on_another_artists_rig_what_the_rig_does_not_make_moves_as_far_as_the_t
 def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid, tmp_path):
     """`python run.py backend=rig_regions` on a VRoid-rigged target: the log names the blinks taken
     from the controllers named so, the shapes at their controller's size and those grown as the
-    shape they move like; metrics.json has them all."""
+    shape they move like, and how far the registration slid by the rig; metrics.json has them all."""
     import json
 
     from framework.io import save_character_folder, write_obj
@@ -522,6 +522,10 @@ def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid,
     assert f"{n} x{g:.2f} ({by})" in shared and by in rep["rig/grown"]
     sources = json.loads((tmp_path / "out" / "shape_sources.json").read_text())
     assert f"grown {g:.2f} x as {by}" in sources[n]
+    slid = next(x for x in p.stdout.splitlines() if "registration slid by the target's rig" in x)
+    assert f"{100 * rep['registration/motion/slide']:.2f}% of the head" in slid
+    assert f"explain {rep['registration/motion/explained']:.3f} of the rig" in slid
+    assert rep["registration/motion/explained"] > rep["registration/motion/explained_start"]
 
 
 def test_the_heldout_cases_share_no_identity_or_proportions_with_the_default_ones():
