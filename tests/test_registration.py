@@ -153,7 +153,7 @@ def test_the_motion_refinement_leaves_a_registration_alone_where_the_rig_is_anot
     reg = _slid_registration(source, target, [0.015, 0.0, 0.0])
     atoms = np.stack([s - N for s in rig.values()]).astype(np.float64)
     out = motion_refined(reg, source, target, atoms)
-    assert out.report["motion/explained_start"] < 0.75
+    assert out.report["motion/explained_start"] < out.report["motion/min_explained"]
     assert out.report["motion/rounds"] == 0 and out.report["motion/slide"] == 0.0
     np.testing.assert_array_equal(out.registered, reg.registered)
     assert out.target_on_source is reg.target_on_source

@@ -324,7 +324,7 @@ def test_a_shape_the_rig_does_not_make_takes_the_unmixing_only_as_far_as_the_rig
     _, rr, on = demo_vroid_result
     off_b = create("backend", "rig_regions", unmix_as_explained=False)
     off = off_b.transfer(s, t)
-    base = create("backend", "hybrid").transfer(s, t)        # rig_regions' start
+    base = create("backend", "hybrid", motion_registration=True).transfer(s, t)   # rig_regions' start
     N = t.neutral.astype(np.float64)
     low = rr.report_["rig/threshold_scale"] * rr.explained_low
     checked = 0
@@ -369,7 +369,7 @@ def test_no_rig_means_the_geometric_transfer_and_an_arkit_like_animation_the_dic
     # the demo target's rig is 51 ARKit-like controllers: the dictionary's premise holds
     out = rr.transfer(s, t)
     assert rr.report_["dictionary/taken"] is True and rr.report_["dictionary/atoms_used"] >= 0.5
-    rd = create("backend", "rig_dictionary", init="hybrid").transfer(s, t)
+    rd = create("backend", "rig_dictionary", init="hybrid", motion_registration=True).transfer(s, t)
     for n in rd:
         np.testing.assert_array_equal(out[n], rd[n])
 
@@ -418,7 +418,8 @@ def test_poses_are_mixes_of_the_refined_shapes(demo, demo_vroid):
     s0, t0, _ = demo
     emo = {"surprised": s0.neutral + 0.8 * (s0.blendshapes["browInnerUp"] - s0.neutral)}
     a = create("backend", "rig_regions").transfer_expressions(s0, t0, emo)["surprised"]
-    b = create("backend", "rig_dictionary", init="hybrid").transfer_expressions(s0, t0, emo)["surprised"]
+    b = create("backend", "rig_dictionary", init="hybrid", motion_registration=True).transfer_expressions(
+        s0, t0, emo)["surprised"]
     np.testing.assert_allclose(a, b, atol=1e-5 * t0.diagonal)
 
 
@@ -839,7 +840,7 @@ def test_the_rig_slides_the_registration_per_rig_and_the_classical_transfers_kee
     np.testing.assert_array_equal(register_pair(s, t_vrchat).registered, base.registered)
     for reg in (by_vroid, by_vrchat):
         assert reg.report["motion/rounds"] >= 1
-        assert reg.report["motion/explained"] > reg.report["motion/explained_start"] >= 0.75
+        assert reg.report["motion/explained"] > reg.report["motion/explained_start"] >= reg.report["motion/min_explained"]
         assert 0 < reg.report["motion/slide"] < 0.01
     assert np.abs(by_vroid.registered - by_vrchat.registered).max() > 1e-4 * t_vroid.diagonal
     assert register_pair(s, t_vroid, motion=True) is by_vroid                  # cached per rig

@@ -118,7 +118,7 @@ def _map_target(reg: Registration, source: Character, target: Character, X: np.n
 
 def motion_refined(reg: Registration, source: Character, target: Character, atoms: np.ndarray,
                    rounds: int = 3, steps: int = 3, max_step: float = 0.005, stiffness: float = 1.0,
-                   floor: float = 0.3, damping: float = 0.01, min_explained: float = 0.75) -> Registration:
+                   floor: float = 0.3, damping: float = 0.01, min_explained: float = 0.85) -> Registration:
     """The registration slid along the target's surface until the source's motions match the
     target's own: the landmarks place each source point to about half an edge (a slide along
     the surface that the neutral's shape cannot see), and the target's rig controllers (or its
@@ -127,22 +127,29 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     Each round mixes the wrapped source shapes into each atom (non-negative least squares on
     the Gram matrix: the recipes W, J x K), so every registered source vertex u predicts the
     atoms' motion there, p(u) = sum_k W_jk d_k(u) (3J values, at the recipes' sizes). Then
-    ``steps`` Gauss-Newton steps per vertex move it within the target triangle's plane towards
-    where the target's atoms move as p(u) says: each step at most ``max_step`` of the diagonal,
+    ``steps`` Gauss-Newton steps per vertex (the atoms' gradient interpolated from the target's
+    vertices) move it along the target's surface towards where the target's atoms move as p(u) says: each step at most ``max_step`` of the diagonal,
     weighted by how much it explains (against ``floor``: what has no evidence stays), smoothed by
     the registration's own Laplacian (``stiffness``), and put back on the surface. The round
     whose wrapped shapes explain the atoms best is kept (the start when none explains them
     better). Where the source's motions explain the atoms less than ``min_explained`` (another
     artist made the rig: its motions are not the source's, and matching them would slide the
     source off its features) nothing moves: the benchmark's heads whose rig is made of their
-    own styled shapes start at 0.78-0.94, the MakeHuman head's artist rig (ICT source) and the
-    stylized heads with the MakeHuman head as source at 0.46-0.66.
+    own styled shapes start at 0.93-0.96 (all three synthetic sets), the MakeHuman head's artist
+    rigs (ICT source) at 0.59-0.74 and the stylized heads with the MakeHuman head as source at
+    0.52-0.69.
 
     The sizes are the recipes', not a scale fitted per vertex: a vertex's own best scale is
     smaller wherever it is misplaced, and the place where the atoms move as little as that scaled
-    prediction lies farther out still, so a per-vertex scale stops a slide's way back at 0.68 of
-    it on a flat sheet (the recipes' sizes: 0.35) and leaves the benchmark's registrations
-    0.57-0.77% of the diagonal off against 0.49-0.61%.
+    prediction lies farther out still, so a per-vertex scale stopped a slide's way back at 0.68 of
+    it on a flat sheet (the recipes' sizes: 0.35) and left four of the benchmark's registrations
+    0.57-0.77% of the diagonal off against 0.49-0.61% (both with per-triangle gradients).
+
+    Everything that chooses is continuous in the positions: the gradient is interpolated from
+    vertices, and the share explained counts every skin vertex where it maps (valid or not).
+    With a per-triangle gradient and the valid vertices only, a difference of 1e-11 in the
+    inputs (a character read back from Blender) grew into another slide (the rig explained 0.934
+    against 0.940, shapes 0.2 apart on a 47-unit head).
 
     ``reg.report``: ``motion/explained_start`` and ``motion/explained`` (the start's share and the
     kept one's), ``motion/min_explained``, ``motion/rounds`` kept and ``motion/slide`` (mean move
@@ -169,14 +176,27 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     D = reg.scale * D @ reg.rotation.T                                      # (K, V_s, 3) in target space
     J = len(atoms)
     Rv = np.asarray(atoms, np.float64).transpose(1, 0, 2).reshape(len(V0), 3 * J)
+    # the atoms' gradient per vertex (the area-weighted mean of its triangles'), so that a point's
+    # Jacobian is continuous across edges: a per-triangle one flips with the triangle a point on an
+    # edge is found in, and rounding then decides where the slide goes
     GR = np.asarray(igl.grad(V0, Ft) @ Rv).reshape(3, len(Ft), 3 * J).transpose(1, 2, 0)  # (T, 3J, 3)
+    area = 0.5 * igl.doublearea(V0, Ft)
+    Gv = np.zeros((len(V0), 3 * J, 3))
+    wv = np.zeros(len(V0))
+    for k in range(3):
+        np.add.at(Gv, Ft[:, k], GR * area[:, None, None])
+        np.add.at(wv, Ft[:, k], area)
+    Gv /= np.maximum(wv, 1e-300)[:, None, None]
+    del GR
     used = np.unique(Fs.ravel())
     LtL = _normalized_laplacian(reg.registered.astype(np.float64), Fs)
     LtL = (LtL.T @ LtL).tocsr()
 
     def explained(m) -> tuple[float, np.ndarray]:
+        # every skin vertex at the point it maps to, valid or not: a vertex whose closest point
+        # faces sideways flips between the two with rounding, and the rounds are chosen by this
         Dt = m.apply(D, source.triangles)
-        Dt[:, ~m.valid] = 0.0
+        Dt[:, ~reg.target_skin] = 0.0
         W, share = gram_nnls(Dt, atoms)
         return float(share.mean()), W
 
@@ -192,7 +212,8 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
                 _, face, _, bary = closest_points(X[used], V0, Ft)
                 r = np.einsum("nk,nkc->nc", bary, Rv[Ft[face]])
                 r -= P                                                        # what the recipes leave
-                Jac = GR[face]                                                # d(atoms)/d(position), in-plane
+                tri = Ft[face]
+                Jac = sum(bary[:, k, None, None] * Gv[tri[:, k]] for k in range(3))  # d(atoms)/d(position)
                 JtJ = np.einsum("nka,nkb->nab", Jac, Jac)
                 Jtr = np.einsum("nka,nk->na", Jac, r)
                 tr = np.trace(JtJ, axis1=1, axis2=2)[:, None, None] / 3

@@ -146,14 +146,17 @@ class RigDictionaryBackend(MixedExpressions, WrapBackend):
         n_frames: frames sampled from the target's rig when it has no animation.
         min_usage: atoms used (in code energy) less than this share of the mean stay geometric.
         seed: seed of the frame sampling.
+        motion_registration: slide the registration until the source's motions match the target's
+            (see ``wrap``); off here, as this backend was measured; ``rig_regions`` turns it on.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
                  icp_iterations: int = 3, max_distance: float = 0.05,
                  init: str = "deformation_transfer", iterations: int = 8, sparsity: float = 0.05,
                  prior: float = 0.05, support: float = 0.05, n_frames: int = 1200,
-                 min_usage: float = 0.05, seed: int = 0):
-        super().__init__(landmarks, stiffness, icp_iterations, max_distance)
+                 min_usage: float = 0.05, seed: int = 0, motion_registration: bool = False):
+        super().__init__(landmarks, stiffness, icp_iterations, max_distance,
+                         motion_registration=motion_registration)
         self.init = check_name("backend.init", "backend", init)
         self.iterations = iterations
         self.sparsity = sparsity

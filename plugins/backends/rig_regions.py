@@ -555,7 +555,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             target's surface until the wrapped source shapes' mixes move as the target's rig
             controllers (or its performance's most different frames) do
             (:func:`~plugins.backends.correspondence.motion_refined`); only where the source's
-            motions explain the rig at least 0.75 (not another artist's rig), and only as far as
+            motions explain the rig at least 0.85 (not another artist's rig), and only as far as
             the rig is explained better (``registration/motion/*`` in the report).
     """
 
