@@ -236,14 +236,16 @@ def test_a_shape_grows_to_the_largest_weight_a_controller_gives_it(demo_vroid, d
     """The styled smile curls higher and is bigger than the transferred one, and the rig's
     Joy and vowels hold it at that size: the unmixing's recipes give it a weight above 1, so the
     smile grows to it (both sides alike: the smaller of the two), closer to its true size; with
-    ``recipe_size=false`` it stays at the transfer's. On the demo pair: per-shape mean 0.225 ->
-    0.221 (global 0.231 -> 0.221), mouthSmileLeft 0.426 -> 0.357, mouthSmileRight 0.378 -> 0.309."""
+    ``recipe_size=false`` it stays at the transfer's. On the demo pair (its registration slid by
+    the rig, which sizes the transferred smile closer already: it grows 1.10 x):
+    per-shape mean 0.210 -> 0.208 (global 0.216 -> 0.208), mouthSmileLeft 0.415 -> 0.364,
+    mouthSmileRight 0.362 -> 0.311."""
     s, t, truth, _ = demo_vroid
     _, rr, out = demo_vroid_result
     off = create("backend", "rig_regions", recipe_size=False).transfer(s, t)
     grown = rr.report_["rig/grown_by_recipe"]
     assert {"mouthSmileLeft", "mouthSmileRight"} <= set(grown)
-    assert grown["mouthSmileLeft"][0] == pytest.approx(grown["mouthSmileRight"][0]) and grown["mouthSmileLeft"][0] > 1.1
+    assert grown["mouthSmileLeft"][0] == pytest.approx(grown["mouthSmileRight"][0]) and grown["mouthSmileLeft"][0] > 1.05
     assert grown["mouthSmileLeft"][1] in t.rig
     assert "uses it that far" in rr.report_["sources"]["mouthSmileLeft"]
     size = lambda x, n: float(np.linalg.norm(x[n] - t.neutral)) / float(np.linalg.norm(truth[n] - t.neutral))  # noqa: E731
