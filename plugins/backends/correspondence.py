@@ -107,10 +107,12 @@ def register_pair(source: Character, target: Character, landmarks="all",
     return _CACHE[mkey]
 
 
-def _map_target(reg: Registration, source: Character, target: Character, X: np.ndarray):
-    """Where each target vertex lies on the source registered at ``X`` (as the registration maps it)."""
-    m = surface_map(target.neutral, vertex_normals(target.neutral, target.triangles), X,
-                    source.triangles[reg.source_faces], 0.04 * target.diagonal, 0.0)
+def _map_target(reg: Registration, source: Character, target: Character, X: np.ndarray,
+                normals: np.ndarray):
+    """Where each target vertex (its vertex ``normals``) lies on the source registered at ``X``,
+    as the registration maps it."""
+    m = surface_map(target.neutral, normals, X, source.triangles[reg.source_faces],
+                    0.04 * target.diagonal, 0.0)
     m.face = reg.source_faces[m.face]
     m.valid &= reg.target_skin
     return m
@@ -128,8 +130,8 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     the Gram matrix: the recipes W, J x K), so every registered source vertex u predicts the
     atoms' motion there, p(u) = sum_k W_jk d_k(u) (3J values, at the recipes' sizes). Then
     ``steps`` Gauss-Newton steps per vertex (the atoms' gradient interpolated from the target's
-    vertices) move it along the target's surface towards where the target's atoms move as p(u) says: each step at most ``max_step`` of the diagonal,
-    weighted by how much it explains (against ``floor``: what has no evidence stays), smoothed by
+    vertices) move it along the target's surface towards where the target's atoms move as p(u)
+    says: each step at most ``max_step`` of the diagonal, weighted by how much it explains (against ``floor``: what has no evidence stays), smoothed by
     the registration's own Laplacian (``stiffness``), and put back on the surface. The round
     whose wrapped shapes explain the atoms best is kept (the start when none explains them
     better). Where the source's motions explain the atoms less than ``min_explained`` (another
@@ -189,6 +191,7 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     Gv /= np.maximum(wv, 1e-300)[:, None, None]
     del GR
     used = np.unique(Fs.ravel())
+    normals = vertex_normals(V0, target.triangles)
     LtL = _normalized_laplacian(reg.registered.astype(np.float64), Fs)
     LtL = (LtL.T @ LtL).tocsr()
 
@@ -228,7 +231,7 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
                 goal[used] = step
                 X = X + spla.spsolve((sp.diags(w + floor) + stiffness * LtL).tocsc(), w[:, None] * goal)
                 X[used] = closest_points(X[used], V0, Ft)[2]
-            m = _map_target(reg, source, target, X)
+            m = _map_target(reg, source, target, X, normals)
             q, W = explained(m)
             history.append((q, X.copy(), m))
     best = int(np.argmax([h[0] for h in history]))
