@@ -309,6 +309,13 @@ def _print_summary(m: dict[str, Any]) -> None:
             print(f"  the target's rig: {rep['rig/atoms']} of its animation's frames, not the "
                   f"{rep['rig/recovered_controllers']} controllers recovered from it (the transfers explain those as "
                   f"from another artist's source: threshold scale {rep['rig/recovered_threshold_scale']:.2f})")
+        if rep.get("rig/style/applied"):
+            print(f"  the transfers restyled as the target's rig moves: {100 * rep['rig/style/mean_change']:.0f}% "
+                  f"changed on average (at most {100 * rep['rig/style/max_change']:.0f}%), their mixes now explain "
+                  f"{rep['rig/style/explained_after']:.3f} of the rig ({rep['rig/style/explained_before']:.3f} before)")
+        elif rep.get("rig/style/applied") is False:
+            print(f"  the transfers not restyled by the rig: they explain it only as another artist's (threshold "
+                  f"scale {rep['rig/style/threshold_scale']:.2f}, below {rep['rig/style/min_scale']:.2f})")
         print(f"  the target's rig made {rep['rig/shapes_from_rig']} shapes, helped {rep['rig/shapes_blended']}, "
               f"left {rep['rig/shapes_geometric']} to the geometric transfer (per shape: shape_sources.json)")
         if rep.get("rig/threshold_scale", 1.0) < 1.0:

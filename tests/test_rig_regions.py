@@ -7,9 +7,9 @@ from framework.evaluation import evaluate
 from framework.registry import create, load_plugins
 from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
 from framework.synth import arkit_weights
-from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, alone_at, half_weights, limit_change,
-                                         mid_plane, mirror_name, nonneg_fit, sparse_gram_fit, sparse_nonneg_fit,
-                                         unmix_rig)
+from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, STYLE_FROM, alone_at, half_weights,
+                                          limit_change, style_map, mid_plane, mirror_name, nonneg_fit,
+                                          sparse_gram_fit, sparse_nonneg_fit, unmix_rig)
 
 load_plugins()
 
@@ -50,6 +50,40 @@ def test_unmixing_recovers_shapes_from_a_rig_of_their_mixes():
     err = lambda X: np.linalg.norm(X - T) / np.linalg.norm(T)  # noqa: E731
     assert err(out) < 0.5 * err(G)
     assert Wfit.shape == (5, 4) and np.all(Wfit >= 0)
+
+
+def _sheet(n: int = 24):
+    """A flat n x n grid in the xy-plane, unit square, two triangles per cell."""
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(n * n)], 1)
+    q = np.arange(n * n).reshape(n, n)
+    a, b, c, d = q[:-1, :-1].ravel(), q[:-1, 1:].ravel(), q[1:, :-1].ravel(), q[1:, 1:].ravel()
+    return V, np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+
+
+def test_the_style_map_learns_how_the_rig_moves_and_carries_it_to_a_shape_no_controller_uses():
+    """Five bump shapes on a sheet; the target moves each of them with a sideways lift (motion
+    along x also moves it 0.6 as far along y, fading from the middle: a smile that curls up). The
+    rig is six non-negative mixes of four of the target's shapes. The map learned from the rig
+    brings every transfer closer to the target's shape, the fifth that no controller uses too;
+    a rig of the transfers' own mixes says there is no style and leaves them as they are."""
+    V, tri = _sheet()
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.35, 0.4], [0.6, 0.45], [0.5, 0.65], [0.45, 0.3], [0.55, 0.5]])
+    G = np.stack([np.exp(-((V[:, :2] - c) ** 2).sum(1) / (2 * 0.12 ** 2))[:, None] * rng.normal(size=3)
+                  for c in centres])                                            # (5, V, 3) the transfers
+    fade = np.exp(-((V[:, :2] - 0.5) ** 2).sum(1) / (2 * 0.3 ** 2))
+    lift = fade[:, None, None] * np.array([[0, 0, 0], [0.6, 0, 0], [0, 0, 0.0]])[None]
+    T = G + np.einsum("vab,kvb->kva", lift, G)                                 # the target's shapes
+    W = np.array([[1, 0.5, 0, 0, 0], [0, 1, 0.3, 0, 0], [0.2, 0, 1, 0.6, 0], [0, 0, 0, 1, 0],
+                  [0.4, 0.4, 0.4, 0.2, 0], [0, 0.7, 0, 0.5, 0]])                 # shape 4 in none
+    out, L = style_map(G, np.tensordot(W, T, 1), tri)
+    assert out.shape == G.shape and L.shape == (len(V), 3, 3)
+    err = lambda X, k: np.linalg.norm(X[k] - T[k]) / np.linalg.norm(T[k])  # noqa: E731
+    for k in range(5):   # measured 0.09 -> 0.03, 0.09 -> 0.05, 0.30 -> 0.17, 0.33 -> 0.16, 0.42 -> 0.26
+        assert err(out, k) < 0.65 * err(G, k), (k, err(G, k), err(out, k))
+    same, L0 = style_map(G, np.tensordot(W, G, 1), tri)
+    assert np.abs(L0).max() < 1e-6 and np.allclose(same, G, atol=1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -315,16 +349,17 @@ def test_what_the_rig_cannot_make_stays_geometric(demo_vroid, demo_vroid_result)
         assert rr.report_["sources"][n].startswith("geometric transfer"), rr.report_["sources"][n]
 
 
-def test_a_shape_the_rig_does_not_make_takes_the_unmixing_only_as_far_as_the_rig_explains_it(demo_vroid,
-                                                                                             demo_vroid_result):
+def test_a_shape_the_rig_does_not_make_takes_the_unmixing_only_as_far_as_the_rig_explains_it(demo_vroid):
     """eyeLook* on a VRoid rig: the rig explains e of the transfer, below explained_low; the
     change the unmixing makes to it is taken in proportion e / low, the whole change without the
-    rule. Shapes the rig's mix is used for (e >= low) take it all either way."""
+    rule. Shapes the rig's mix is used for (e >= low) take it all either way. The restyling
+    (``style_map``) is off in both, so that the change measured is the unmixing's alone."""
     import re
 
     s, t, truth, _ = demo_vroid
-    _, rr, on = demo_vroid_result
-    off_b = create("backend", "rig_regions", unmix_as_explained=False)
+    rr = create("backend", "rig_regions", style_map=False)
+    on = rr.transfer(s, t)
+    off_b = create("backend", "rig_regions", unmix_as_explained=False, style_map=False)
     off = off_b.transfer(s, t)
     base = create("backend", "hybrid", motion_registration=True).transfer(s, t)   # rig_regions' start
     N = t.neutral.astype(np.float64)
@@ -348,6 +383,39 @@ def test_a_shape_the_rig_does_not_make_takes_the_unmixing_only_as_far_as_the_rig
             np.testing.assert_allclose(on[n], off[n], atol=1e-6 * t.diagonal)
             made += 1
     assert made >= 5
+
+
+def test_the_transfers_are_restyled_as_the_targets_rig_moves_and_not_by_another_artists_rig(
+        demo_vroid, demo_vroid_result):
+    """The demo target's own style (a wider jaw, smiles curling up) on a VRoid rig: the transfers,
+    restyled by the map the rig says, explain the rig better and err less than without it (measured
+    0.2076 -> 0.1974 per shape, cosine 0.984 -> 0.986). Transfers that explain the rig only as
+    another artist's do (each vertex's motion turned by a random error of 0.8 its size: threshold
+    scale 0.72) are not restyled: the result is the one without the map."""
+    s, t, truth, _ = demo_vroid
+    _, rr, on = demo_vroid_result
+    rep = rr.report_
+    assert rep["rig/style/applied"] is True and rep["rig/style/threshold_scale"] >= STYLE_FROM
+    assert rep["rig/style/explained_after"] > rep["rig/style/explained_before"] + 0.005
+    assert 0.02 < rep["rig/style/mean_change"] <= rep["rig/style/max_change"] < 0.5
+    off = create("backend", "rig_regions", style_map=False).transfer(s, t)
+    a, b = (evaluate(x, truth, t)["summary"]["all"] for x in (on, off))
+    assert a["rel_mean"] < b["rel_mean"] - 0.005 and a["cos_mean"] > b["cos_mean"], (a, b)
+    dt = create("backend", "deformation_transfer").transfer(s, t)
+    rng = np.random.default_rng(4)
+    noisy = {}
+    for n, x in dt.items():
+        d = x.astype(np.float64) - t.neutral
+        u = rng.normal(size=d.shape)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        noisy[n] = (t.neutral + d + 0.8 * np.linalg.norm(d, axis=1, keepdims=True) * u).astype(np.float32)
+    with_map, without = create("backend", "rig_regions"), create("backend", "rig_regions", style_map=False)
+    with_map.report_, without.report_ = {}, {}
+    x, y = with_map.refine(noisy, t), without.refine(noisy, t)
+    assert with_map.report_["rig/style/applied"] is False
+    assert with_map.report_["rig/style/threshold_scale"] < STYLE_FROM
+    for n in x:
+        np.testing.assert_array_equal(x[n], y[n])
 
 
 def test_the_targets_own_arkit_shapes_are_kept_exactly(demo_vroid):
@@ -529,6 +597,10 @@ def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid,
     assert f"{100 * rep['registration/motion/slide']:.2f}% of the head" in slid
     assert f"explain {rep['registration/motion/explained']:.3f} of the rig" in slid
     assert rep["registration/motion/explained"] > rep["registration/motion/explained_start"]
+    restyled = next(x for x in p.stdout.splitlines() if "the transfers restyled as the target's rig moves" in x)
+    assert f"{100 * rep['rig/style/mean_change']:.0f}% changed on average" in restyled
+    assert f"now explain {rep['rig/style/explained_after']:.3f} of the rig" in restyled
+    assert any(", restyled by the rig (changed " in v for v in sources.values())
 
 
 def test_the_heldout_cases_share_no_identity_or_proportions_with_the_default_ones():

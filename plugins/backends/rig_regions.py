@@ -8,7 +8,12 @@ most of its atoms (``dictionary_min_used``; an animation of ARKit-like controlle
 a viseme or VRoid rig 20-40%) its result is taken as it is. Otherwise the rig controllers are
 unmixed: each controller's ARKit recipe is estimated by non-negative least squares on the
 transfers, and the transfers are corrected (each only in its own region, at its own size) so
-that the recipes reproduce the rig. Then, for each ARKit shape:
+that the recipes reproduce the rig. Before that, where the transfers explain the rig as a source
+of the target's own style does, they are restyled as the rig says the target moves: a smooth
+per-vertex linear map of motion, learned from the controllers as mixes of the transfers
+(:func:`style_map`, ``style_map``), so that a smile that curls higher on this face, or a jaw whose
+every motion reaches farther, moves so in the shapes no controller makes too. Then, for each ARKit
+shape:
 
 1. takes the geometric transfer g (``hybrid`` by default: wrap and deformation transfer mixed
    as the rig says) and its region: a soft
@@ -78,6 +83,14 @@ from .wrap import WrapBackend
 #: transfer that explains the rig that poorly is not right up to its size (the artist head: 0.69
 #: with VRoid's rig, 0.83 with VRChat's; the stylized heads 1)
 SHARE_FROM = 0.85
+
+
+#: the threshold scale below which the transfers are not restyled by the rig (:func:`style_map`):
+#: the stylized heads' rigs are explained 0.966-0.990 by their transfers (scale 1), another
+#: artist's 0.65-0.82 (scale 0.68-0.86); there the map learned measured worse, also just above
+#: SHARE_FROM (the MakeHuman source onto held-out VRChat rigs at 0.855 and 0.861: 0.718 -> 0.723
+#: and 0.714 -> 0.729 per shape, the transfers changed 36-39%, against 8-12% on the stylized heads)
+STYLE_FROM = 0.95
 
 
 #: the scaled controller-size test never goes below this share: a controller that explains less of a
@@ -267,6 +280,60 @@ def unmix_rig(G: np.ndarray, R: np.ndarray, masks: np.ndarray, prior: float = 0.
         T = Gf + M * (np.linalg.solve(WtW + mu * np.eye(K), W.T @ Rf + mu * Gf) - Gf)
     f = np.linalg.norm(Gf, axis=1) / np.maximum(np.linalg.norm(T, axis=1), 1e-30)
     return (T * f[:, None]).reshape(G.shape), W / np.maximum(f, 1e-30)[None, :]
+
+
+def style_map(G: np.ndarray, R: np.ndarray, triangles: np.ndarray, smooth: float = 0.3, ridge: float = 0.02,
+              rounds: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """The target's style as a smooth per-vertex linear map of motion, learned from its rig.
+
+    A controller is a non-negative mix of the target's motions, R_j = sum_k W_jk d_k; where the
+    transfers g_k miss the target's style by a local linear map, d_k(v) = (I + L(v)) g_k(v),
+    the rig holds (I + L(v)) sum_k W_jk g_k(v) at every vertex. Alternating: W by NNLS of the rig
+    on the mapped transfers, then L by least squares, min sum_v sum_j |L_v p_jv - e_jv|^2 +
+    smooth sum_edges |L_u - L_v|^2 + ridge sum_v |L_v|^2 (p_jv = sum_k W_jk g_kv, e_jv = R_jv - p_jv;
+    smooth and ridge relative to the mean per-vertex |p|^2), so a vertex where the rig moves in
+    one direction only maps that direction and a vertex where it does not move keeps its
+    neighbours' map, fading.
+
+    Args:
+        G: (K, V, 3) transfers' offsets.
+        R: (J, V, 3) rig shapes' offsets.
+        triangles: (F, 3) the target's triangles (the smoothness graph).
+        smooth, ridge: the weights above (chosen on two default benchmark cases, 0.3 and 0.02;
+            checked on the held-out and fresh sets, see README *Realistic rigs*).
+        rounds: alternations of W and L.
+
+    Returns:
+        The mapped transfers (K, V, 3) and L (V, 3, 3).
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+
+    K, V = G.shape[:2]
+    tri = np.asarray(triangles, np.int64)
+    i = np.concatenate([tri[:, 0], tri[:, 1], tri[:, 2]])
+    j = np.concatenate([tri[:, 1], tri[:, 2], tri[:, 0]])
+    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(V, V)).tocsr()
+    adj = ((adj + adj.T) > 0).astype(np.float64)
+    lap = sp.diags(np.asarray(adj.sum(1)).ravel()) - adj
+    Rf = R.reshape(len(R), -1)
+    L = np.zeros((V, 3, 3))
+    Gm = G
+    for _ in range(rounds):
+        W = gram_nnls(Gm.reshape(K, -1), Rf, maxiter=40)[0]                  # (J, K)
+        P = np.tensordot(W, G, 1)                                           # (J, V, 3)
+        E = R - P
+        A = np.einsum("jva,jvb->vab", P, P)                                 # (V, 3, 3)
+        B = np.einsum("jva,jvb->vab", E, P)                                 # rows: L_v A_v = B_v
+        scale = float(np.trace(A, axis1=1, axis2=2).mean()) / 3 + 1e-30
+        rows = np.repeat(np.arange(3 * V).reshape(V, 3), 3, axis=1).ravel()
+        cols = np.tile(np.arange(3 * V).reshape(V, 3), (1, 3)).ravel()
+        M = (sp.coo_matrix((A.ravel(), (rows, cols)), shape=(3 * V, 3 * V))
+             + smooth * scale * sp.kron(lap, sp.eye(3)) + ridge * scale * sp.eye(3 * V)).tocsc()
+        solve = spl.factorized(M)
+        L = np.stack([solve(B[:, r, :].ravel()).reshape(V, 3) for r in range(3)], axis=1)
+        Gm = G + np.einsum("vab,kvb->kva", L, G)
+    return Gm, L
 
 
 def limit_change(G0: np.ndarray, G: np.ndarray, max_change: float) -> tuple[np.ndarray, np.ndarray]:
@@ -557,6 +624,18 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             (:func:`~plugins.backends.correspondence.motion_refined`); only where the source's
             motions explain the rig at least 0.85 (not another artist's rig), and only as far as
             the rig is explained better (``registration/motion/*`` in the report).
+        style_map: restyle the transfers by :func:`style_map` before the unmixing, a smooth
+            per-vertex linear map of motion that makes the controllers' recipes (non-negative
+            mixes of the transfers) reproduce the rig: the target's style where it is a change of
+            how motions move at a place (a smile curling up, a lip moving farther), carried to
+            every shape that moves there, those no controller makes included. Only where the
+            threshold scale is at least STYLE_FROM (another artist's rig: its map measured worse, the
+            artist head's four realistic rigs 0.737 -> 0.796 per shape); ``rig/style/*`` in the
+            report (explained before and after, mean and largest change), "restyled by the rig
+            (changed 9%)" in a shape's source.
+        style_smooth: the map's smoothness between neighbouring vertices, relative to the mean
+            per-vertex motion of the rig's recipes.
+        style_ridge: the map's pull towards no change, relative as ``style_smooth``.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -570,7 +649,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
                  recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True,
                  recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True,
-                 motion_registration: bool = True):
+                 motion_registration: bool = True, style_map: bool = True, style_smooth: float = 0.3,
+                 style_ridge: float = 0.02):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance,
                          motion_registration=motion_registration)
         self.init = check_name("backend.init", "backend", init)
@@ -603,6 +683,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.recovered_blinks = bool(recovered_blinks)
         self.blink_alone = float(blink_alone)
         self.size_trust = bool(size_trust)
+        self.style_map = bool(style_map)
+        self.style_smooth = float(style_smooth)
+        self.style_ridge = float(style_ridge)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -645,6 +728,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             recovered = (atom_names, A)
             atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
             kappa = self._threshold_scale(G0, A)
+        restyled = self._restyle(G0, A, target.triangles, kappa) if self.style_map and len(A) else None
+        if restyled is not None:
+            G0, restyled = restyled
         masks = region_masks(G0, target.triangles, self.support)
         G, unmixed, recipes = G0, np.zeros(len(names)), None
         if self.unmix_prior > 0 and len(A):
@@ -723,8 +809,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             # mix is used (e >= low), less below, none where the rig explains nothing (eyeLook* on a VRoid rig)
             t = min(1.0, max(e, 0.0) / max(low, 1e-9)) if self.unmix_as_explained else 1.0
             g = (G0[k] + t * (G[k] - G0[k])) * grow_shared
-            how_g = (f"geometric transfer, unmixed from the rig (changed {t * unmixed[k]:.0%})"
-                     if t * unmixed[k] > 0.01 else "geometric transfer")
+            how_g = "geometric transfer"
+            if restyled is not None and restyled[k] > 0.01:
+                how_g += f", restyled by the rig (changed {restyled[k]:.0%})"
+            if t * unmixed[k] > 0.01:
+                how_g += f", unmixed from the rig (changed {t * unmixed[k]:.0%})"
             mix = np.tensordot(c, atoms, 1)                                     # (V, 3)
             if self.rescale:
                 grow = grown.get(n, 1.0) * grow_shared
@@ -829,6 +918,34 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             if best is not None:
                 out[n] = best
         return out
+
+    def _restyle(self, G0: np.ndarray, A: np.ndarray, triangles: np.ndarray, kappa: float):
+        """The transfers G0 (K, V, 3) moved as the rig A says the target moves (:func:`style_map`),
+        and each one's relative change; None (reported why) where the transfers explain the rig only
+        as another artist's does (threshold scale below STYLE_FROM)."""
+        from .hybrid import explained_share
+
+        self.report_["rig/style/threshold_scale"] = kappa
+        self.report_["rig/style/min_scale"] = STYLE_FROM
+        if kappa < STYLE_FROM:
+            # another artist's rig: its motions differ from the source's by more than a smooth map of
+            # them, and the map learned from it measured worse (the artist head's four realistic rigs
+            # 0.737 -> 0.796 per shape; see STYLE_FROM)
+            self.report_["rig/style/applied"] = False
+            return None
+        G, L = style_map(G0, A, triangles, self.style_smooth, self.style_ridge)
+        n0 = np.maximum(np.linalg.norm(G0.reshape(len(G0), -1), axis=1), 1e-30)
+        change = np.linalg.norm((G - G0).reshape(len(G0), -1), axis=1) / n0
+        self.report_.update({
+            "rig/style/applied": True,
+            "rig/style/explained_before": self.report_.get("rig/transfer_explains_rig",
+                                                           float(np.mean(explained_share(G0, A)))),
+            "rig/style/explained_after": float(np.mean(explained_share(G, A))),
+            "rig/style/mean_change": float(change.mean()),
+            "rig/style/max_change": float(change.max()),
+            "rig/style/map_mean": float(np.linalg.norm(L, axis=(1, 2)).mean()),
+        })
+        return G, change
 
     def _threshold_scale(self, G0: np.ndarray, A: np.ndarray) -> float:
         """kappa = min(1, q / calibrate), q the mean share of the rig shapes A that non-negative
