@@ -385,6 +385,19 @@ def test_a_shape_the_rig_does_not_make_takes_the_unmixing_only_as_far_as_the_rig
     assert made >= 5
 
 
+def another_artists(shapes: dict, neutral: np.ndarray, turn: float = 0.8, seed: int = 4) -> dict:
+    """Transfers as another artist's motions would leave them: each vertex's motion d turned by a
+    random error of ``turn`` |d| (the rig is then explained only to q well below ``calibrate``)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for n, x in shapes.items():
+        d = x.astype(np.float64) - neutral
+        u = rng.normal(size=d.shape)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        out[n] = (neutral + d + turn * np.linalg.norm(d, axis=1, keepdims=True) * u).astype(np.float32)
+    return out
+
+
 def test_the_transfers_are_restyled_as_the_targets_rig_moves_and_not_by_another_artists_rig(
         demo_vroid, demo_vroid_result):
     """The demo target's own style (a wider jaw, smiles curling up) on a VRoid rig: the transfers,
@@ -402,13 +415,7 @@ def test_the_transfers_are_restyled_as_the_targets_rig_moves_and_not_by_another_
     a, b = (evaluate(x, truth, t)["summary"]["all"] for x in (on, off))
     assert a["rel_mean"] < b["rel_mean"] - 0.005 and a["cos_mean"] > b["cos_mean"], (a, b)
     dt = create("backend", "deformation_transfer").transfer(s, t)
-    rng = np.random.default_rng(4)
-    noisy = {}
-    for n, x in dt.items():
-        d = x.astype(np.float64) - t.neutral
-        u = rng.normal(size=d.shape)
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        noisy[n] = (t.neutral + d + 0.8 * np.linalg.norm(d, axis=1, keepdims=True) * u).astype(np.float32)
+    noisy = another_artists(dt, t.neutral)
     with_map, without = create("backend", "rig_regions"), create("backend", "rig_regions", style_map=False)
     with_map.report_, without.report_ = {}, {}
     x, y = with_map.refine(noisy, t), without.refine(noisy, t)
@@ -533,13 +540,7 @@ def test_on_another_artists_rig_what_the_rig_does_not_make_moves_as_far_as_the_t
     dt, rr, _ = demo_vroid_result
     assert rr.report_["rig/size_trust"] == 1.0 and not any(
         "x its size" in v for v in rr.report_["sources"].values())
-    rng = np.random.default_rng(4)
-    noisy = {}
-    for n, x in dt.items():
-        d = x.astype(np.float64) - t.neutral
-        u = rng.normal(size=d.shape)
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        noisy[n] = (t.neutral + d + 0.8 * np.linalg.norm(d, axis=1, keepdims=True) * u).astype(np.float32)
+    noisy = another_artists(dt, t.neutral)
     on, off = create("backend", "rig_regions"), create("backend", "rig_regions", size_trust=False)
     on.report_, off.report_ = {}, {}
     a, b = on.refine(noisy, t), off.refine(noisy, t)
