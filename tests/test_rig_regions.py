@@ -425,6 +425,34 @@ def test_the_transfers_are_restyled_as_the_targets_rig_moves_and_not_by_another_
         np.testing.assert_array_equal(x[n], y[n])
 
 
+def test_style_weights_prints_the_restyled_transfers_closer_to_the_truth(demo_vroid, tmp_path, capsys):
+    """examples/style_weights.py on a case folder made of the demo VRoid target: the restyled
+    transfers' per-shape error (0.3 / 0.02) is below the transfers' own, and their mixes explain
+    more of the rig (measured 0.2819 -> 0.2615, 0.977 -> 0.990); a case that is not there is said and
+    exits 2."""
+    import importlib.util
+    import re
+
+    from conftest import REPO
+    from framework.io import save_character_folder, write_obj
+
+    s, t, truth, _ = demo_vroid
+    case = tmp_path / "cases" / "demo_vroid"
+    save_character_folder(s, case / "source")
+    save_character_folder(t, case / "target")
+    (case / "truth").mkdir()
+    for n, x in truth.items():
+        write_obj(case / "truth" / f"{n}.obj", x, t.polygons)
+    spec = importlib.util.spec_from_file_location("style_weights", REPO / "examples" / "style_weights.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--cases", str(tmp_path / "cases"), "--only", "demo_vroid", "--weights", "0.3,0.02"]) == 0
+    row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("| demo_vroid"))
+    (e0, q0), (e1, q1) = [(float(a), float(b)) for a, b in re.findall(r"([0-9.]+) \(explains ([0-9.]+)\)", row)]
+    assert e1 < e0 - 0.005 and q1 > q0, row
+    assert mod.main(["--cases", str(tmp_path / "cases"), "--only", "nowhere"]) == 2
+
+
 def test_the_targets_own_arkit_shapes_are_kept_exactly(demo_vroid):
     s, t, truth, _ = demo_vroid
     t2 = t.replace(blendshapes={"eyeBlinkLeft": truth["eyeBlinkLeft"] + 0.0})
