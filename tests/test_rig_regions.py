@@ -52,22 +52,16 @@ def test_unmixing_recovers_shapes_from_a_rig_of_their_mixes():
     assert Wfit.shape == (5, 4) and np.all(Wfit >= 0)
 
 
-def _sheet(n: int = 24):
-    """A flat n x n grid in the xy-plane, unit square, two triangles per cell."""
-    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
-    V = np.stack([x.ravel(), y.ravel(), np.zeros(n * n)], 1)
-    q = np.arange(n * n).reshape(n, n)
-    a, b, c, d = q[:-1, :-1].ravel(), q[:-1, 1:].ravel(), q[1:, :-1].ravel(), q[1:, 1:].ravel()
-    return V, np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
-
-
 def test_the_style_map_learns_how_the_rig_moves_and_carries_it_to_a_shape_no_controller_uses():
     """Five bump shapes on a sheet; the target moves each of them with a sideways lift (motion
     along x also moves it 0.6 as far along y, fading from the middle: a smile that curls up). The
     rig is six non-negative mixes of four of the target's shapes. The map learned from the rig
     brings every transfer closer to the target's shape, the fifth that no controller uses too;
     a rig of the transfers' own mixes says there is no style and leaves them as they are."""
-    V, tri = _sheet()
+    from test_hybrid import grid
+
+    V, tri = grid(24)
+    V /= 23.0                                                                  # the unit square
     rng = np.random.default_rng(0)
     centres = np.array([[0.35, 0.4], [0.6, 0.45], [0.5, 0.65], [0.45, 0.3], [0.55, 0.5]])
     G = np.stack([np.exp(-((V[:, :2] - c) ** 2).sum(1) / (2 * 0.12 ** 2))[:, None] * rng.normal(size=3)

@@ -309,13 +309,14 @@ def style_map(G: np.ndarray, R: np.ndarray, triangles: np.ndarray, smooth: float
     import scipy.sparse as sp
     import scipy.sparse.linalg as spl
 
+    from framework.geometry.operators import vertex_adjacency
+
     K, V = G.shape[:2]
-    tri = np.asarray(triangles, np.int64)
-    i = np.concatenate([tri[:, 0], tri[:, 1], tri[:, 2]])
-    j = np.concatenate([tri[:, 1], tri[:, 2], tri[:, 0]])
-    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(V, V)).tocsr()
-    adj = ((adj + adj.T) > 0).astype(np.float64)
-    lap = sp.diags(np.asarray(adj.sum(1)).ravel()) - adj
+    adj = vertex_adjacency(triangles, V)
+    lap3 = sp.kron(sp.diags(np.asarray(adj.sum(1)).ravel()) - adj, sp.eye(3))   # per row of L
+    eye3 = sp.eye(3 * V)
+    rows = np.repeat(np.arange(3 * V).reshape(V, 3), 3, axis=1).ravel()        # the 3 x 3 blocks A_v
+    cols = np.tile(np.arange(3 * V).reshape(V, 3), (1, 3)).ravel()
     Rf = R.reshape(len(R), -1)
     L = np.zeros((V, 3, 3))
     Gm = G
@@ -326,10 +327,8 @@ def style_map(G: np.ndarray, R: np.ndarray, triangles: np.ndarray, smooth: float
         A = np.einsum("jva,jvb->vab", P, P)                                 # (V, 3, 3)
         B = np.einsum("jva,jvb->vab", E, P)                                 # rows: L_v A_v = B_v
         scale = float(np.trace(A, axis1=1, axis2=2).mean()) / 3 + 1e-30
-        rows = np.repeat(np.arange(3 * V).reshape(V, 3), 3, axis=1).ravel()
-        cols = np.tile(np.arange(3 * V).reshape(V, 3), (1, 3)).ravel()
         M = (sp.coo_matrix((A.ravel(), (rows, cols)), shape=(3 * V, 3 * V))
-             + smooth * scale * sp.kron(lap, sp.eye(3)) + ridge * scale * sp.eye(3 * V)).tocsc()
+             + smooth * scale * lap3 + ridge * scale * eye3).tocsc()
         solve = spl.factorized(M)
         L = np.stack([solve(B[:, r, :].ravel()).reshape(V, 3) for r in range(3)], axis=1)
         Gm = G + np.einsum("vab,kvb->kva", L, G)
@@ -729,8 +728,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
             kappa = self._threshold_scale(G0, A)
         restyled = self._restyle(G0, A, target.triangles, kappa) if self.style_map and len(A) else None
+        restyle_change = None                                   # per shape, where the transfers were restyled
         if restyled is not None:
-            G0, restyled = restyled
+            G0, restyle_change = restyled
         masks = region_masks(G0, target.triangles, self.support)
         G, unmixed, recipes = G0, np.zeros(len(names)), None
         if self.unmix_prior > 0 and len(A):
@@ -810,8 +810,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             t = min(1.0, max(e, 0.0) / max(low, 1e-9)) if self.unmix_as_explained else 1.0
             g = (G0[k] + t * (G[k] - G0[k])) * grow_shared
             how_g = "geometric transfer"
-            if restyled is not None and restyled[k] > 0.01:
-                how_g += f", restyled by the rig (changed {restyled[k]:.0%})"
+            if restyle_change is not None and restyle_change[k] > 0.01:
+                how_g += f", restyled by the rig (changed {restyle_change[k]:.0%})"
             if t * unmixed[k] > 0.01:
                 how_g += f", unmixed from the rig (changed {t * unmixed[k]:.0%})"
             mix = np.tensordot(c, atoms, 1)                                     # (V, 3)
@@ -934,8 +934,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             self.report_["rig/style/applied"] = False
             return None
         G, L = style_map(G0, A, triangles, self.style_smooth, self.style_ridge)
-        n0 = np.maximum(np.linalg.norm(G0.reshape(len(G0), -1), axis=1), 1e-30)
-        change = np.linalg.norm((G - G0).reshape(len(G0), -1), axis=1) / n0
+        _, change = limit_change(G0, G, 0.0)                                # each one's relative change
         self.report_.update({
             "rig/style/applied": True,
             "rig/style/explained_before": self.report_.get("rig/transfer_explains_rig",
