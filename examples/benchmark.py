@@ -31,6 +31,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from framework.evaluation import best_size_error  # noqa: E402
 from framework.benchmark import SETS, build_cases, rig_kind  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
@@ -87,6 +88,7 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
         f"{b} {sum(1 for c in results if results[c][b]['summary']['all']['rel_mean'] > results[c]['deformation_transfer']['summary']['all']['rel_mean'])}"
         f"/{len(results)}" for b in backends if b != "deformation_transfer")] if "deformation_transfer" in backends else []
     shapes = per_shape(results, backends, [c for c in results if infos[c].get("rig", "full") != "full"])
+    shapes += size_or_direction(results, backends, groups, head.replace("| case | rig |", "| mean over | cases |"))
     secs = ["| case | " + " | ".join(f"{b} s" for b in backends) + " |", "|---|" + "---|" * len(backends)]
     for case, row in results.items():
         secs.append(f"| {case} | " + " | ".join(f"{row[b]['seconds']:.1f}" for b in backends) + " |")
@@ -94,6 +96,37 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
             "cosine (lower, lower, higher is better; 1 = the neutral).\n\n" + "\n".join(lines) + "\n\n" +
             "\n".join(means) + "\n" + "\n".join(worse) + "\n" + shapes +
             "\nSeconds per run (2-core CPU):\n\n" + "\n".join(secs) + "\n")
+
+
+def size_or_direction(results: dict, backends: list[str], groups: dict[str, list[str]], head: str) -> str:
+    """Markdown: per group of cases and backend, the per-shape mean error; the same at each shape's
+    best size (:func:`framework.evaluation.best_size_error`: the direction's part, what no choice of
+    sizes removes); the median size against the truth's (above 1: the shapes move too far); and the
+    mean with every shape of the group scaled by the one factor that errs least, that factor (a
+    backend whose shapes are all too short by the same share would gain here as much as at the best
+    sizes). '-' for runs scored before sizes were."""
+    lines = ["\nSize or direction: per-shape mean / the same at each shape's best size / median size "
+             "(x the truth's) / the mean at the one best scale of all shapes (that scale). The first minus "
+             "the second is what the shapes' sizes cost.\n", head]
+    scales = np.linspace(0.5, 2.0, 151)
+    for label, group in sorted(groups.items()):
+        cells = []
+        for b in backends:
+            per = [list(results[c][b].get("per_shape", {}).values()) for c in group]
+            per = [p for p in per if p]
+            rel = np.mean([np.mean([m["rel"] for m in p]) for p in per])
+            best = np.mean([np.mean([best_size_error(m["cos"]) for m in p]) for p in per])
+            cell = f"{rel:.3f} / {best:.3f} / -"
+            if all("size" in m for p in per for m in p):
+                size = np.median([m["size"] for p in per for m in p])
+                # |f R - G| / |G| from size r and cosine c: sqrt(f^2 r^2 - 2 f r c + 1)
+                err = [np.mean([np.mean([np.sqrt(max(f * f * m["size"] ** 2 - 2 * f * m["size"] * m["cos"] + 1, 0))
+                                         for m in p]) for p in per]) for f in scales]
+                i = int(np.argmin(err))
+                cell = f"{rel:.3f} / {best:.3f} / {size:.2f} / {err[i]:.3f} (x{scales[i]:.2f})"
+            cells.append(cell)
+        lines.append(f"| {label} | {len(group)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def per_shape(results: dict, backends: list[str], cases: list[str]) -> str:

@@ -4,7 +4,11 @@ For blendshape b with result R, ground truth G and target neutral N over the sco
 - ``rel``: |R - G| / |G - N| (Frobenius norms; 1.0 = no better than the neutral);
 - ``cos``: cosine between the displacement fields R - N and G - N;
 - ``mean_dist``: mean vertex distance |r_i - g_i| in the character's units;
-- ``eq10``: the seed's sum_i |r_i - g_i|^2 with the target scaled to a unit bounding-box diagonal.
+- ``eq10``: the seed's sum_i |r_i - g_i|^2 with the target scaled to a unit bounding-box diagonal;
+- ``size``: |R - N| / |G - N|, how far the result moves against the truth (2: twice as far);
+- ``rel_best_size``: the relative error left at the best size, min_s |s (R - N) - (G - N)| / |G - N|
+  = sqrt(1 - cos^2) (1 when cos <= 0): the direction's part of ``rel``, what no choice of a
+  shape's size removes. ``rel`` above it is the size's part.
 """
 from __future__ import annotations
 
@@ -28,14 +32,24 @@ def shape_metrics(result: np.ndarray, truth: np.ndarray, neutral: np.ndarray, di
     nm = float(np.linalg.norm(mot))
     ne = float(np.linalg.norm(err))
     nr = float(np.linalg.norm(res))
+    cos = float((res * mot).sum() / (nr * nm)) if nr > 0 and nm > 0 else 0.0
     return {
         "rel": ne / nm if nm > 0 else float("nan"),
-        "cos": float((res * mot).sum() / (nr * nm)) if nr > 0 and nm > 0 else 0.0,
+        "cos": cos,
         "mean_dist": float(np.linalg.norm(err, axis=1).mean()),
         "eq10": float(((err / diagonal) ** 2).sum()),
         "err_sq": ne ** 2,
         "motion_sq": nm ** 2,
+        "size": nr / nm if nm > 0 else float("nan"),
+        "rel_best_size": best_size_error(cos) if nm > 0 else float("nan"),
     }
+
+
+def best_size_error(cos: float) -> float:
+    """The relative error of a motion at cosine ``cos`` with the truth once scaled to its best
+    size (non-negative): sqrt(1 - cos^2), or 1 (the neutral) when it points away."""
+    c = max(float(cos), 0.0)
+    return float(np.sqrt(max(1.0 - c * c, 0.0)))
 
 
 def _summary(per: dict[str, dict[str, float]], names) -> dict[str, float]:
@@ -51,6 +65,8 @@ def _summary(per: dict[str, dict[str, float]], names) -> dict[str, float]:
         "cos_mean": float(np.mean([per[n]["cos"] for n in names])),
         "mean_dist": float(np.mean([per[n]["mean_dist"] for n in names])),
         "eq10_mean": float(np.mean([per[n]["eq10"] for n in names])),
+        "rel_best_size_mean": float(np.mean([best_size_error(per[n]["cos"]) for n in names])),
+        "size_median": float(np.median([per[n].get("size", np.nan) for n in names])),
         "n_shapes": len(names),
     }
 

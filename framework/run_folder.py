@@ -154,10 +154,11 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> None:
     sources = metrics.get("report", {}).get("sources") or {}
     src = lambda n: f"<td style='text-align:left'>{html.escape(str(sources.get(n, '')))}</td>" if sources else ""  # noqa: E731
     for n, m in sorted(per.items(), key=lambda kv: -kv[1]["rel"]):
-        rows.append(f"<tr><td>{html.escape(n)}</td><td>{m['rel']:.3f}</td><td>{m['cos']:.3f}</td>"
+        size = f"{m['size']:.2f}" if "size" in m else "-"
+        rows.append(f"<tr><td>{html.escape(n)}</td><td>{m['rel']:.3f}</td><td>{m['cos']:.3f}</td><td>{size}</td>"
                     f"<td>{m['mean_dist']:.4g}</td>{src(n)}</tr>")
     if not per:  # no ground truth: still say where each shape came from
-        rows = [f"<tr><td>{html.escape(n)}</td><td>-</td><td>-</td><td>-</td>{src(n)}</tr>" for n in sources]
+        rows = [f"<tr><td>{html.escape(n)}</td><td>-</td><td>-</td><td>-</td><td>-</td>{src(n)}</tr>" for n in sources]
     summ = "".join(f"<tr><td>{k}</td>" + "".join(f"<td>{v:.4g}</td>" if isinstance(v, float) else f"<td>{v}</td>"
                                                  for v in s.values()) + "</tr>"
                    for k, s in metrics.get("summary", {}).items())
@@ -168,7 +169,7 @@ def write_report(folder: Path, metrics: dict[str, Any]) -> None:
 <p>{len(metrics['shapes'])} ARKit shapes generated. Relative error |R-G|/|G-N| (1 = no better than the neutral).</p>
 <img src="grid.png" style="max-width:100%">
 <h2>Summary</h2><table><tr><th>subset</th>{head}</tr>{summ or '<tr><td>no ground truth given</td></tr>'}</table>
-<h2>Per shape (worst first)</h2><table><tr><th>shape</th><th>rel</th><th>cos</th><th>mean dist</th>{"<th>made from</th>" if sources else ""}</tr>{''.join(rows)}</table>
+<h2>Per shape (worst first)</h2><p>size: how far the shape moves against the truth (2: twice as far).</p><table><tr><th>shape</th><th>rel</th><th>cos</th><th>size</th><th>mean dist</th>{"<th>made from</th>" if sources else ""}</tr>{''.join(rows)}</table>
 {_parts_html(metrics)}{_landmarks_html(metrics)}{_backend_report_html(metrics.get("report", {}))}
 <h2>Timings (s)</h2><pre>{html.escape(json.dumps(metrics['timings'], indent=1))}</pre></body></html>"""
     (folder / "report.html").write_text(page)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from conftest import tetra_character
 from framework.evaluation import evaluate, shape_metrics
@@ -55,3 +56,52 @@ def test_the_benchmarks_per_shape_table_means_each_shape_over_the_realistic_case
     assert "over the 2 realistic cases" in table
     assert rows == ["| jawOpen | 0.500 | 0.250 |", "| eyeBlinkLeft | 0.300 | 0.200 |"]  # the new one's worst first
     assert bench.per_shape(results, ["dt", "new"], []) == ""
+
+
+def test_size_and_the_error_left_at_the_best_size():
+    """A shape that moves along the truth but twice as far errs 1 (the neutral's error), all of it
+    size: at its best size it errs 0. One at 90 degrees errs the same at any size (1), and one that
+    points away is best left at the neutral (1)."""
+    ch = tetra_character()
+    N = ch.neutral.astype(np.float64)
+    d = np.zeros_like(N)
+    d[:, 1] = 0.1
+    side = np.zeros_like(N)
+    side[:, 0] = 0.1
+    twice = shape_metrics(N + 2 * d, N + d, N, 2.0)
+    assert twice["size"] == pytest.approx(2.0) and twice["rel"] == pytest.approx(1.0)
+    assert twice["rel_best_size"] == pytest.approx(0.0, abs=1e-7)
+    turned = shape_metrics(N + 0.5 * d + 0.5 * side, N + d, N, 2.0)       # 45 degrees, short
+    assert turned["size"] == pytest.approx(np.sqrt(0.5))
+    assert turned["rel_best_size"] == pytest.approx(np.sqrt(0.5))           # sin 45
+    assert turned["rel_best_size"] < turned["rel"] + 1e-12
+    # the error at the best size is the least relative error over every size s >= 0
+    errs = [shape_metrics(N + s * (0.5 * d + 0.5 * side), N + d, N, 2.0)["rel"] for s in np.linspace(0, 3, 301)]
+    assert min(errs) == pytest.approx(turned["rel_best_size"], abs=1e-4)
+    assert shape_metrics(N + side, N + d, N, 2.0)["rel_best_size"] == pytest.approx(1.0)
+    assert shape_metrics(N - d, N + d, N, 2.0)["rel_best_size"] == 1.0
+    ev = evaluate({"jawOpen": (N + 2 * d).astype(np.float32), "eyeBlinkLeft": (N + 0.5 * d).astype(np.float32)},
+                  {"jawOpen": (N + d).astype(np.float32), "eyeBlinkLeft": (N + d).astype(np.float32)}, ch)
+    s = ev["summary"]["all"]
+    assert s["rel_mean"] == pytest.approx(0.75, abs=1e-5)                   # 1 and 0.5, all of it size
+    assert s["rel_best_size_mean"] == pytest.approx(0.0, abs=1e-3)
+    assert s["size_median"] == pytest.approx(1.25, abs=1e-5)
+
+
+def test_the_benchmarks_size_table_splits_each_backends_error_into_size_and_direction():
+    """examples/benchmark.py's size-or-direction table: per group the per-shape mean, the mean at
+    the best size (from each shape's cosine) and the median size; '-' where a run has no sizes."""
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("benchmark_script", REPO / "examples" / "benchmark.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    m = lambda rel, cos, size=None: {"rel": rel, "cos": cos, **({} if size is None else {"size": size})}  # noqa: E731
+    results = {"a": {"dt": {"per_shape": {"jawOpen": m(1.0, 1.0, 2.0), "eyeBlinkLeft": m(0.6, 0.8, 1.0)}},
+                     "old": {"per_shape": {"jawOpen": m(0.5, 0.6), "eyeBlinkLeft": m(1.0, -0.2)}}}}
+    table = bench.size_or_direction(results, ["dt", "old"], {"realistic": ["a"]}, "| mean over | cases | dt | old |")
+    row = [ln for ln in table.splitlines() if ln.startswith("| realistic")]
+    # dt: mean rel 0.8; at the best size (0 + 0.6) / 2 = 0.3; median size 1.5. old: (0.8 + 1) / 2 = 0.9, no sizes
+    assert row == ["| realistic | 1 | 0.800 / 0.300 / 1.50 | 0.750 / 0.900 / - |"]
