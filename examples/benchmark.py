@@ -77,6 +77,7 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
         groups.setdefault(f"{rig_kind(info)}, {info['kind']}", []).append(case)
         if info.get("rig", "full") != "full":
             groups.setdefault("all realistic rigs (VRChat, VRoid)", []).append(case)
+            groups.setdefault(f"all realistic rigs, {info['kind']}", []).append(case)
     means = [head.replace("| case | rig |", "| mean over | cases |")]
     for label, group in sorted(groups.items()):
         cells = []
@@ -104,9 +105,10 @@ def size_or_direction(results: dict, backends: list[str], groups: dict[str, list
     sizes removes); the median size against the truth's (above 1: the shapes move too far); and the
     mean with every shape of the group scaled by the one factor that errs least, that factor (a
     backend whose shapes are all too short by the same share would gain here as much as at the best
-    sizes). '-' for runs scored before sizes were."""
+    sizes) and, at that scale, the global error. '-' for runs scored before sizes were."""
     lines = ["\nSize or direction: per-shape mean / the same at each shape's best size / median size "
-             "(x the truth's) / the mean at the one best scale of all shapes (that scale). The first minus "
+             "(x the truth's) / the mean at the one best scale of all shapes (that scale, the global error "
+             "there). The first minus "
              "the second is what the shapes' sizes cost.\n", head]
     scales = np.linspace(0.5, 2.0, 151)
     for label, group in sorted(groups.items()):
@@ -123,7 +125,10 @@ def size_or_direction(results: dict, backends: list[str], groups: dict[str, list
                 err = [np.mean([np.mean([np.sqrt(max(f * f * m["size"] ** 2 - 2 * f * m["size"] * m["cos"] + 1, 0))
                                          for m in p]) for p in per]) for f in scales]
                 i = int(np.argmin(err))
-                cell = f"{rel:.3f} / {best:.3f} / {size:.2f} / {err[i]:.3f} (x{scales[i]:.2f})"
+                f = scales[i]
+                glob_ = np.mean([np.sqrt(sum(m["motion_sq"] * max(f * f * m["size"] ** 2 - 2 * f * m["size"] * m["cos"] + 1, 0)
+                                             for m in p) / max(sum(m["motion_sq"] for m in p), 1e-30)) for p in per])
+                cell = f"{rel:.3f} / {best:.3f} / {size:.2f} / {err[i]:.3f} (x{f:.2f}, global {glob_:.3f})"
             cells.append(cell)
         lines.append(f"| {label} | {len(group)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

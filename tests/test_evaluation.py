@@ -90,7 +90,8 @@ def test_size_and_the_error_left_at_the_best_size():
 
 def test_the_benchmarks_size_table_splits_each_backends_error_into_size_and_direction():
     """examples/benchmark.py's size-or-direction table: per group the per-shape mean, the mean at
-    the best size (from each shape's cosine) and the median size; '-' where a run has no sizes."""
+    the best size (from each shape's cosine), the median size and the mean at the one best scale of
+    all shapes with the global error there; '-' where a run has no sizes."""
     import importlib.util
 
     from conftest import REPO
@@ -98,10 +99,13 @@ def test_the_benchmarks_size_table_splits_each_backends_error_into_size_and_dire
     spec = importlib.util.spec_from_file_location("benchmark_script", REPO / "examples" / "benchmark.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    m = lambda rel, cos, size=None: {"rel": rel, "cos": cos, **({} if size is None else {"size": size})}  # noqa: E731
+    m = lambda rel, cos, size=None: {"rel": rel, "cos": cos, "motion_sq": 1.0,  # noqa: E731
+                                     **({} if size is None else {"size": size})}
     results = {"a": {"dt": {"per_shape": {"jawOpen": m(1.0, 1.0, 2.0), "eyeBlinkLeft": m(0.6, 0.8, 1.0)}},
                      "old": {"per_shape": {"jawOpen": m(0.5, 0.6), "eyeBlinkLeft": m(1.0, -0.2)}}}}
     table = bench.size_or_direction(results, ["dt", "old"], {"realistic": ["a"]}, "| mean over | cases | dt | old |")
     row = [ln for ln in table.splitlines() if ln.startswith("| realistic")]
-    # dt: mean rel 0.8; at the best size (0 + 0.6) / 2 = 0.3; median size 1.5. old: (0.8 + 1) / 2 = 0.9, no sizes
-    assert row == ["| realistic | 1 | 0.800 / 0.300 / 1.50 | 0.750 / 0.900 / - |"]
+    # dt: mean rel 0.8; at the best size (0 + 0.6) / 2 = 0.3; median size 1.5; one scale f for both,
+    # (|2f - 1| + sqrt(f^2 - 1.6 f + 1)) / 2, least at the grid's 0.5: (0 + sqrt(0.45)) / 2, global
+    # sqrt(0.45 / 2). old: (0.8 + 1) / 2 = 0.9 at the best sizes, no sizes
+    assert row == ["| realistic | 1 | 0.800 / 0.300 / 1.50 / 0.335 (x0.50, global 0.474) | 0.750 / 0.900 / - |"]
