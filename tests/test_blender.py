@@ -62,10 +62,24 @@ def test_headless_blend_has_the_clis_shape_keys(tmp_path, demo):
                         "backend=rig_regions"], cwd=REPO, capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     assert blend.exists() and "ARKit shape keys" in p.stdout
-    cli = tmp_path / "cli"
-    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"target.path={target}", f"output_dir={cli}",
-                        "backend=rig_regions", "tracking=none"], cwd=REPO, capture_output=True, text=True, timeout=900)
-    assert p.returncode == 0, p.stderr[-3000:]
+    # what the add-on hands its job: the head as Blender holds it (float32), written by its own export
+    sent = tmp_path / "sent"
+    _bpy("""
+import sys, bpy
+from pathlib import Path
+sys.path.insert(0, sys.argv[3])
+import headless
+bpy.ops.wm.read_factory_settings(use_empty=True)
+addon = headless.load_addon()
+addon.export_character(headless.build_object(addon, Path(sys.argv[1]), "hero"), Path(sys.argv[2]))
+""", str(target), str(sent), str(REPO / "framework" / "blender"))
+    runs = {}
+    for name, folder in (("sent", sent), ("cli", target)):
+        runs[name] = tmp_path / f"run_{name}"
+        p = subprocess.run([sys.executable, str(REPO / "run.py"), f"target.path={folder}", f"output_dir={runs[name]}",
+                            "backend=rig_regions", "tracking=none"], cwd=REPO, capture_output=True, text=True,
+                           timeout=900)
+        assert p.returncode == 0, p.stderr[-3000:]
     dump = tmp_path / "keys.npz"
     _bpy("""
 import sys, bpy, numpy as np
@@ -82,8 +96,12 @@ np.savez(sys.argv[2], **keys)
     assert len(made) >= 51
     assert set(t.rig) <= set(keys)                         # the artist's own keys are still there
     np.testing.assert_array_equal(keys["Basis"], read_obj(target / "neutral.obj").vertices)  # order and values kept
-    worst = 0.0
-    for f in sorted((cli / "blendshapes").glob("*.obj")):
-        worst = max(worst, float(np.abs(keys[f.stem] - read_obj(f, vertices_only=True).vertices).max()))
-    assert len(list((cli / "blendshapes").glob("*.obj"))) == len(made)
-    assert worst < 1e-5, worst
+    worst = {}
+    for name, run in runs.items():
+        files = sorted((run / "blendshapes").glob("*.obj"))
+        assert len(files) == len(made)
+        worst[name] = max(float(np.abs(keys[f.stem] - read_obj(f, vertices_only=True).vertices).max()) for f in files)
+    assert worst["sent"] < 1e-5, worst             # the shape keys are the job's shapes, exactly
+    # and the command line's on the head as given, up to what Blender's float32 copy of it (1e-7 of its
+    # coordinates) moves rig_regions' choices by: measured 7e-5 of the diagonal
+    assert worst["cli"] < 1e-3 * t.diagonal, worst
