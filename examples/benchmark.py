@@ -31,8 +31,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.evaluation import best_size_error  # noqa: E402
 from framework.benchmark import SETS, build_cases, rig_kind  # noqa: E402
+from framework.evaluation import best_size_error  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
 
@@ -78,7 +78,8 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
         if info.get("rig", "full") != "full":
             groups.setdefault("all realistic rigs (VRChat, VRoid)", []).append(case)
             groups.setdefault(f"all realistic rigs, {info['kind']}", []).append(case)
-    means = [head.replace("| case | rig |", "| mean over | cases |")]
+    group_head = head.replace("| case | rig |", "| mean over | cases |")
+    means = [group_head]
     for label, group in sorted(groups.items()):
         cells = []
         for b in backends:
@@ -89,7 +90,7 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
         f"{b} {sum(1 for c in results if results[c][b]['summary']['all']['rel_mean'] > results[c]['deformation_transfer']['summary']['all']['rel_mean'])}"
         f"/{len(results)}" for b in backends if b != "deformation_transfer")] if "deformation_transfer" in backends else []
     shapes = per_shape(results, backends, [c for c in results if infos[c].get("rig", "full") != "full"])
-    shapes += size_or_direction(results, backends, groups, head.replace("| case | rig |", "| mean over | cases |"))
+    shapes += size_or_direction(results, backends, groups, group_head)
     secs = ["| case | " + " | ".join(f"{b} s" for b in backends) + " |", "|---|" + "---|" * len(backends)]
     for case, row in results.items():
         secs.append(f"| {case} | " + " | ".join(f"{row[b]['seconds']:.1f}" for b in backends) + " |")
@@ -97,6 +98,12 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
             "cosine (lower, lower, higher is better; 1 = the neutral).\n\n" + "\n".join(lines) + "\n\n" +
             "\n".join(means) + "\n" + "\n".join(worse) + "\n" + shapes +
             "\nSeconds per run (2-core CPU):\n\n" + "\n".join(secs) + "\n")
+
+
+def _scaled_sq(m: dict, f: float) -> float:
+    """|f (R - N) - (G - N)|^2 / |G - N|^2 of a shape's metrics ``m`` (its size r and cosine c) scaled
+    by f: f^2 r^2 - 2 f r c + 1."""
+    return max(f * f * m["size"] ** 2 - 2 * f * m["size"] * m["cos"] + 1.0, 0.0)
 
 
 def size_or_direction(results: dict, backends: list[str], groups: dict[str, list[str]], head: str) -> str:
@@ -108,8 +115,7 @@ def size_or_direction(results: dict, backends: list[str], groups: dict[str, list
     sizes) and, at that scale, the global error. '-' for runs scored before sizes were."""
     lines = ["\nSize or direction: per-shape mean / the same at each shape's best size / median size "
              "(x the truth's) / the mean at the one best scale of all shapes (that scale, the global error "
-             "there). The first minus "
-             "the second is what the shapes' sizes cost.\n", head]
+             "there). The first minus the second is what the shapes' sizes cost.\n", head]
     scales = np.linspace(0.5, 2.0, 151)
     for label, group in sorted(groups.items()):
         cells = []
@@ -121,14 +127,11 @@ def size_or_direction(results: dict, backends: list[str], groups: dict[str, list
             cell = f"{rel:.3f} / {best:.3f} / -"
             if all("size" in m for p in per for m in p):
                 size = np.median([m["size"] for p in per for m in p])
-                # |f R - G| / |G| from size r and cosine c: sqrt(f^2 r^2 - 2 f r c + 1)
-                err = [np.mean([np.mean([np.sqrt(max(f * f * m["size"] ** 2 - 2 * f * m["size"] * m["cos"] + 1, 0))
-                                         for m in p]) for p in per]) for f in scales]
-                i = int(np.argmin(err))
-                f = scales[i]
-                glob_ = np.mean([np.sqrt(sum(m["motion_sq"] * max(f * f * m["size"] ** 2 - 2 * f * m["size"] * m["cos"] + 1, 0)
-                                             for m in p) / max(sum(m["motion_sq"] for m in p), 1e-30)) for p in per])
-                cell = f"{rel:.3f} / {best:.3f} / {size:.2f} / {err[i]:.3f} (x{f:.2f}, global {glob_:.3f})"
+                err = [np.mean([np.mean([np.sqrt(_scaled_sq(m, f)) for m in p]) for p in per]) for f in scales]
+                f = scales[int(np.argmin(err))]
+                glob_ = np.mean([np.sqrt(sum(m["motion_sq"] * _scaled_sq(m, f) for m in p) /
+                                         max(sum(m["motion_sq"] for m in p), 1e-30)) for p in per])
+                cell = f"{rel:.3f} / {best:.3f} / {size:.2f} / {min(err):.3f} (x{f:.2f}, global {glob_:.3f})"
             cells.append(cell)
         lines.append(f"| {label} | {len(group)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -65,8 +65,8 @@ def _summary(per: dict[str, dict[str, float]], names) -> dict[str, float]:
         "cos_mean": float(np.mean([per[n]["cos"] for n in names])),
         "mean_dist": float(np.mean([per[n]["mean_dist"] for n in names])),
         "eq10_mean": float(np.mean([per[n]["eq10"] for n in names])),
-        "rel_best_size_mean": float(np.mean([best_size_error(per[n]["cos"]) for n in names])),
-        "size_median": float(np.median([per[n].get("size", np.nan) for n in names])),
+        "rel_best_size_mean": float(np.mean([per[n]["rel_best_size"] for n in names])),
+        "size_median": float(np.median([per[n]["size"] for n in names])),
         "n_shapes": len(names),
     }
 

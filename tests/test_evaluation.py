@@ -5,6 +5,18 @@ from conftest import tetra_character
 from framework.evaluation import evaluate, shape_metrics
 
 
+def _benchmark_script():
+    """examples/benchmark.py as a module (it is a script, not part of the package)."""
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("benchmark_script", REPO / "examples" / "benchmark.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
 def test_metrics_on_known_cases():
     ch = tetra_character()
     N = ch.neutral.astype(np.float64)
@@ -37,13 +49,7 @@ def test_summaries_and_subsets():
 def test_the_benchmarks_per_shape_table_means_each_shape_over_the_realistic_cases():
     """examples/benchmark.py's per-shape table: each shape's mean relative error over the cases
     given, one column per backend, the last backend's worst shape first; no cases, no table."""
-    import importlib.util
-
-    from conftest import REPO
-
-    spec = importlib.util.spec_from_file_location("benchmark_script", REPO / "examples" / "benchmark.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _benchmark_script()
     ps = lambda **r: {n: {"rel": v} for n, v in r.items()}  # noqa: E731
     results = {"a": {"dt": {"per_shape": ps(jawOpen=0.4, eyeBlinkLeft=0.2)},
                      "new": {"per_shape": ps(jawOpen=0.1, eyeBlinkLeft=0.3)}},
@@ -92,13 +98,7 @@ def test_the_benchmarks_size_table_splits_each_backends_error_into_size_and_dire
     """examples/benchmark.py's size-or-direction table: per group the per-shape mean, the mean at
     the best size (from each shape's cosine), the median size and the mean at the one best scale of
     all shapes with the global error there; '-' where a run has no sizes."""
-    import importlib.util
-
-    from conftest import REPO
-
-    spec = importlib.util.spec_from_file_location("benchmark_script", REPO / "examples" / "benchmark.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _benchmark_script()
     m = lambda rel, cos, size=None: {"rel": rel, "cos": cos, "motion_sq": 1.0,  # noqa: E731
                                      **({} if size is None else {"size": size})}
     results = {"a": {"dt": {"per_shape": {"jawOpen": m(1.0, 1.0, 2.0), "eyeBlinkLeft": m(0.6, 0.8, 1.0)}},
