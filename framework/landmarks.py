@@ -91,6 +91,103 @@ def landmark_errors(found: np.ndarray, truth: np.ndarray, vertices: np.ndarray,
     return d
 
 
+#: the openings a head mesh often has and the landmarks that lie on their rims: (name, the two
+#: corners at the opening's -x and +x ends (the subject's right, then left, facing +Z with Y up), the
+#: upper rim's points and the lower rim's, each with its place between the corners)
+OPENINGS = (
+    ("right eye", (36, 39), ((37, 1 / 3), (38, 2 / 3)), ((41, 1 / 3), (40, 2 / 3))),
+    ("left eye", (42, 45), ((43, 1 / 3), (44, 2 / 3)), ((47, 1 / 3), (46, 2 / 3))),
+    ("mouth", (60, 64), ((61, 0.25), (62, 0.5), (63, 0.75)), ((67, 0.25), (66, 0.5), (65, 0.75))),
+)
+#: a hole of the mesh is a feature's opening when it is part of the face's surface (the mesh piece
+#: the nose tip is on), its centre lies within OPENING_NEAR of the feature's detected width of the
+#: detected centre, it is 1 / OPENING_WIDTH to OPENING_WIDTH times as wide, and its depth (extent
+#: along Z) is at most OPENING_DEPTH of its width (a rim, not the inside of a mouth bag)
+OPENING_NEAR, OPENING_WIDTH, OPENING_DEPTH = 0.5, 2.0, 0.6
+
+
+def snap_to_openings(V: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
+                     openings=OPENINGS) -> tuple[np.ndarray, list[str]]:
+    """Eye and inner-lip landmarks moved onto the rims of the mesh's own openings.
+
+    A head mesh often has a hole for each eye and the mouth (the eyeballs and teeth are other
+    meshes). The lid and inner-lip points a detector finds on a render can sit far from those
+    rims (on the ICT benchmark source the lower lids land near the upper ones, on a big-eyed
+    target an upper lid point on the eyeball), and a registration through them maps the source's
+    lid onto the target's eyeball: every blink then misses. The rim is the feature's own edge:
+    where a hole lies where a feature was detected and is about as wide, its points at the hole's
+    -x and +x ends are the corners and the points of its upper and lower halves at the scheme's
+    places between them (a third and two thirds for an eyelid, quarters for the inner lips) are
+    the lid or lip points. Features with no such hole (a head whose eyes are closed surfaces)
+    keep the detected points.
+
+    Args:
+        V: (V, 3) the neutral, facing +Z with Y up.
+        triangles: (T, 3).
+        ids: (68,) detected vertex ids.
+
+    Returns:
+        (68,) ids, and the names of the features moved onto an opening.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    from .geometry.operators import boundary_loops, vertex_adjacency
+
+    V = np.asarray(V, np.float64)
+    out = np.asarray(ids).copy()
+    _, piece = connected_components(vertex_adjacency(triangles, len(V)), directed=False)
+    loops = [lp for lp in boundary_loops(triangles)
+             if len(lp) >= 8 and (piece[lp] == piece[out[30]]).all()
+             and np.ptp(V[lp, 2]) <= OPENING_DEPTH * np.ptp(V[lp, 0])]
+    taken, moved = set(), []
+    for name, (lo, hi), upper, lower in openings:
+        ring = [lo, hi] + [i for i, _ in upper + lower]
+        P = V[out[ring], :2]
+        centre, width = P.mean(0), abs(P[1, 0] - P[0, 0])
+        if width <= 0:
+            continue
+        best = None
+        for k, lp in enumerate(loops):
+            xy = V[lp, :2]
+            span = float(np.ptp(xy[:, 0]))
+            dist = float(np.linalg.norm(xy.mean(0) - centre))
+            if (k not in taken and dist < OPENING_NEAR * width
+                    and width / OPENING_WIDTH < span < width * OPENING_WIDTH
+                    and (best is None or dist < best[0])):
+                best = (dist, k)
+        if best is None:
+            continue
+        lp = loops[best[1]]
+        x = V[lp, 0]
+        a, b = int(np.argmin(x)), int(np.argmax(x))
+        n = len(lp)
+        arc1 = [lp[(a + j) % n] for j in range((b - a) % n + 1)]           # a -> b one way round
+        arc2 = [lp[(b + j) % n] for j in range((a - b) % n + 1)]           # b -> a the other
+        if len(arc1) < 3 or len(arc2) < 3:
+            continue
+        up, down = (arc1, arc2) if V[arc1, 1].mean() > V[arc2, 1].mean() else (arc2, arc1)
+        x0, x1 = x[a], x[b]
+        out[lo], out[hi] = lp[a], lp[b]
+        for arc, points in ((up, upper), (down, lower)):
+            inner = np.asarray(arc[1:-1])
+            for i, t in points:
+                out[i] = inner[np.argmin(np.abs(V[inner, 0] - (x0 + t * (x1 - x0))))]
+        taken.add(best[1])
+        moved.append(name)
+    return out, moved
+
+
+def unsnap(ids: np.ndarray, unsnapped: np.ndarray, features: list[str], openings=OPENINGS) -> np.ndarray:
+    """``ids`` with the points of ``features`` (names in ``openings``) back where the detector
+    put them (``unsnapped``): for a feature that only one of two characters has an opening for."""
+    out = np.asarray(ids).copy()
+    for name, corners, upper, lower in openings:
+        if name in features:
+            ring = list(corners) + [i for i, _ in upper + lower]
+            out[ring] = np.asarray(unsnapped)[ring]
+    return out
+
+
 def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5):
     """The 68 landmark vertices of a character's neutral, found on renders by MediaPipe.
 
@@ -106,7 +203,8 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
 
     Returns:
         ((68,) int32 vertex ids, report dict: the render it used ("image", "camera", "render"),
-        the 68 detected pixel positions, how many rays fell into holes, the nose relief).
+        the 68 detected pixel positions, how many rays fell into holes, the nose relief, the features
+        moved onto the rims of the mesh's openings ("openings") and the ids before that ("unsnapped")).
 
     Raises:
         LandmarkDetectionError: no face was found on any render, with how to supply landmarks.
@@ -173,6 +271,8 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     if (~ok).any():  # the ray fell into a hole (an eye without an eyeball, an open mouth)
         proj = cam.project(V[vis])
         ids[~ok] = vis[cKDTree(proj).query(px[~ok])[1]]
+    unsnapped = ids.copy()
+    ids, openings = snap_to_openings(V, T, ids)
     # MediaPipe can "find" a face on a ball: a head's nose tip stands well in front of its eye
     # corners (0.35-0.70 eye-corner distances on the faces measured; 0.11 on a sphere)
     eye3 = float(np.linalg.norm(V[ids[EYE_CORNERS[0]]] - V[ids[EYE_CORNERS[1]]]))
@@ -184,7 +284,8 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
             f"{relief:.2f} eye-corner distances in front of the eye corners (a head: 0.35-0.70; required "
             f"{MIN_NOSE_RELIEF}), so the points do not sit on a face. " + _HOW_TO_SUPPLY)
     report = {"nose_relief": relief, "render": how + (f" then {used} face framings" if used else ""), "image": image, "points_px": px,
-              "camera": cam, "rays_missed": int((~ok).sum())}
+              "camera": cam, "rays_missed": int((~ok).sum()), "openings": openings,
+              "unsnapped": unsnapped}
     return ids, report
 
 
@@ -223,7 +324,7 @@ def detect_landmarks_any_facing(character, **kwargs):
         if R is not None:
             rep["facing"] = describe(R)
         if seam is not None:
-            ids = seam.vertex_ids(ids)
+            ids, rep["unsnapped"] = seam.vertex_ids(ids), seam.vertex_ids(rep["unsnapped"])
         return ids, rep, R
     raise LandmarkDetectionError(first.path, f"{first.problem} Looked for the face with the head turned "
                                  f"every way exporters write it ({'; '.join(describe(R) for R in FACINGS)}).")

@@ -127,7 +127,28 @@ def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dic
         print(f"  found on renders of the {rep['render']}; {rep['rays_missed']} of 68 points fell into a hole and took "
               f"the nearest visible vertex; check landmarks/{side}_landmarks.png in the output folder")
         found[side] = (ch, rep)
+    agree_on_openings(found)
     return found
+
+
+def agree_on_openings(found: dict[str, tuple[Character, dict]]) -> None:
+    """Where both sides' landmarks were detected, a feature's points stay on its opening's rim
+    (:func:`framework.landmarks.snap_to_openings`) only if both meshes have that opening: a rim
+    on one side and the detector's point on the other do not mean the same place (the ICT source's
+    hollow eyes onto the MakeHuman head's closed lids: both sides detected, deformation
+    transfer 1.049 -> 1.082 with the source's lids alone on their rims). Says what it did."""
+    from .landmarks import unsnap
+
+    sides = [rep.get("openings", []) for _, rep in found.values()]
+    shared = set.intersection(*map(set, sides)) if len(found) > 1 else set(sides[0] if sides else [])
+    for side, (ch, rep) in found.items():
+        alone = [f for f in rep.get("openings", []) if f not in shared]
+        if alone:
+            ch.landmarks = unsnap(ch.landmarks, rep["unsnapped"], alone)
+            rep["openings"] = [f for f in rep["openings"] if f in shared]
+            print(f"  {side}: the detector's points kept for the {', '.join(alone)} (the other mesh has no such opening)")
+        if rep.get("openings"):
+            print(f"  {side}: lids and inner lips placed on the rims of the mesh's own openings: {', '.join(rep['openings'])}")
 
 
 def make_backend(cfg: dict[str, Any]):

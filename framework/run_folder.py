@@ -57,6 +57,9 @@ def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, targ
             write_landmarks(tmp / "landmarks" / f"{side}_landmarks.json", ch.landmarks)
             landmark_picture(ch, ch.landmarks, rep).save(tmp / "landmarks" / f"{side}_landmarks.png")
         metrics["landmarks_detected"] = sorted(landmarks)
+        if landmarks:
+            # the features whose points were moved onto the rims of the mesh's own holes, per side
+            metrics["landmarks_on_openings"] = {side: list(rep.get("openings", [])) for side, (_, rep) in landmarks.items()}
         if expressions:
             from .expressions import expressions_picture
 

@@ -155,6 +155,116 @@ def test_automatic_landmarks_on_ict_ground_truth(ict_face_head):
     assert np.nanmax(e[lm.EYE_LEFT + lm.EYE_RIGHT]) < 0.2
 
 
+def _face_with_openings(n: int = 61, holes=True, found_lower: float = 0.0):
+    """A flat face (a grid over [-1, 1]^2, facing +Z) with an elliptic hole for each eye and a
+    slit for the mouth, and the 68 ids a detector might give: every point near its feature but
+    the lids and inner lips off their rims (a lower lid drawn up to the upper one, a corner inside
+    the eye), as MediaPipe's points land on a render of a hollow eye; ``found_lower``: the points
+    found that much lower than the features."""
+    g = np.linspace(-1, 1, n)
+    X, Y = np.meshgrid(g, g)
+    V = np.stack([X.ravel(), Y.ravel(), np.zeros(n * n)], 1)
+    q = np.arange(n * n).reshape(n, n)
+    a, b, c, d = q[:-1, :-1].ravel(), q[:-1, 1:].ravel(), q[1:, 1:].ravel(), q[1:, :-1].ravel()
+    T = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    features = {"right eye": (-0.45, 0.3, 0.2, 0.08), "left eye": (0.45, 0.3, 0.2, 0.08), "mouth": (0.0, -0.45, 0.3, 0.04)}
+    if holes:
+        cen = V[T].mean(1)
+        inside = np.zeros(len(T), bool)
+        for cx, cy, rx, ry in features.values():
+            inside |= ((cen[:, 0] - cx) / rx) ** 2 + ((cen[:, 1] - cy) / ry) ** 2 < 1
+        T = T[~inside]
+    near = lambda x, y: int(np.argmin(np.linalg.norm(V[:, :2] - [x, y], axis=1)))   # noqa: E731
+    ids = np.array([near(0.9 * np.cos(t), -0.2 + 0.6 * np.sin(t)) for t in np.linspace(np.pi, 2 * np.pi, 68)])
+    for name, (lo, hi), upper, lower in lm.OPENINGS:
+        cx, cy, rx, ry = features[name]
+        cy -= found_lower
+        ids[lo], ids[hi] = near(cx - 0.7 * rx, cy), near(cx + 0.8 * rx, cy)
+        for i, t in upper:
+            ids[i] = near(cx - rx + 2 * rx * t, cy + 2.0 * ry)
+        for i, t in lower:
+            ids[i] = near(cx - rx + 2 * rx * t, cy + 0.6 * ry)         # drawn up, near the upper rim
+    return V, T, ids, features
+
+
+def test_boundary_loops_find_each_hole_once_in_order():
+    from framework.geometry.operators import boundary_loops
+
+    V, T, _, features = _face_with_openings()
+    loops = boundary_loops(T)
+    assert len(loops) == 4                                      # the border and three holes
+    edges = {tuple(e) for t in T for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+    for lp in loops:
+        assert len(set(lp.tolist())) == len(lp)
+        for u, v in zip(lp, np.roll(lp, -1)):                   # consecutive ids share a triangle edge
+            assert (u, v) in edges and (v, u) not in edges        # ... which only one triangle has
+    assert boundary_loops(_face_with_openings(n=11, holes=False)[1]) and \
+        len(boundary_loops(_face_with_openings(n=11, holes=False)[1])) == 1
+
+
+def test_detected_lids_and_lips_move_onto_the_rims_of_the_meshs_openings():
+    from framework.geometry.operators import boundary_loops
+
+    V, T, ids, features = _face_with_openings()
+    out, moved = lm.snap_to_openings(V, T, ids)
+    assert moved == ["right eye", "left eye", "mouth"]
+    rims = {v for lp in boundary_loops(T) for v in lp.tolist()}
+    for name, (lo, hi), upper, lower in lm.OPENINGS:
+        cx, cy, rx, ry = features[name]
+        ring = [lo, hi] + [i for i, _ in upper + lower]
+        assert all(int(out[i]) in rims for i in ring)
+        x0, x1 = V[out[lo], 0], V[out[hi], 0]
+        assert x0 == pytest.approx(cx - rx, abs=0.04) and x1 == pytest.approx(cx + rx, abs=0.04)   # the corners
+        for points, sign in ((upper, 1), (lower, -1)):
+            for i, t in points:
+                assert sign * (V[out[i], 1] - cy) > 0.5 * ry                      # on its own half of the rim
+                assert V[out[i], 0] == pytest.approx(x0 + t * (x1 - x0), abs=0.04)   # at its place
+    others = [i for i in range(68) if i not in {j for _, c, u, l in lm.OPENINGS for j in c + tuple(k for k, _ in u + l)}]
+    np.testing.assert_array_equal(out[others], ids[others])       # jaw, brows, nose, outer lips stay
+
+
+def test_features_without_an_opening_keep_their_detected_points():
+    V, T, ids, _ = _face_with_openings(holes=False)               # only the border: far too wide for any feature
+    out, moved = lm.snap_to_openings(V, T, ids)
+    assert moved == [] and np.array_equal(out, ids)
+    V, T, ids, _ = _face_with_openings(found_lower=0.35)         # holes, but none where a feature was found
+    out, moved = lm.snap_to_openings(V, T, ids)
+    assert moved == [] and np.array_equal(out, ids)
+
+
+def test_a_rim_is_used_only_where_both_detected_meshes_have_that_opening(capsys):
+    """Both sides detected: an eye whose rim only one mesh has keeps the detector's points on
+    that mesh (a rim there and a rendered lid on the other would not mean the same place)."""
+    from framework.character import Character
+    from framework.pipeline import agree_on_openings
+
+    V, T, ids, _ = _face_with_openings()
+    snapped, moved = lm.snap_to_openings(V, T, ids)
+    closed = _face_with_openings(holes=False)
+    hollow = Character(name="hollow", neutral=V.astype(np.float32), polygons=T)
+    hollow.landmarks = snapped.copy()
+    shut = Character(name="shut", neutral=closed[0].astype(np.float32), polygons=closed[1])
+    shut.landmarks = closed[2].copy()
+    found = {"source": (hollow, {"openings": list(moved), "unsnapped": ids}),
+             "target": (shut, {"openings": [], "unsnapped": closed[2]})}
+    agree_on_openings(found)
+    np.testing.assert_array_equal(hollow.landmarks, ids)          # every feature back where it was found
+    assert found["source"][1]["openings"] == []
+    assert "the detector's points kept for the right eye, left eye, mouth" in capsys.readouterr().out
+    # the mouth on both: only the eyes go back
+    hollow.landmarks = snapped.copy()
+    found = {"source": (hollow, {"openings": list(moved), "unsnapped": ids}),
+             "target": (shut, {"openings": ["mouth"], "unsnapped": closed[2]})}
+    agree_on_openings(found)
+    mouth = [60, 61, 62, 63, 64, 65, 66, 67]
+    np.testing.assert_array_equal(hollow.landmarks[mouth], snapped[mouth])
+    np.testing.assert_array_equal(hollow.landmarks[36:48], ids[36:48])
+    # one side detected (the other's landmarks.json kept): its rims stay
+    hollow.landmarks = snapped.copy()
+    agree_on_openings({"target": (hollow, {"openings": list(moved), "unsnapped": ids})})
+    np.testing.assert_array_equal(hollow.landmarks, snapped)
+
+
 def _ball():
     """A unit sphere: a closed mesh with no face on it."""
     import trimesh
@@ -279,6 +389,8 @@ def test_cli_detects_missing_landmarks_and_writes_them_for_checking(demo, tmp_pa
     p = run_cli(*args, f"output_dir={tmp_path / 'out'}")
     assert "target 'target' has no landmarks.json" in p.stdout
     assert "source 'source' has a landmarks.json, set aside" in p.stdout     # both sides: one detector
+    # the demo heads have holes for the eyes and the mouth: their lids and inner lips sit on the rims
+    assert p.stdout.count("placed on the rims of the mesh's own openings: right eye, left eye, mouth") == 2
     lm_dir = tmp_path / "out" / "landmarks"
     found = read_landmarks(lm_dir / "target_landmarks.json")
     assert (lm_dir / "target_landmarks.png").stat().st_size > 10_000
@@ -287,9 +399,11 @@ def test_cli_detects_missing_landmarks_and_writes_them_for_checking(demo, tmp_pa
     assert np.nanmean(e[lm.INNER_49]) < 0.12
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["landmarks_detected"] == ["source", "target"]
+    assert m["landmarks_on_openings"] == {side: ["right eye", "left eye", "mouth"] for side in ("source", "target")}
     page = (tmp_path / "out" / "report.html").read_text()
     assert 'src="landmarks/target_landmarks.png"' in page and 'src="landmarks/source_landmarks.png"' in page
-    assert m["summary"]["all"]["rel_mean"] < 0.5        # measured 0.35 (0.275 with the shipped landmarks)
+    # measured 0.295 (0.377 with the lids and inner lips where MediaPipe put them; 0.272 with the shipped landmarks)
+    assert m["summary"]["all"]["rel_mean"] < 0.34
     # landmarks=fill keeps the source's own file and detects only the target's
     p = run_cli(*args, f"output_dir={tmp_path / 'out1'}", "landmarks=fill")
     assert "set aside" not in p.stdout
