@@ -106,43 +106,32 @@ OPENINGS = (
 OPENING_NEAR, OPENING_WIDTH, OPENING_DEPTH = 0.5, 2.0, 0.6
 
 
-def snap_to_openings(V: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
-                     openings=OPENINGS) -> tuple[np.ndarray, list[str]]:
-    """Eye and inner-lip landmarks moved onto the rims of the mesh's own openings.
-
-    A head mesh often has a hole for each eye and the mouth (the eyeballs and teeth are other
-    meshes). The lid and inner-lip points a detector finds on a render can sit far from those
-    rims (on the ICT benchmark source the lower lids land near the upper ones, on a big-eyed
-    target an upper lid point on the eyeball), and a registration through them maps the source's
-    lid onto the target's eyeball: every blink then misses. The rim is the feature's own edge:
-    where a hole lies where a feature was detected and is about as wide, its points at the hole's
-    -x and +x ends are the corners and the points of its upper and lower halves at the scheme's
-    places between them (a third and two thirds for an eyelid, quarters for the inner lips) are
-    the lid or lip points. Features with no such hole (a head whose eyes are closed surfaces)
-    keep the detected points.
-
-    Args:
-        V: (V, 3) the neutral, facing +Z with Y up.
-        triangles: (T, 3).
-        ids: (68,) detected vertex ids.
-
-    Returns:
-        (68,) ids, and the names of the features moved onto an opening.
-    """
+def _rim_loops(V: np.ndarray, triangles: np.ndarray, nose: int) -> list[np.ndarray]:
+    """The mesh's holes that can be a feature's opening: on the nose tip's piece, shallow."""
     from scipy.sparse.csgraph import connected_components
 
     from .geometry.operators import boundary_loops, vertex_adjacency
 
-    V = np.asarray(V, np.float64)
-    out = np.asarray(ids).copy()
     _, piece = connected_components(vertex_adjacency(triangles, len(V)), directed=False)
-    loops = [lp for lp in boundary_loops(triangles)
-             if len(lp) >= 8 and (piece[lp] == piece[out[30]]).all()
-             and np.ptp(V[lp, 2]) <= OPENING_DEPTH * np.ptp(V[lp, 0])]
-    taken, moved = set(), []
+    return [lp for lp in boundary_loops(triangles)
+            if len(lp) >= 8 and (piece[lp] == piece[nose]).all()
+            and np.ptp(V[lp, 2]) <= OPENING_DEPTH * np.ptp(V[lp, 0])]
+
+
+def find_openings(V: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
+                  openings=OPENINGS) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Feature name -> (upper rim, lower rim) for each feature of ``openings`` that has a hole
+    where its landmarks ``ids`` lie (see OPENING_NEAR): each rim the hole's vertex ids from its -x
+    end to its +x end (both ends included). ``V`` faces +Z with Y up."""
+    V = np.asarray(V, np.float64)
+    ids = np.asarray(ids)
+    loops = _rim_loops(V, triangles, int(ids[30]))
+    taken, found = set(), {}
     for name, (lo, hi), upper, lower in openings:
         ring = [lo, hi] + [i for i, _ in upper + lower]
-        P = V[out[ring], :2]
+        if (ids[ring] < 0).any():
+            continue
+        P = V[ids[ring], :2]
         centre, width = P.mean(0), abs(P[1, 0] - P[0, 0])
         if width <= 0:
             continue
@@ -161,20 +150,58 @@ def snap_to_openings(V: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
         x = V[lp, 0]
         a, b = int(np.argmin(x)), int(np.argmax(x))
         n = len(lp)
-        arc1 = [lp[(a + j) % n] for j in range((b - a) % n + 1)]           # a -> b one way round
-        arc2 = [lp[(b + j) % n] for j in range((a - b) % n + 1)]           # b -> a the other
+        arc1 = np.array([lp[(a + j) % n] for j in range((b - a) % n + 1)])      # -x end -> +x end one way round
+        arc2 = np.array([lp[(a - j) % n] for j in range((a - b) % n + 1)])      # ... and the other way
         if len(arc1) < 3 or len(arc2) < 3:
             continue
-        up, down = (arc1, arc2) if V[arc1, 1].mean() > V[arc2, 1].mean() else (arc2, arc1)
-        x0, x1 = x[a], x[b]
-        out[lo], out[hi] = lp[a], lp[b]
-        for arc, points in ((up, upper), (down, lower)):
-            inner = np.asarray(arc[1:-1])
-            for i, t in points:
-                out[i] = inner[np.argmin(np.abs(V[inner, 0] - (x0 + t * (x1 - x0))))]
+        found[name] = (arc1, arc2) if V[arc1, 1].mean() > V[arc2, 1].mean() else (arc2, arc1)
         taken.add(best[1])
-        moved.append(name)
-    return out, moved
+    return found
+
+
+def rim_point(V: np.ndarray, rim: np.ndarray, t: float) -> int:
+    """The vertex of ``rim`` (ids from its -x end to its +x end) nearest the place ``t`` (0-1) of
+    the way between its ends along X."""
+    x0, x1 = V[rim[0], 0], V[rim[-1], 0]
+    inner = rim[1:-1]
+    return int(inner[np.argmin(np.abs(V[inner, 0] - (x0 + t * (x1 - x0))))])
+
+
+def snap_to_openings(V: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
+                     openings=OPENINGS) -> tuple[np.ndarray, list[str]]:
+    """Eye and inner-lip landmarks moved onto the rims of the mesh's own openings.
+
+    A head mesh often has a hole for each eye and the mouth (the eyeballs and teeth are other
+    meshes). The lid and inner-lip points a detector finds on a render can sit far from those
+    rims (on the ICT benchmark source the lower lids land near the upper ones, on a big-eyed
+    target an upper lid point on the eyeball), and a registration through them maps the source's
+    lid onto the target's eyeball: every blink then misses. The rim is the feature's own edge:
+    where a hole lies where a feature was detected and is about as wide (:func:`find_openings`),
+    its -x and +x ends are the corners and the points of its upper and lower halves at the
+    scheme's places between them (a third and two thirds for an eyelid, quarters for the inner
+    lips) are the lid or lip points. Features with no such hole (a head whose eyes are closed
+    surfaces) keep the detected points.
+
+    Args:
+        V: (V, 3) the neutral, facing +Z with Y up.
+        triangles: (T, 3).
+        ids: (68,) detected vertex ids.
+
+    Returns:
+        (68,) ids, and the names of the features moved onto an opening.
+    """
+    V = np.asarray(V, np.float64)
+    out = np.asarray(ids).copy()
+    found = find_openings(V, triangles, out, openings)
+    for name, (lo, hi), upper, lower in openings:
+        if name not in found:
+            continue
+        up, down = found[name]
+        out[lo], out[hi] = up[0], up[-1]
+        for rim, points in ((up, upper), (down, lower)):
+            for i, t in points:
+                out[i] = rim_point(V, rim, t)
+    return out, [name for name, *_ in openings if name in found]
 
 
 def unsnap(ids: np.ndarray, unsnapped: np.ndarray, features: list[str], openings=OPENINGS) -> np.ndarray:

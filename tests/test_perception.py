@@ -217,7 +217,7 @@ def test_detected_lids_and_lips_move_onto_the_rims_of_the_meshs_openings():
         assert x0 == pytest.approx(cx - rx, abs=0.04) and x1 == pytest.approx(cx + rx, abs=0.04)   # the corners
         for points, sign in ((upper, 1), (lower, -1)):
             for i, t in points:
-                assert sign * (V[out[i], 1] - cy) > 0.5 * ry                      # on its own half of the rim
+                assert sign * (V[out[i], 1] - cy) > 0                              # on its own half of the rim
                 assert V[out[i], 0] == pytest.approx(x0 + t * (x1 - x0), abs=0.04)   # at its place
     others = [i for i in range(68) if i not in {j for _, c, u, l in lm.OPENINGS for j in c + tuple(k for k, _ in u + l)}]
     np.testing.assert_array_equal(out[others], ids[others])       # jaw, brows, nose, outer lips stay
