@@ -55,6 +55,9 @@ MEDIAPIPE_TO_68: list[tuple[int, ...]] = [
 EYE_CORNERS = (36, 45)
 #: points on the face's mid-line: chin, nose bridge and tip, lip centres (upper, lower, inner)
 MIDLINE = (8, 27, 28, 29, 30, 33, 51, 57, 62, 66)
+#: an eye point takes the front-most visible vertex within this many eye-corner distances of where
+#: it was found, in the image (not one deep in a socket behind the lid margin)
+LID_FRONT = 0.04
 #: detected landmarks are refused when the nose tip (30) is less than this many eye-corner
 #: distances in front of the outer eye corners
 MIN_NOSE_RELIEF = 0.2
@@ -298,6 +301,14 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     if (~ok).any():  # the ray fell into a hole (an eye without an eyeball, an open mouth)
         proj = cam.project(V[vis])
         ids[~ok] = vis[cKDTree(proj).query(px[~ok])[1]]
+    # an eye point's ray can pass the lid margin and hit the inside of a socket the mesh closes
+    # (MakeHuman's lids roll into it: those hits lay 0.3 eye-corner distances behind its stored
+    # points); the lid is the front-most visible vertex right under the point
+    proj = cam.project(V[vis])[:, :2]
+    for i in EYE_RIGHT + EYE_LEFT:
+        near = np.nonzero(np.linalg.norm(proj - px[i, :2], axis=1) < LID_FRONT * eye / s)[0]
+        if len(near):
+            ids[i] = vis[near[np.argmax(V[vis[near], 2])]]
     unsnapped = ids.copy()
     ids, openings = snap_to_openings(V, T, ids)
     # MediaPipe can "find" a face on a ball: a head's nose tip stands well in front of its eye

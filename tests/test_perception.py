@@ -155,6 +155,21 @@ def test_automatic_landmarks_on_ict_ground_truth(ict_face_head):
     assert np.nanmax(e[lm.EYE_LEFT + lm.EYE_RIGHT]) < 0.2
 
 
+@needs_shared
+def test_eye_points_on_a_head_with_closed_sockets_sit_on_its_lids_not_inside():
+    """MakeHuman hm08 has no eye holes: its lids roll into sockets the mesh closes, and rays for
+    the eye points passed the lid margins into them (0.3 eye-corner distances behind its stored
+    points); the front-most visible vertex under each point is on the lid."""
+    from conftest import MPFB
+
+    from framework.io import load_character
+
+    e, ids, rep = _detect_as_if_unknown(load_character(MPFB))
+    assert rep["openings"] == []                                       # no holes to put them on
+    assert np.nanmean(e[lm.EYE_RIGHT + lm.EYE_LEFT]) < 0.1, np.nanmean(e[lm.EYE_RIGHT + lm.EYE_LEFT])  # measured 0.044 (0.227)
+    assert np.nanmean(e[lm.INNER_49]) < 0.07                           # measured 0.046 (0.091)
+
+
 def _face_with_openings(n: int = 61, holes=True, found_lower: float = 0.0):
     """A flat face (a grid over [-1, 1]^2, facing +Z) with an elliptic hole for each eye and a
     slit for the mouth, and the 68 ids a detector might give: every point near its feature but
