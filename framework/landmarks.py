@@ -177,8 +177,9 @@ def snap_to_openings(V: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
     A head mesh often has a hole for each eye and the mouth (the eyeballs and teeth are other
     meshes). The lid and inner-lip points a detector finds on a render can sit far from those
     rims (on the ICT benchmark source the lower lids land near the upper ones, on a big-eyed
-    target an upper lid point on the eyeball), and a registration through them maps the source's
-    lid onto the target's eyeball: every blink then misses. The rim is the feature's own edge:
+    target an upper lid point a fifth of the eye's width down inside the opening), and a
+    registration through them maps the source's lids across the target's eye opening: every blink
+    then misses. The rim is the feature's own edge:
     where a hole lies where a feature was detected and is about as wide (:func:`find_openings`),
     its -x and +x ends are the corners and the points of its upper and lower halves at the
     scheme's places between them (a third and two thirds for an eyelid, quarters for the inner
