@@ -109,6 +109,12 @@ OPENINGS = (
 OPENING_NEAR, OPENING_WIDTH, OPENING_DEPTH = 0.5, 2.0, 0.6
 
 
+def _ring(opening) -> list[int]:
+    """The landmarks of one of OPENINGS: its two corners, then its upper and lower rims' points."""
+    _, corners, upper, lower = opening
+    return list(corners) + [i for i, _ in upper + lower]
+
+
 def _rim_loops(V: np.ndarray, triangles: np.ndarray, nose: int) -> list[np.ndarray]:
     """The mesh's holes that can be a feature's opening: on the nose tip's piece, shallow."""
     from scipy.sparse.csgraph import connected_components
@@ -130,8 +136,8 @@ def find_openings(V: np.ndarray, triangles: np.ndarray, ids: np.ndarray,
     ids = np.asarray(ids)
     loops = _rim_loops(V, triangles, int(ids[30]))
     taken, found = set(), {}
-    for name, (lo, hi), upper, lower in openings:
-        ring = [lo, hi] + [i for i, _ in upper + lower]
+    for opening in openings:
+        name, ring = opening[0], _ring(opening)
         if (ids[ring] < 0).any():
             continue
         P = V[ids[ring], :2]
@@ -212,10 +218,9 @@ def unsnap(ids: np.ndarray, unsnapped: np.ndarray, features: list[str], openings
     """``ids`` with the points of ``features`` (names in ``openings``) back where the detector
     put them (``unsnapped``): for a feature that only one of two characters has an opening for."""
     out = np.asarray(ids).copy()
-    for name, corners, upper, lower in openings:
-        if name in features:
-            ring = list(corners) + [i for i, _ in upper + lower]
-            out[ring] = np.asarray(unsnapped)[ring]
+    for opening in openings:
+        if opening[0] in features:
+            out[_ring(opening)] = np.asarray(unsnapped)[_ring(opening)]
     return out
 
 
@@ -299,13 +304,12 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     ids = np.empty(N_LANDMARKS, np.int32)
     if ok.any():
         ids[ok] = vis[cKDTree(V[vis]).query(hits[ok])[1]]
+    proj = cam.project(V[vis])                         # the visible vertices in the image
     if (~ok).any():  # the ray fell into a hole (an eye without an eyeball, an open mouth)
-        proj = cam.project(V[vis])
         ids[~ok] = vis[cKDTree(proj).query(px[~ok])[1]]
     # an eye point's ray can pass the lid margin and hit the inside of a socket the mesh closes
     # (MakeHuman's lids roll into it: those hits lay 0.3 eye-corner distances behind its stored
     # points); the lid is the front-most visible vertex right under the point
-    proj = cam.project(V[vis])[:, :2]
     for i in EYE_RIGHT + EYE_LEFT:
         near = np.nonzero(np.linalg.norm(proj - px[i, :2], axis=1) < LID_FRONT * eye / s)[0]
         if len(near):

@@ -140,7 +140,7 @@ def agree_on_openings(found: dict[str, tuple[Character, dict]]) -> None:
     from .landmarks import unsnap
 
     sides = [rep.get("openings", []) for _, rep in found.values()]
-    shared = set.intersection(*map(set, sides)) if len(found) > 1 else set(sides[0] if sides else [])
+    shared = set.intersection(*map(set, sides)) if sides else set()
     for side, (ch, rep) in found.items():
         alone = [f for f in rep.get("openings", []) if f not in shared]
         if alone:
