@@ -193,6 +193,62 @@ def test_a_shape_and_its_mirror_claim_controllers_together():
     assert rr._exclusive_growth(fits) == {"eyeLookDownRight": 2.7}
 
 
+def test_a_controller_and_its_halves_size_one_shape_or_one_mirror_pair():
+    """The artist head with a landmark set one vertex off its own (mpfb_hm08_vroid): the left
+    half of the vowel Fcl_MTH_A explained 0.72 of the transferred mouthLowerDownLeft (the jaw
+    carries the lip down) and moves 7.9 x as far, while the whole vowel is jawOpen's (0.91). A
+    controller and its halves are one controller: jawOpen owns it, and it is no bigger than the
+    transfer there, so nothing grows. Two halves still size a Left/Right pair."""
+    vowel = {"jawOpen": {"side": None, "alone": {0: (0.91, 0.9)}},
+             "mouthLowerDownLeft": {"side": "+x", "alone": {0: (0.72, 7.9)}},
+             "mouthLowerDownRight": {"side": "-x", "alone": {0: (0.70, 7.5)}}}
+    rr = create("backend", "rig_regions")
+    assert rr._exclusive_growth(vowel) == {}
+    del vowel["jawOpen"]                                    # no whole-face claim: the pair's halves
+    assert rr._exclusive_growth(vowel) == {"mouthLowerDownLeft": 7.9, "mouthLowerDownRight": 7.5}
+    blink = {"eyeBlinkLeft": {"side": "+x", "alone": {1: (0.99, 2.0)}},
+             "eyeBlinkRight": {"side": "-x", "alone": {1: (0.98, 1.5)}},
+             "jawOpen": {"side": None, "alone": {1: (0.5, 3.0)}}}
+    assert rr._exclusive_growth(blink) == {"eyeBlinkLeft": 2.0, "eyeBlinkRight": 1.5}
+
+
+#: landmarks of the artist head (hm08) as the detector found them on one export of it: 52 differ
+#: from its stored set; the mouth corner 48 is one vertex off the detection on another export
+#: (the same head in cm), and with it the vowel grew the lower lips 7.9 x and the eye close the
+#: eyeLookDowns 2.6 x
+HM08_DETECTED = [1450, 1649, 1644, 736, 1704, 915, 917, 1757, 1760, 3912, 3098, 3096, 3862, 3091, 3827, 3825,
+                 3819, 255, 225, 224, 205, 208, 2462, 2459, 2477, 2478, 2503, 133, 131, 1598, 1518, 344, 332,
+                 317, 2573, 2584, 12, 1462, 55, 97, 47, 44, 2361, 2318, 2263, 2275, 2304, 2310, 1445, 1816, 457,
+                 466, 2695, 3967, 2664, 2714, 2720, 492, 486, 480, 433, 472, 474, 2707, 2669, 2707, 474, 472]
+
+
+@needs_shared
+def test_the_artist_heads_vroid_rig_grows_no_shape_by_a_controller_of_another_motion(tmp_path):
+    """The artist head's VRoid case (ICT source, the rig explained only as another artist's, so the
+    controller-size test is down at ALONE_AT_LEAST) with HM08_DETECTED as its landmarks: only the
+    blinks, the wide eyes and a frown take a controller's size; the lower lips (a vowel's jaw) and
+    the eye turns (Fcl_EYE_Close_L, Fcl_EYE_Joy: the blink's) do not, and no shape moves 2.5 x as far
+    as its truth. Measured: 0.677 per shape, largest size 1.88 (noseSneer, the transfer's own);
+    before, 0.860 with mouthLowerDownLeft at 4.2 x and eyeLookDownLeft at 3.3 x its truth."""
+    import json
+
+    from framework.benchmark import build_cases
+    from framework.pipeline import generate
+
+    case = [p for p in build_cases(SHARED, tmp_path / "cases", n_frames=20, cases=(), rigs=("vroid",))
+            if p.name == "mpfb_hm08_vroid"][0]
+    (case / "target" / "landmarks.json").write_text(json.dumps({"scheme": "multipie68", "vertices": HM08_DETECTED}))
+    m = generate(source=str(case / "source"), target=str(case / "target"), groundtruth=str(case / "truth"),
+                 output_dir=str(tmp_path / "out"), backend="rig_regions")
+    grown = set(m["report"]["rig/grown"])
+    assert grown <= {"eyeBlinkLeft", "eyeBlinkRight", "eyeWideLeft", "eyeWideRight", "mouthFrownLeft",
+                     "mouthFrownRight", "browDownLeft", "browDownRight"}, grown
+    assert {"eyeBlinkLeft", "eyeBlinkRight"} <= grown
+    sizes = {n: v["size"] for n, v in m["per_shape"].items()}
+    assert max(sizes.values()) < 2.5, max(sizes.items(), key=lambda kv: kv[1])
+    assert m["summary"]["all"]["rel_mean"] < 0.72
+
+
 def test_shapes_that_move_like_a_grown_one_share_its_growth():
     """1 + c (f - 1), c = cos^2 of the shape's motion and the grown one's in the shape's region."""
     rng = np.random.default_rng(3)

@@ -542,9 +542,10 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         controller_size: a shape that rig controllers make alone (one controller, or one half of
             it, explains at least this share of it, as a "Blink" or "Fcl_EYE_Close_L" an
             eyeBlinkLeft; scaled as the explained thresholds, never below ALONE_AT_LEAST) moves at
-            least as far as the largest of them, a controller (half) sizing only the shape it
-            explains best, the share of a Left/Right shape counted as the mean of its own and its
-            mirror's best (above 1: never; with ``rescale``, which sets the mix's size): ARKit's
+            least as far as the largest of them, a controller (its halves with it) sizing only the
+            shape it explains best or one Left/Right pair, the share of a Left/Right shape counted
+            as the mean of its own and its mirror's best, a blink's (named) measured against the
+            artist's blink, not its transfer (above 1: never; with ``rescale``, which sets the mix's size): ARKit's
             weight 1 is the motion's extreme, so a controller of that motion alone does not go
             beyond it, while a transfer onto a stylized eye often stops half-way. Only ever grows
             a shape (a controller smaller than the transfer says nothing about the extreme).
@@ -774,6 +775,13 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         named = self._named(fits, atom_names, A, halves, G) if controllers and self.named_blinks else {}
         if recovered is not None and self.recovered_blinks:
             named = self._recovered_blink(fits, *recovered, halves, G)
+        for n, (_, part, _, _) in named.items():
+            # the artist's own blink, not its transfer, is what a controller that closes the eye is
+            # measured against for owning it: against the transfer, Fcl_EYE_Joy (a blink and a cheek)
+            # explained the artist head's eyeLookDownLeft as well and grew it 1.95 x
+            f = fits[n]
+            f["alone"] = self._alone((f["atoms"] * f["w"][None]).reshape(len(f["atoms"]), -1).T,
+                                     (part * f["w"]).ravel(), 1.0, at)
         grown = self._exclusive_growth(fits)
         grown.update({n: along for n, (_, _, _, along) in named.items()})
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
@@ -1039,22 +1047,25 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
 
     @staticmethod
     def _exclusive_growth(fits: dict[str, dict]) -> dict[str, float]:
-        """Shape -> growth to its controller's size. A controller (or one half of it) sizes only
-        one shape: the one it explains best. A lid's "close" can explain eyeBlinkLeft and
-        eyeLookDownLeft (both lower the lid); only one of them is made of it."""
-        owner: dict[tuple, tuple[str, float]] = {}
+        """Shape -> growth to its controller's size. A controller sizes only one shape, the one it
+        explains best, or one Left/Right pair, each side from its own half: a lid's "close" can
+        explain eyeBlinkLeft and eyeLookDownLeft (both lower the lid); only one of them is made of it.
+        A controller and its halves are one controller: the left half of a vowel that opens the jaw
+        explained 0.7 of the artist head's transferred mouthLowerDownLeft and grew it 7.9 x, while
+        the whole vowel is jawOpen's."""
+        owner: dict[int, tuple[frozenset, float]] = {}
         best = {n: max((c for c, _ in f["alone"].values()), default=0.0) for n, f in fits.items()}
         for n, f in fits.items():
             m = mirror_name(n)
+            claim = frozenset({n, m} if m != n and m in fits else {n})
             for j, (cos2, _) in f["alone"].items():
-                key = (j, f["side"])
                 if m != n and m in best:
                     cos2 = 0.5 * (cos2 + best[m])
-                if key not in owner or cos2 > owner[key][1]:
-                    owner[key] = (n, cos2)
+                if j not in owner or cos2 > owner[j][1]:
+                    owner[j] = (claim, cos2)
         grown = {}
         for n, f in fits.items():
-            along = [a for j, (_, a) in f["alone"].items() if owner[(j, f["side"])][0] == n]
+            along = [a for j, (_, a) in f["alone"].items() if j in owner and n in owner[j][0]]
             if along and max(along) > 1.0:
                 grown[n] = max(along)
         return grown
