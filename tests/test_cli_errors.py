@@ -135,6 +135,32 @@ def test_a_single_run_with_a_bad_input_prints_one_line(good_target, demo, tmp_pa
         assert not (tmp_path / n).exists()
 
 
+def test_ground_truth_in_other_units_is_one_line_not_a_score_of_one(good_target, demo, tmp_path):
+    """A truth folder written in centimetres for a target in metres (or another mesh's vertex order)
+    would score every shape at about 1 and say nothing: the run stops before any work, naming the
+    folder and how far off its shapes lie, and a truth on the neutral still scores."""
+    _, t, gt = demo
+    truth = tmp_path / "truth_cm"
+    truth.mkdir()
+    for n, x in list(gt.items())[:5]:
+        write_obj(truth / f"{n}.obj", 100.0 * x, t.polygons)
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"target.path={good_target}",
+                        f"target.groundtruth={truth}", f"output_dir={tmp_path / 'out'}", "backend=wrap",
+                        "tracking=none"], cwd=REPO, text=True, capture_output=True, timeout=600)
+    assert p.returncode == 2, p.stderr[-2000:]
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"blendforge: error: {truth}: these shapes do not sit on the target's neutral")
+    assert "(other units?)" in last and "Traceback" not in p.stderr
+    assert not (tmp_path / "out").exists()
+    from framework.io import load_shapes
+
+    ok = tmp_path / "truth_m"
+    ok.mkdir()
+    for n, x in list(gt.items())[:5]:
+        write_obj(ok / f"{n}.obj", x, t.polygons)
+    assert len(load_shapes(ok, t)) == 5
+
+
 @pytest.mark.parametrize("setting, named, says", [
     ("backend=hybrid backend.shares=[0.5,2]", "backend=hybrid", "shares must be values in [0, 1]"),
     ("backend=blend backend.latent_weight=2", "backend=blend", "latent_weight must lie in [0, 1]"),

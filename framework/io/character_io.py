@@ -332,6 +332,30 @@ def load_character(path, head: str | None = None) -> Character:
                            f"{', '.join(CHARACTER_FORMATS)}")
 
 
+#: a ground-truth shape whose vertices lie this far from the target's neutral on average (in the
+#: neutral's box diagonals, the median over the shapes) is not an expression of that neutral: the
+#: benchmark's truths move their vertices 0.0004-0.0005 diagonals (median over a head's shapes; the
+#: largest shape 0.008); the same head in other units or another vertex order lies 0.3 or more away
+OFF_NEUTRAL = 0.1
+
+
+def _check_on_neutral(path, shapes: dict[str, np.ndarray], neutral: np.ndarray) -> None:
+    """Raise InputError when absolute ``shapes`` do not sit on ``neutral`` (other units, another
+    mesh or vertex order): scored, every shape would err by about 1 and say nothing."""
+    if not shapes:
+        return
+    N = np.asarray(neutral, np.float64)
+    diag = max(float(np.linalg.norm(N.max(0) - N.min(0))), 1e-30)
+    away = float(np.median([np.linalg.norm(np.asarray(v, np.float64) - N, axis=1).mean() for v in shapes.values()]))
+    if away > OFF_NEUTRAL * diag:
+        one = np.asarray(next(iter(shapes.values())), np.float64)
+        size = float(np.linalg.norm(one.max(0) - one.min(0)))
+        raise InputError(path, f"these shapes do not sit on the target's neutral: their vertices lie {away / diag:.2f} of "
+                               f"the head's size from it on average (an expression: under 0.01); their "
+                               f"box is {size / diag:.3g} x the neutral's (other units?), or their vertex order is "
+                               f"another mesh's")
+
+
 def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
     """Read ground-truth ARKit shapes for ``like``: a folder of ``<arkitName>.obj`` or a character.
 
@@ -342,6 +366,7 @@ def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
     is_character = (path / "neutral.obj").exists() or (path / "generic_neutral_mesh.obj").exists()
     if path.is_dir() and not is_character and any(path.glob("*.obj")):
         raw = _read_shape_dir(path, like.n_vertices)
+        _check_on_neutral(path, raw, like.neutral)
         bs, _ = split_named_shapes(like.neutral, {k: v - like.neutral for k, v in raw.items()}, str(path))
         return bs
     ch = load_character(path, head=(like.file_mesh or {}).get("name"))
