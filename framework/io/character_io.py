@@ -339,13 +339,13 @@ def load_character(path, head: str | None = None) -> Character:
 OFF_NEUTRAL = 0.1
 
 
-def _check_on_neutral(path, shapes: dict[str, np.ndarray], neutral: np.ndarray) -> None:
-    """Raise InputError when absolute ``shapes`` do not sit on ``neutral`` (other units, another
-    mesh or vertex order): scored, every shape would err by about 1 and say nothing."""
+def _check_on_neutral(path, shapes: dict[str, np.ndarray], like: Character) -> None:
+    """Raise InputError when absolute ``shapes`` do not sit on ``like``'s neutral (other units,
+    another mesh or vertex order): scored, every shape would err by about 1 and say nothing."""
     if not shapes:
         return
-    N = np.asarray(neutral, np.float64)
-    diag = max(float(np.linalg.norm(N.max(0) - N.min(0))), 1e-30)
+    N = np.asarray(like.neutral, np.float64)
+    diag = max(like.diagonal, 1e-30)
     away = float(np.median([np.linalg.norm(np.asarray(v, np.float64) - N, axis=1).mean() for v in shapes.values()]))
     if away > OFF_NEUTRAL * diag:
         one = np.asarray(next(iter(shapes.values())), np.float64)
@@ -366,7 +366,7 @@ def load_shapes(path, like: Character) -> dict[str, np.ndarray]:
     is_character = (path / "neutral.obj").exists() or (path / "generic_neutral_mesh.obj").exists()
     if path.is_dir() and not is_character and any(path.glob("*.obj")):
         raw = _read_shape_dir(path, like.n_vertices)
-        _check_on_neutral(path, raw, like.neutral)
+        _check_on_neutral(path, raw, like)
         bs, _ = split_named_shapes(like.neutral, {k: v - like.neutral for k, v in raw.items()}, str(path))
         return bs
     ch = load_character(path, head=(like.file_mesh or {}).get("name"))

@@ -1065,7 +1065,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                     owner[j] = (claim, cos2)
         grown = {}
         for n, f in fits.items():
-            along = [a for j, (_, a) in f["alone"].items() if j in owner and n in owner[j][0]]
+            along = [a for j, (_, a) in f["alone"].items() if n in owner[j][0]]
             if along and max(along) > 1.0:
                 grown[n] = max(along)
         return grown
