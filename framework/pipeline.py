@@ -349,6 +349,10 @@ def _print_summary(m: dict[str, Any]) -> None:
                       "the controllers recovered from its performance that close one eye alone")
             print(f"  the artist's blinks, from {whence}: "
                   + ", ".join(f"{n} = {w} (x{rep['rig/grown'][n]:.2f} the transfer's size)" for n, w in named.items()))
+        kept = rep.get("rig/kept_size") or {}
+        if kept:
+            print("  the target's own ARKit shapes, kept as the artist made them, claim the controllers that make "
+                  "them: " + ", ".join(n if g == 1.0 else f"{n} (x{g:.2f} the transfer's size)" for n, g in kept.items()))
         if grown:
             print("  at their controller's size (farther than the transfer): "
                   + ", ".join(f"{n} x{g:.2f}" for n, g in grown.items()))

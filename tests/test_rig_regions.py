@@ -222,8 +222,18 @@ HM08_DETECTED = [1450, 1649, 1644, 736, 1704, 915, 917, 1757, 1760, 3912, 3098, 
                  466, 2695, 3967, 2664, 2714, 2720, 492, 486, 480, 433, 472, 474, 2707, 2669, 2707, 474, 472]
 
 
+@pytest.fixture(scope="module")
+def hm08_vroid_case(tmp_path_factory):
+    """The benchmark's artist-head VRoid case (ICT source onto MakeHuman hm08, 20 frames)."""
+    from framework.benchmark import build_cases
+
+    root = tmp_path_factory.mktemp("hm08_vroid")
+    return [p for p in build_cases(SHARED, root / "cases", n_frames=20, cases=(), rigs=("vroid",))
+            if p.name == "mpfb_hm08_vroid"][0]
+
+
 @needs_shared
-def test_the_artist_heads_vroid_rig_grows_no_shape_by_a_controller_of_another_motion(tmp_path):
+def test_the_artist_heads_vroid_rig_grows_no_shape_by_a_controller_of_another_motion(hm08_vroid_case, tmp_path):
     """The artist head's VRoid case (ICT source, the rig explained only as another artist's, so the
     controller-size test is down at ALONE_AT_LEAST) with HM08_DETECTED as its landmarks: only the
     blinks, the wide eyes and a frown take a controller's size; the lower lips (a vowel's jaw) and
@@ -231,12 +241,12 @@ def test_the_artist_heads_vroid_rig_grows_no_shape_by_a_controller_of_another_mo
     as its truth. Measured: 0.677 per shape, largest size 1.88 (noseSneer, the transfer's own);
     before, 0.860 with mouthLowerDownLeft at 4.2 x and eyeLookDownLeft at 3.3 x its truth."""
     import json
+    import shutil
 
-    from framework.benchmark import build_cases
     from framework.pipeline import generate
 
-    case = [p for p in build_cases(SHARED, tmp_path / "cases", n_frames=20, cases=(), rigs=("vroid",))
-            if p.name == "mpfb_hm08_vroid"][0]
+    case = tmp_path / "case"
+    shutil.copytree(hm08_vroid_case, case)
     (case / "target" / "landmarks.json").write_text(json.dumps({"scheme": "multipie68", "vertices": HM08_DETECTED}))
     m = generate(source=str(case / "source"), target=str(case / "target"), groundtruth=str(case / "truth"),
                  output_dir=str(tmp_path / "out"), backend="rig_regions")
@@ -247,6 +257,79 @@ def test_the_artist_heads_vroid_rig_grows_no_shape_by_a_controller_of_another_mo
     sizes = {n: v["size"] for n, v in m["per_shape"].items()}
     assert max(sizes.values()) < 2.5, max(sizes.items(), key=lambda kv: kv[1])
     assert m["summary"]["all"]["rel_mean"] < 0.72
+
+
+def _others_error(out, truth, t, kept):
+    ps = evaluate(out, truth, t)["per_shape"]
+    return float(np.mean([v["rel"] for n, v in ps.items() if n not in kept])), ps
+
+
+def test_the_targets_own_blinks_claim_their_controllers_and_share_their_size(demo_vroid):
+    """A target with eyeBlinkLeft/Right of its own beside its VRoid rig: they stay as the artist
+    made them, and they are evidence as named blinks are: the lids' closes are theirs, and the
+    shapes that move the same lids share their size (eyeLookDownLeft 'grown ... as eyeBlinkLeft').
+    The other shapes' error: test_kept_shapes_prints_the_others_error_with_and_without_them."""
+    s, t, truth, _ = demo_vroid
+    kept = ("eyeBlinkLeft", "eyeBlinkRight")
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, t.replace(blendshapes={n: truth[n] for n in kept}))
+    for n in kept:
+        np.testing.assert_array_equal(out[n], truth[n].astype(np.float32))
+    sizes = rr.report_["rig/kept_size"]
+    assert set(sizes) == set(kept) and min(sizes.values()) > 1.3, sizes     # the transferred blinks are short
+    assert not set(rr.report_["rig/grown"]) & set(kept)
+    assert "as eyeBlinkLeft" in rr.report_["sources"]["eyeLookDownLeft"]
+
+
+def test_kept_shapes_prints_the_others_error_with_and_without_them(demo_vroid, tmp_path, capsys):
+    """examples/kept_shapes.py on a case folder made of the demo VRoid target: with its blinks
+    kept, the other shapes' error is printed beside the rig alone's, no higher (0.2041 vs 0.2050),
+    with the kept blinks' sizes; a case that is not there is said and exits 2."""
+    import importlib.util
+    import re
+
+    from conftest import REPO
+    from framework.io import save_character_folder, write_obj
+
+    s, t, truth, _ = demo_vroid
+    case = tmp_path / "cases" / "demo_vroid"
+    save_character_folder(s, case / "source")
+    save_character_folder(t, case / "target")
+    (case / "truth").mkdir()
+    for n, x in truth.items():
+        write_obj(case / "truth" / f"{n}.obj", x, t.polygons)
+    spec = importlib.util.spec_from_file_location("kept_shapes", REPO / "examples" / "kept_shapes.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--cases", str(tmp_path / "cases"), "--only", "demo_vroid",
+                     "--keep", "eyeBlinkLeft,eyeBlinkRight"]) == 0
+    row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("| demo_vroid"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "eyeBlinkLeft + eyeBlinkRight" and cells[2].startswith("controllers"), row
+    assert float(cells[4]) <= float(cells[3]), row
+    assert re.search(r"eyeBlinkLeft 1\.\d\d", cells[5]), row
+    assert mod.main(["--cases", str(tmp_path / "cases"), "--only", "nowhere"]) == 2
+    assert mod.main(["--cases", str(tmp_path / "cases"), "--only", "demo_vroid", "--keep", "tongueOut"]) == 2
+
+
+@needs_shared
+def test_the_artist_heads_own_blinks_keep_its_eye_closes_from_sizing_the_eye_turns(hm08_vroid_case):
+    """The artist head's VRoid case with its own eyeBlinkLeft/Right kept: its lids' closes
+    (Fcl_EYE_Close_L/_R) are the blinks'. Before, unclaimed, they grew eyeLookDownLeft/Right
+    2.5 / 2.7 x, to 3.2 / 3.6 x the truth's size (error 2.5 / 2.9), and the other shapes erred
+    0.790; now 0.715, no eye turn grown."""
+    from framework.io import load_character, load_shapes
+
+    s, t = load_character(hm08_vroid_case / "source"), load_character(hm08_vroid_case / "target")
+    truth = load_shapes(hm08_vroid_case / "truth", t)
+    kept = ("eyeBlinkLeft", "eyeBlinkRight")
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, t.replace(blendshapes={n: truth[n] for n in kept}))
+    assert not {n for n in rr.report_["rig/grown"] if n.startswith("eyeLook")}, rr.report_["rig/grown"]
+    err, ps = _others_error(out, truth, t, kept)
+    biggest = max(((n, v["size"]) for n, v in ps.items()), key=lambda kv: kv[1])
+    assert biggest[1] < 2.5, biggest
+    assert err < 0.75, err
 
 
 def test_shapes_that_move_like_a_grown_one_share_its_growth():
@@ -973,6 +1056,46 @@ def test_a_performance_alone_gives_its_rig_back(demo_vroid, demo_vroid_result, t
     # given rig with both is closer still
     assert err["recovered"] < err["given, same rules"] + 0.01, err
     assert err["given"] < err["given, same rules"] - 0.01, err
+
+
+def test_a_performance_beside_the_targets_own_blinks_is_still_its_rig(demo_vroid, tmp_path):
+    """A target with a performance and two ARKit blinks of its own (no controllers), through
+    `python run.py ... backend=rig_regions`: the performance's controllers are recovered as
+    without the blinks, the blinks join them, stay as the artist made them, and the log says what
+    they gave. Before, the two blinks were the whole rig and the performance was dropped (the
+    anime head's VRoid performance 0.236 -> 0.307 over the other shapes). Measured on the demo:
+    0.2328 with both, 0.2375 with the performance alone, 0.2737 with the blinks alone."""
+    import json
+
+    from framework.dataset import sample_rig
+    from framework.io import load_shapes, save_character_folder
+    from test_pipeline import run_cli
+
+    s, t, truth, _ = demo_vroid
+    kept = ("eyeBlinkLeft", "eyeBlinkRight")
+    frames = sample_rig(t, 600, seed=4, shapes="rig").frames
+    own = {n: truth[n] for n in kept}
+    both = t.replace(rig={}, animation=frames, blendshapes=own)
+    save_character_folder(s, tmp_path / "source")
+    save_character_folder(both, tmp_path / "target")
+    p = run_cli(f"source.path={tmp_path / 'source'}", f"target.path={tmp_path / 'target'}",
+                f"output_dir={tmp_path / 'out'}", "backend=rig_regions", "tracking=none")
+    rep = json.loads((tmp_path / "out" / "metrics.json").read_text())["report"]
+    out = load_shapes(tmp_path / "out" / "blendshapes", t)
+    for n in kept:
+        np.testing.assert_allclose(out[n], truth[n], atol=2e-5)          # as the OBJ writes them
+    assert "the target's own ARKit shapes, kept as the artist made them, claim the controllers" in p.stdout
+    assert "eyeBlinkLeft (x1." in p.stdout, p.stdout
+    err = {"both": (_others_error(out, truth, t, kept)[0], rep["rig/kind"], rep["rig/atoms"])}
+    for label, tt in (("performance", t.replace(rig={}, animation=frames)),
+                      ("blinks alone", t.replace(rig={}, animation=None, blendshapes=own))):
+        rr = create("backend", "rig_regions")
+        err[label] = (_others_error(rr.transfer(s, tt), truth, t, kept)[0], rr.report_["rig/kind"],
+                      rr.report_["rig/atoms"])
+    assert err["both"][1] == err["performance"][1] == "controllers recovered from the animation", err
+    assert err["both"][2] == err["performance"][2] + 2, err
+    assert err["both"][0] < err["performance"][0] + 0.005, err
+    assert err["both"][0] < err["blinks alone"][0] - 0.02, err
 
 
 def test_the_rig_slides_the_registration_per_rig_and_the_classical_transfers_keep_theirs(demo, demo_vroid,

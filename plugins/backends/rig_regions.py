@@ -56,7 +56,10 @@ transfer alone, and the start whose dictionary reproduces the target's frames cl
 kept (``dictionary_start_margin``).
 
 ARKit shapes the target already has (``target.blendshapes``: a GLB with eyeBlinkLeft among its
-visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others.
+visemes) are kept exactly as the artist made them, and also serve as rig shapes for the others,
+beside the controllers or beside the ones recovered from a performance; each claims the
+controllers that make it alone, and a kept blink's size is shared as a named blink's
+(:meth:`RigRegionsBackend._kept_evidence`).
 A target with an animation but no rig controllers uses the controllers its performance was made
 with, recovered from the frames (the extreme rays of their cone: :func:`performance_controllers`),
 each at the largest weight a frame shows it alone with, and they size shapes as given controllers
@@ -355,6 +358,7 @@ def half_label(side: str | None) -> str:
 
 #: each blink, the side its controller's name gives, and the face's half it lies on (+x: the left)
 BLINK_HALVES = (("eyeBlinkLeft", "Left", "+x"), ("eyeBlinkRight", "Right", "-x"))
+BLINKS = frozenset(n for n, _, _ in BLINK_HALVES)
 
 
 def named_blinks(atom_names: list[str]) -> dict[str, list[tuple[int, str | None]]]:
@@ -478,32 +482,35 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
 def rig_atoms(target, max_frames: int = 200, seed: int = 0,
               recover: bool = True) -> tuple[list[str], np.ndarray, str]:
     """(names, (K, V, 3) offsets, kind): the target's rig controllers and its own ARKit shapes
-    (kind "controllers"); with neither, the controllers recovered from its animation
-    (:func:`performance_controllers`, kind "recovered", named ``controller 3 (frame 812)``) or,
-    when that fails or ``recover`` is False, its ``max_frames`` most different frames (kind
-    "frames"); else none ("none")."""
+    (kind "controllers"); without controllers but with an animation, the controllers recovered
+    from it (:func:`performance_controllers`, kind "recovered", named ``controller 3 (frame
+    812)``) or, when that fails or ``recover`` is False, its ``max_frames`` most different frames
+    (kind "frames"), each followed by its own ARKit shapes; else those shapes alone
+    ("controllers") or none ("none"). (A performance beside two ARKit blinks of its own was
+    dropped for the blinks alone: the anime head's VRoid performance 0.236 -> 0.307.)"""
     N0 = target.neutral.astype(np.float64)
     names, shapes = [], []
     for n, s in list(target.rig.items()) + list(target.blendshapes.items()):
-        names.append(n)
-        shapes.append(s.astype(np.float64) - N0)
-    if not names and target.animation is not None and len(target.animation):
+        d = s.astype(np.float64) - N0
+        if np.linalg.norm(d) > 1e-9 * target.diagonal:
+            names.append(n)
+            shapes.append(d)
+    kind = "controllers"
+    if not target.rig and target.animation is not None and len(target.animation):
         F = frame_offsets(target.animation, N0)
         found = performance_controllers(F, max_atoms=min(max_frames, 100), seed=seed) if recover else None
         if found is not None:
             ids, size = found
-            out = ([f"controller {k + 1} (frame {i})" for k, i in enumerate(ids)],
+            got = ([f"controller {k + 1} (frame {i})" for k, i in enumerate(ids)],
                    (F[ids] * size[:, None]).reshape(len(ids), -1, 3).astype(np.float64), "recovered")
         else:
             ids = distinct_frames(F, max_frames, seed)
-            out = [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0, "frames"
+            got = [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0, "frames"
         del F
-        return out
+        names, shapes, kind = got[0] + names, list(got[1]) + shapes, got[2]
     if not names:
         return [], np.zeros((0, target.n_vertices, 3)), "none"
-    D = np.stack(shapes)
-    big = np.linalg.norm(D.reshape(len(D), -1), axis=1) > 1e-9 * target.diagonal
-    return [n for n, b in zip(names, big) if b], D[big], "controllers"
+    return names, np.stack(shapes), kind
 
 
 @register("backend", "rig_regions")
@@ -759,9 +766,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 sources[n] = "geometric transfer (the target has no rig)"
                 continue
             m = masks[k]
-            e_side = (np.linalg.norm(g, axis=1) ** 2)
-            share = float((e_side * hp).sum() / max(e_side.sum(), 1e-30))
-            side = "+x" if share > self.one_sided else "-x" if share < 1 - self.one_sided else None
+            side = self._side(g, hp)
             atoms = A if side is None else A * halves[side][None, :, None]
             w = np.sqrt(m)[:, None]
             P = (atoms * w[None]).reshape(len(atoms), -1).T                    # (3V, K)
@@ -782,8 +787,11 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             f = fits[n]
             f["alone"] = self._alone((f["atoms"] * f["w"][None]).reshape(len(f["atoms"]), -1).T,
                                      (part * f["w"]).ravel(), 1.0, at)
+        evidence = self._kept_evidence(fits, kept, out, N0, names, masks, G, A, halves,
+                                       at if self.rescale and sized else None) if len(A) else {}
         grown = self._exclusive_growth(fits)
         grown.update({n: along for n, (_, _, _, along) in named.items()})
+        grown.update(evidence)
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
         # a recovered controller's size is an estimate from the frames (ict_cartoon_vroid_anim's left eye
         # close 2.39 x the transfer, the given rig's 1.38): shared across a whole region it spread to a
@@ -804,6 +812,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.report_["rig/size_trust"] = trusted
         sized_down: dict[str, float] = {}
         for n, f in fits.items():
+            if n in evidence:
+                continue                                    # the artist's own shape, kept as it is
             if n in named:
                 what, part, cos, _ = named[n]
                 out[n] = (N0 + part).astype(np.float32)
@@ -856,7 +866,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/shapes_blended": int(sum(1 for n in names if low < explained.get(n, 0) < high)),
             "rig/shapes_geometric": int(sum(1 for n in names if explained.get(n, 0) <= low)),
             "rig/explained_mean": float(np.mean(list(explained.values()))) if explained else 0.0,
-            "rig/grown": {n: round(v, 4) for n, v in grown.items()},
+            "rig/grown": {n: round(v, 4) for n, v in grown.items() if n not in evidence},
+            "rig/kept_size": {n: round(v, 4) for n, v in evidence.items()},
             "rig/named": {n: what for n, (what, *_) in named.items()},
             "rig/blinks_from": ("" if not named else "names" if recovered is None else
                                 "recovered controllers that close one eye alone"),
@@ -892,6 +903,42 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 what = words[0] if len(words) < 2 else "the mean of " + " and ".join(words)
                 out[n] = (what, part, cos, along)
         return out
+
+    def _kept_evidence(self, fits: dict[str, dict], kept: list[str], out: dict[str, np.ndarray], N0: np.ndarray,
+                       names: list[str], masks: np.ndarray, G: np.ndarray, A: np.ndarray, halves: dict[str, np.ndarray],
+                       at: float | None) -> dict[str, float]:
+        """The target's own ARKit shapes (kept as they are) as evidence of its style: each joins
+        ``fits``, so that it claims, against itself, the controllers that make it alone (``at``: the
+        controller-size test; None, a rig that sizes nothing: it claims none) and no other shape
+        takes their size. Unclaimed, a kept eyeBlinkLeft left its lid's close to size
+        eyeLookDownLeft: on the artist head's VRoid rig 3.2 x its truth (error 2.5). Comes back
+        as each one's growth to share: a kept blink's size along its transfer in its region, as
+        a named blink's (where it moves as the transfer does, cosine at least ``named_min_cos``);
+        1 for the others: a kept jawOpen's or smile's size, shared with the shapes that move like
+        it, measured worse (the demo's other shapes 0.192 -> 0.233 shared by region; by motion
+        +0.011 to -0.006 over four heads), each shape having a size of its own."""
+        evidence = {}
+        for n in kept:
+            k = names.index(n)
+            part = out[n].astype(np.float64) - N0
+            side = self._side(part, halves["+x"])
+            atoms = A if side is None else A * halves[side][None, :, None]
+            w = np.sqrt(masks[k])[:, None]
+            b = G[k] * w
+            f = dict(k=k, m=masks[k], w=w, atoms=atoms, c=None, gb=float((b * b).sum()), side=side, alone={})
+            if at is not None:
+                f["alone"] = self._alone((atoms * w[None]).reshape(len(atoms), -1).T, (part * w).ravel(), 1.0, at)
+            fits[n] = f
+            cos, along, _ = self._against_transfer(f, G, part)
+            evidence[n] = along if at is not None and n in BLINKS and cos >= self.named_min_cos else 1.0
+        return evidence
+
+    def _side(self, d: np.ndarray, hp: np.ndarray) -> str | None:
+        """The half of the face (+x: the left, weights ``hp``) that offsets ``d`` (V, 3) move, when
+        more than ``one_sided`` of their motion lies there; None for a two-sided shape."""
+        e = np.linalg.norm(d, axis=1) ** 2
+        share = float((e * hp).sum() / max(e.sum(), 1e-30))
+        return "+x" if share > self.one_sided else "-x" if share < 1 - self.one_sided else None
 
     @staticmethod
     def _against_transfer(f: dict, G: np.ndarray, part: np.ndarray) -> tuple[float, float, float]:
