@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from framework.evaluation import evaluate  # noqa: E402
-from framework.io import load_character, load_shapes  # noqa: E402
+from framework.benchmark import load_case  # noqa: E402
 from framework.registry import create, load_plugins  # noqa: E402
 
 DEFAULT_CASES = ["ict_anime_vrchat", "ict_chibi_vroid", "ict_cartoon_vrchat", "ict_anime_vroid_anim",
@@ -48,20 +48,19 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     load_plugins()
     sets = [tuple(k.split(",")) for k in a.keep]
-    print("| case | kept | rig | the others, rig alone | the others, with the kept shapes | kept sizes |")
-    print("|---|---|---|---|---|---|")
-    for case in a.only:
-        root = Path(a.cases) / case
-        if not (root / "truth").is_dir():
-            print(f"{case}: no such case under {a.cases} (python examples/benchmark.py builds them)",
-                  file=sys.stderr)
-            return 2
-        src, tgt = load_character(root / "source"), load_character(root / "target")
-        truth = load_shapes(root / "truth", tgt)
+    try:                                                # every case checked before the long runs
+        loaded = [load_case(a.cases, case) for case in a.only]
+    except FileNotFoundError as e:
+        print(e, file=sys.stderr)
+        return 2
+    for case, (_, _, truth) in zip(a.only, loaded):
         missing = sorted({n for s in sets for n in s} - set(truth))
         if missing:
             print(f"{case}: the truth has no {', '.join(missing)}", file=sys.stderr)
             return 2
+    print("| case | kept | rig | the others, rig alone | the others, with the kept shapes | kept sizes |")
+    print("|---|---|---|---|---|---|")
+    for case, (src, tgt, truth) in zip(a.only, loaded):
         alone = create("backend", a.backend).transfer(src, tgt)
         for kept in sets:
             backend = create("backend", a.backend)

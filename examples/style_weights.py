@@ -22,7 +22,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.io import load_character, load_shapes  # noqa: E402
+from framework.benchmark import load_case  # noqa: E402
 from framework.registry import create, load_plugins  # noqa: E402
 
 
@@ -43,13 +43,11 @@ def main(argv=None) -> int:
     print("| case | rig | transfers | " + " | ".join(f"restyled {s:g} / {r:g}" for s, r in pairs) + " |")
     print("|---|---|---|" + "---|" * len(pairs))
     for case in a.only:
-        root = Path(a.cases) / case
-        if not (root / "truth").is_dir():
-            print(f"{case}: no such case under {a.cases} (python examples/benchmark.py builds them)",
-                  file=sys.stderr)
+        try:
+            src, tgt, truth = load_case(a.cases, case)
+        except FileNotFoundError as e:
+            print(e, file=sys.stderr)
             return 2
-        src, tgt = load_character(root / "source"), load_character(root / "target")
-        truth = load_shapes(root / "truth", tgt)
         backend = create("backend", "rig_regions")
         backend.report_ = {}
         base, _ = geometric_starts(backend, src, tgt)

@@ -89,8 +89,9 @@ SETS: dict[str, dict] = {
 }
 
 
-def _write_case(root: Path, source: Character, target: Character, truth: dict[str, np.ndarray],
-                info: dict) -> Path:
+def write_case(root: Path, source: Character, target: Character, truth: dict[str, np.ndarray],
+               info: dict) -> Path:
+    """A case folder: source/, target/ (its ARKit shapes left out), truth/*.obj and case.json."""
     root.mkdir(parents=True, exist_ok=True)
     save_character_folder(source, root / "source")
     save_character_folder(target, root / "target", blendshapes=False)
@@ -100,6 +101,18 @@ def _write_case(root: Path, source: Character, target: Character, truth: dict[st
         write_obj(tdir / f"{n}.obj", x, target.polygons)
     (root / "case.json").write_text(json.dumps(info, indent=1))
     return root
+
+
+def load_case(cases, name: str) -> tuple[Character, Character, dict[str, np.ndarray]]:
+    """(source, target, truth) of the case ``name`` under the folder ``cases``; FileNotFoundError
+    saying how to build it when it is not there."""
+    from .io import load_character, load_shapes
+
+    root = Path(cases) / name
+    if not (root / "truth").is_dir():
+        raise FileNotFoundError(f"{name}: no such case under {cases} (python examples/benchmark.py builds them)")
+    target = load_character(root / "target")
+    return load_character(root / "source"), target, load_shapes(root / "truth", target)
 
 
 #: the edge length (cm) the benchmark's source is remeshed to
@@ -137,7 +150,7 @@ def make_ict_case(ict_npz, spec: CaseSpec, out: Path, source: Character, n_frame
     info = {"kind": "synthetic", "identity": spec.identity, "preset": spec.preset,
             "edge": spec.edge, "target_vertices": tgt.n_vertices, "frames": n_frames,
             "rig": "full", "given": "animation", "source": source.name}
-    path = _write_case(out / spec.name, source, tgt, truth, info)
+    path = write_case(out / spec.name, source, tgt, truth, info)
     _write_weights(path, ds, key)
     styled = style_shapes(target.neutral, truth, seed=seed + spec.identity)
     info = dict(info, style="framework.rigs.style_shapes", jitter=jitter)
@@ -153,11 +166,11 @@ def _realistic_cases(out: Path, name: str, source: Character, target: Character,
     for r, kind in enumerate(rigs):
         rigged, key = realistic_rig(target, truth, kind, seed=seed + 17 * r, jitter=jitter)
         rigged = rigged.replace(name=f"{name}_{kind}", animation=None)
-        paths.append(_write_case(out / f"{name}_{kind}", source, rigged, truth,
+        paths.append(write_case(out / f"{name}_{kind}", source, rigged, truth,
                                  dict(info, rig=kind, given="rig", controllers=len(rigged.rig))))
         ds = sample_rig(rigged, n_frames, seed=seed + 17 * r + 1, shapes="rig")
         anim = rigged.replace(name=f"{name}_{kind}_anim", rig={}, animation=ds.frames)
-        p = _write_case(out / f"{name}_{kind}_anim", source, anim, truth,
+        p = write_case(out / f"{name}_{kind}_anim", source, anim, truth,
                         dict(info, rig=kind, given="animation"))
         _write_weights(p, ds, key)
         paths.append(p)
@@ -186,7 +199,7 @@ def make_mpfb_case(mpfb_dir, out: Path, source: Character, n_frames: int = 1200,
     tgt = ch.replace(name="mpfb_hm08", blendshapes={}, rig={}, animation=ds.frames, units="m")
     info = {"kind": "artist", "character": "MakeHuman hm08 (CC0)", "target_vertices": tgt.n_vertices,
             "frames": n_frames, "rig": "full", "given": "animation"}
-    path = _write_case(out / "mpfb_hm08", source, tgt, truth, info)
+    path = write_case(out / "mpfb_hm08", source, tgt, truth, info)
     _write_weights(path, ds, key)
     base = ch.replace(name="mpfb_hm08", blendshapes={}, rig={}, animation=None, units="m")
     return [path] + _realistic_cases(out, "mpfb_hm08", source, base, truth, info, rigs, n_frames, seed + 99)

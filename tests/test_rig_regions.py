@@ -285,22 +285,9 @@ def test_kept_shapes_prints_the_others_error_with_and_without_them(demo_vroid, t
     """examples/kept_shapes.py on a case folder made of the demo VRoid target: with its blinks
     kept, the other shapes' error is printed beside the rig alone's, no higher (0.2041 vs 0.2050),
     with the kept blinks' sizes; a case that is not there is said and exits 2."""
-    import importlib.util
     import re
 
-    from conftest import REPO
-    from framework.io import save_character_folder, write_obj
-
-    s, t, truth, _ = demo_vroid
-    case = tmp_path / "cases" / "demo_vroid"
-    save_character_folder(s, case / "source")
-    save_character_folder(t, case / "target")
-    (case / "truth").mkdir()
-    for n, x in truth.items():
-        write_obj(case / "truth" / f"{n}.obj", x, t.polygons)
-    spec = importlib.util.spec_from_file_location("kept_shapes", REPO / "examples" / "kept_shapes.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _demo_case_and_example(demo_vroid, tmp_path, "kept_shapes")
     assert mod.main(["--cases", str(tmp_path / "cases"), "--only", "demo_vroid",
                      "--keep", "eyeBlinkLeft,eyeBlinkRight"]) == 0
     row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("| demo_vroid"))
@@ -558,27 +545,30 @@ def test_the_transfers_are_restyled_as_the_targets_rig_moves_and_not_by_another_
         np.testing.assert_array_equal(x[n], y[n])
 
 
+def _demo_case_and_example(demo_vroid, tmp_path, script: str):
+    """The demo VRoid pair written as benchmark case ``demo_vroid`` under tmp_path/cases, and
+    examples/<script>.py loaded as a module."""
+    import importlib.util
+
+    from conftest import REPO
+    from framework.benchmark import write_case
+
+    s, t, truth, _ = demo_vroid
+    write_case(tmp_path / "cases" / "demo_vroid", s, t, truth, {})
+    spec = importlib.util.spec_from_file_location(script, REPO / "examples" / f"{script}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def test_style_weights_prints_the_restyled_transfers_closer_to_the_truth(demo_vroid, tmp_path, capsys):
     """examples/style_weights.py on a case folder made of the demo VRoid target: the restyled
     transfers' per-shape error (0.3 / 0.02) is below the transfers' own, and their mixes explain
     more of the rig (measured 0.2819 -> 0.2615, 0.977 -> 0.990); a case that is not there is said and
     exits 2."""
-    import importlib.util
     import re
 
-    from conftest import REPO
-    from framework.io import save_character_folder, write_obj
-
-    s, t, truth, _ = demo_vroid
-    case = tmp_path / "cases" / "demo_vroid"
-    save_character_folder(s, case / "source")
-    save_character_folder(t, case / "target")
-    (case / "truth").mkdir()
-    for n, x in truth.items():
-        write_obj(case / "truth" / f"{n}.obj", x, t.polygons)
-    spec = importlib.util.spec_from_file_location("style_weights", REPO / "examples" / "style_weights.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _demo_case_and_example(demo_vroid, tmp_path, "style_weights")
     assert mod.main(["--cases", str(tmp_path / "cases"), "--only", "demo_vroid", "--weights", "0.3,0.02"]) == 0
     row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("| demo_vroid"))
     (e0, q0), (e1, q1) = [(float(a), float(b)) for a, b in re.findall(r"([0-9.]+) \(explains ([0-9.]+)\)", row)]
