@@ -495,7 +495,6 @@ def rig_atoms(target, max_frames: int = 200, seed: int = 0,
         if np.linalg.norm(d) > 1e-9 * target.diagonal:
             names.append(n)
             shapes.append(d)
-    kind = "controllers"
     if not target.rig and target.animation is not None and len(target.animation):
         F = frame_offsets(target.animation, N0)
         found = performance_controllers(F, max_atoms=min(max_frames, 100), seed=seed) if recover else None
@@ -507,10 +506,12 @@ def rig_atoms(target, max_frames: int = 200, seed: int = 0,
             ids = distinct_frames(F, max_frames, seed)
             got = [f"frame {i}" for i in ids], np.asarray(target.animation[ids], np.float64) - N0, "frames"
         del F
-        names, shapes, kind = got[0] + names, list(got[1]) + shapes, got[2]
+        if not shapes:
+            return got
+        return got[0] + names, np.concatenate([got[1], np.stack(shapes)]), got[2]
     if not names:
         return [], np.zeros((0, target.n_vertices, 3)), "none"
-    return names, np.stack(shapes), kind
+    return names, np.stack(shapes), "controllers"
 
 
 @register("backend", "rig_regions")
@@ -769,7 +770,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             side = self._side(g, hp)
             atoms = A if side is None else A * halves[side][None, :, None]
             w = np.sqrt(m)[:, None]
-            P = (atoms * w[None]).reshape(len(atoms), -1).T                    # (3V, K)
+            P = self._columns(atoms, w)
             b = (g * w).ravel()
             c = sparse_nonneg_fit(P, b, self.max_atoms) if self.max_atoms else nonneg_fit(P, b)
             gb = float(b @ b)
@@ -784,9 +785,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             # the artist's own blink, not its transfer, is what a controller that closes the eye is
             # measured against for owning it: against the transfer, Fcl_EYE_Joy (a blink and a cheek)
             # explained the artist head's eyeLookDownLeft as well and grew it 1.95 x
-            f = fits[n]
-            f["alone"] = self._alone((f["atoms"] * f["w"][None]).reshape(len(f["atoms"]), -1).T,
-                                     (part * f["w"]).ravel(), 1.0, at)
+            fits[n]["alone"] = self._claims(fits[n], part, at)
         evidence = self._kept_evidence(fits, kept, out, N0, names, masks, G, A, halves,
                                        at if self.rescale and sized else None) if len(A) else {}
         grown = self._exclusive_growth(fits)
@@ -925,13 +924,23 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             atoms = A if side is None else A * halves[side][None, :, None]
             w = np.sqrt(masks[k])[:, None]
             b = G[k] * w
-            f = dict(k=k, m=masks[k], w=w, atoms=atoms, c=None, gb=float((b * b).sum()), side=side, alone={})
+            f = dict(k=k, w=w, atoms=atoms, gb=float((b * b).sum()), alone={})     # what the size rules read
             if at is not None:
-                f["alone"] = self._alone((atoms * w[None]).reshape(len(atoms), -1).T, (part * w).ravel(), 1.0, at)
+                f["alone"] = self._claims(f, part, at)
             fits[n] = f
             cos, along, _ = self._against_transfer(f, G, part)
             evidence[n] = along if at is not None and n in BLINKS and cos >= self.named_min_cos else 1.0
         return evidence
+
+    @staticmethod
+    def _columns(atoms: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Rig parts (K, V, 3) weighted per vertex by ``w`` (V, 1), as the columns (3V, K) of a fit."""
+        return (atoms * w[None]).reshape(len(atoms), -1).T
+
+    def _claims(self, f: dict, part: np.ndarray, at: float) -> dict[int, tuple[float, float]]:
+        """The controllers that make ``part`` (V, 3), the artist's own shape, alone, in the region
+        of the fit ``f`` (:meth:`_alone` against the part instead of the transfer)."""
+        return self._alone(self._columns(f["atoms"], f["w"]), (part * f["w"]).ravel(), 1.0, at)
 
     def _side(self, d: np.ndarray, hp: np.ndarray) -> str | None:
         """The half of the face (+x: the left, weights ``hp``) that offsets ``d`` (V, 3) move, when
