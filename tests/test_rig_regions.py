@@ -711,6 +711,16 @@ def test_on_another_artists_rig_what_the_rig_does_not_make_moves_as_far_as_the_t
     assert geometric >= 5 and made >= 3, (geometric, made)
     e_on, e_off = (evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for x in (a, b))
     assert e_on < e_off - 0.01, (e_on, e_off)
+    # size_trust_power: the trust is k to that power (2 measured worse on the held-out heads; 1 kept)
+    sq = create("backend", "rig_regions", size_trust_power=2.0)
+    sq.report_ = {}
+    c = sq.refine(noisy, t)
+    assert sq.report_["rig/size_trust"] == pytest.approx(k * k)
+    for n, src in off.report_["sources"].items():
+        if src.startswith("geometric transfer"):
+            np.testing.assert_allclose(c[n] - N, k * k * (b[n] - N), atol=1e-5 * t.diagonal)
+    with pytest.raises(ValueError, match="size_trust_power must be above 0"):
+        create("backend", "rig_regions", size_trust_power=0)
 
 
 def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid, tmp_path):

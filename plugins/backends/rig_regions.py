@@ -626,6 +626,16 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             measured worse on both. ``rig/size_trust`` reports k (1 on every case whose transfers
             explain the rig: all ICT-source stylized ones), ``rig/sized_down`` each factor. False:
             the transfer's size.
+        size_trust_power: the trust is k to this power (1: k). Measured at 2: the artist head's
+            four realistic rigs (ICT source) 0.737 / 0.484 -> 0.693 / 0.497 per-shape mean /
+            global (its eye turns and sneers, 2-2.7 x the truth's size at k, shrink; its smiles,
+            jaw sideways and frowns, short already, grow worse), but the MakeHuman source onto the
+            held-out stylized heads 0.6845 / 0.5395 -> 0.6923 / 0.5610, worse on all 16: k is
+            kept; k^2 on the shapes with beta 0 only (a throwaway change; the others at k + (1 - k) beta): the same, 0.694 /
+            0.497 and 0.6913 / 0.5596. With the truth, the one best common factor of the shapes the
+            rig does not make is 0.37-0.49 of their transfer on the artist head (k 0.68-0.83) and
+            0.67-0.89 on the held-out heads (k 0.67-0.86): k fits the held-out heads, no power of
+            it both.
         motion_registration: before any transfer, slide the landmark registration along the
             target's surface until the wrapped source shapes' mixes move as the target's rig
             controllers (or its performance's most different frames) do
@@ -657,6 +667,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  named_blinks: bool = True, named_min_cos: float = 0.5, unmix_as_explained: bool = True,
                  recover_controllers: bool = True, share_by: str = "region", recipe_size: bool = True,
                  recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True,
+                 size_trust_power: float = 1.0,
                  motion_registration: bool = True, style_map: bool = True, style_smooth: float = 0.3,
                  style_ridge: float = 0.02):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance,
@@ -691,6 +702,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.recovered_blinks = bool(recovered_blinks)
         self.blink_alone = float(blink_alone)
         self.size_trust = bool(size_trust)
+        if not size_trust_power > 0:
+            raise ValueError(f"backend.size_trust_power must be above 0, got {size_trust_power}")
+        self.size_trust_power = float(size_trust_power)
         self.style_map = bool(style_map)
         self.style_smooth = float(style_smooth)
         self.style_ridge = float(style_ridge)
@@ -807,7 +821,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         growth = {n: v for n, (v, _) in {**shared, **by_recipe}.items()}
         # another artist's rig: what the rig does not make moves as far as the transfers are trusted (the
         # shapes it makes keep the transfer's size, measured better; a controller's size is the artist's)
-        trusted = kappa if self.size_trust else 1.0
+        trusted = kappa ** self.size_trust_power if self.size_trust else 1.0
         self.report_["rig/size_trust"] = trusted
         sized_down: dict[str, float] = {}
         for n, f in fits.items():
