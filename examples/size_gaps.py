@@ -14,11 +14,19 @@ its truth, per-shape mean relative error of:
   source's landmark motion so scaled, against the shape's own at the target's landmarks): the
   feature-size rule README reports as tried and not kept.
 
+- ``not made x``: the one factor common to the shapes the run says the rig does not make (their source
+  in ``shape_sources.json`` says "the rig does not make it", another artist's rig:
+  :meth:`~plugins.backends.rig_regions.RigRegionsBackend` ``size_trust``) that errs least over them
+  (:func:`best_common_factor`), as a multiple of their size in the run, with their mean error at the
+  run's size and at that factor; ``k`` is the run's ``rig/size_trust``. Above 1: they are too short
+  together; 1 (or "-") where k = 1 or no shape is so made.
+
 ``--shapes`` adds per shape the median s* over the cases (above 1: the shape is too small).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 from pathlib import Path
@@ -59,6 +67,20 @@ def spread_scale(src_motion: np.ndarray, own_motion: np.ndarray, ratios, share: 
     return float(np.clip(num / den, 0.5, 2.0)) if den > 0 and num > 0 else 1.0
 
 
+def best_common_factor(pairs, factors=np.linspace(0.2, 2.0, 181)) -> tuple[float, float, float]:
+    """(f, mean before, mean at f): the one factor f of ``factors`` that, applied to every shape's offsets
+    P of ``pairs`` ((P, T) with T the true offsets), gives the lowest mean relative error |f P - T| / |T|."""
+    r, c = [], []
+    for P, T in pairs:
+        nt, npr = float(np.linalg.norm(T)), float(np.linalg.norm(P))
+        r.append(npr / max(nt, 1e-30))
+        c.append(float((P * T).sum()) / max(npr * nt, 1e-30))
+    r, c = np.array(r), np.array(c)
+    err = lambda f: float(np.sqrt(np.maximum(f * f * r * r - 2 * f * r * c + 1, 0)).mean())  # noqa: E731
+    best = min(factors, key=err)
+    return float(best), err(1.0), err(best)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="the benchmark's runs folder")
@@ -68,7 +90,8 @@ def main(argv=None) -> int:
     ap.add_argument("--shapes", action="store_true", help="per shape the median s* over the cases")
     a = ap.parse_args(argv)
     rows, per_shape = [], {}
-    print("| case | run | size oracle | landmark spread | median s* |\n|---|---|---|---|---|")
+    print("| case | run | size oracle | landmark spread | median s* | k | not made x (n; mean -> at x) |\n"
+          "|---|---|---|---|---|---|---|")
     for run in sorted(Path(a.out).glob(f"*/{a.backend}")):
         case = run.parent.name
         if not re.search(r"_(vrchat|vroid)", case) or (a.only and case not in a.only) or \
@@ -81,9 +104,13 @@ def main(argv=None) -> int:
             if src.landmarks is not None and tgt.landmarks is not None else None
         truth, got = load_shapes(cdir / "truth", tgt), load_shapes(run / "blendshapes", tgt)
         moves = set(evaluate(got, truth, tgt)["per_shape"])          # the scored shapes: truth moves
-        oracle, spread, ss = {}, {}, []
+        sources = json.loads((run / "shape_sources.json").read_text()) if (run / "shape_sources.json").exists() else {}
+        report = json.loads((run / "metrics.json").read_text()).get("report", {}) if (run / "metrics.json").exists() else {}
+        oracle, spread, ss, not_made = {}, {}, [], []
         for n in moves:
             T, P = truth[n].astype(np.float64) - N, got[n].astype(np.float64) - N
+            if "the rig does not make" in sources.get(n, ""):
+                not_made.append((P, T))
             s = float((P * T).sum() / max((P * P).sum(), 1e-30))
             ss.append(s)
             per_shape.setdefault(n, []).append(s)
@@ -94,12 +121,18 @@ def main(argv=None) -> int:
         mean = lambda shapes: evaluate(shapes, truth, tgt)["summary"]["all"]["rel_mean"] if shapes else float("nan")  # noqa: E731
         row = (mean(got), mean(oracle), mean(spread))
         rows.append(row)
-        print(f"| {case} | {row[0]:.3f} | {row[1]:.3f} | {row[2]:.3f} | {np.median(ss):.2f} |")
+        k = report.get("rig/size_trust")
+        made = "-"
+        if not_made:
+            f, before, after = best_common_factor(not_made)
+            made = f"{f:.2f} ({len(not_made)}; {before:.3f} -> {after:.3f})"
+        print(f"| {case} | {row[0]:.3f} | {row[1]:.3f} | {row[2]:.3f} | {np.median(ss):.2f} | "
+              f"{'-' if k is None else f'{k:.2f}'} | {made} |")
     if not rows:
         print(f"no run folders {a.out}/*/{a.backend} of realistic-rig cases", file=sys.stderr)
         return 1
     m = np.mean(rows, axis=0)
-    print(f"| mean ({len(rows)} cases) | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} | |")
+    print(f"| mean ({len(rows)} cases) | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} | | | |")
     if a.shapes:
         print("\n| shape | median s* | range |\n|---|---|---|")
         for n, v in sorted(per_shape.items(), key=lambda kv: -abs(np.log(np.median(kv[1])))):

@@ -723,6 +723,31 @@ def test_on_another_artists_rig_what_the_rig_does_not_make_moves_as_far_as_the_t
         create("backend", "rig_regions", size_trust_power=0)
 
 
+def test_size_gaps_finds_the_one_factor_common_to_shapes_that_err_least():
+    """examples/size_gaps.py's ``best_common_factor`` (the one factor of the shapes another artist's rig
+    does not make): shapes all twice the truth give 0.5 and no error there; the truth itself 1 and no
+    error; a shape twice the truth beside one at its size: (|2f - 1| + |f - 1|) / 2 is least at 0.5
+    (0.25, against 0.5 at 1); a shape at right angles to its truth errs least not moving (the
+    smallest factor)."""
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("size_gaps", REPO / "examples" / "size_gaps.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rng = np.random.default_rng(0)
+    T = [rng.normal(size=(30, 3)) for _ in range(4)]
+    f, before, after = mod.best_common_factor([(2 * t, t) for t in T])
+    assert f == pytest.approx(0.5) and before == pytest.approx(1.0) and after == pytest.approx(0.0, abs=1e-9)
+    f, before, after = mod.best_common_factor([(t, t) for t in T])
+    assert f == pytest.approx(1.0) and before == pytest.approx(0.0, abs=1e-9) == after
+    f, before, after = mod.best_common_factor([(2 * T[0], T[0]), (T[1], T[1])])
+    assert f == pytest.approx(0.5) and before == pytest.approx(0.5) and after == pytest.approx(0.25)
+    f, _, _ = mod.best_common_factor([(np.cross(T[0], [1.0, 0.0, 0.0]), T[0])])   # cosine 0, row by row
+    assert f == pytest.approx(0.2)
+
+
 def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid, tmp_path):
     """`python run.py backend=rig_regions` on a VRoid-rigged target: the log names the blinks taken
     from the controllers named so, the shapes at their controller's size and those grown as the

@@ -632,9 +632,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             jaw sideways and frowns, short already, grow worse), but the MakeHuman source onto the
             held-out stylized heads 0.6845 / 0.5395 -> 0.6923 / 0.5610, worse on all 16: k is
             kept; k^2 on the shapes with beta 0 only (a throwaway change; the others at k + (1 - k) beta): the same, 0.694 /
-            0.497 and 0.6913 / 0.5596. With the truth, the one best common factor of the shapes the
-            rig does not make is 0.37-0.49 of their transfer on the artist head (k 0.68-0.83) and
-            0.67-0.89 on the held-out heads (k 0.67-0.86): k fits the held-out heads, no power of
+            0.497 and 0.6913 / 0.5596. With the truth (examples/size_gaps.py, ``not made x``), the
+            shapes the rig does not make want x0.55-0.62 more on the artist head (k 0.68-0.83) and
+            x0.91-1.22 on the held-out heads (k 0.67-0.86): k fits the held-out heads, no power of
             it both.
         motion_registration: before any transfer, slide the landmark registration along the
             target's surface until the wrapped source shapes' mixes move as the target's rig
