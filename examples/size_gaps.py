@@ -19,7 +19,7 @@ its truth, per-shape mean relative error of:
   :meth:`~plugins.backends.rig_regions.RigRegionsBackend` ``size_trust``) that errs least over them
   (:func:`best_common_factor`), as a multiple of their size in the run, with their mean error at the
   run's size and at that factor; ``k`` is the run's ``rig/size_trust``. Above 1: they are too short
-  together; 1 (or "-") where k = 1 or no shape is so made.
+  together; "-" where no shape is so made (with k = 1 none is).
 
 ``--shapes`` adds per shape the median s* over the cases (above 1: the shape is too small).
 """
