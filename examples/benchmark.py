@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from framework.benchmark import SETS, build_cases, rig_kind  # noqa: E402
-from framework.evaluation import best_size_error  # noqa: E402
+from framework.evaluation import best_size_error, scaled_sq_error  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
 
@@ -101,9 +101,8 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
 
 
 def _scaled_sq(m: dict, f: float) -> float:
-    """|f (R - N) - (G - N)|^2 / |G - N|^2 of a shape's metrics ``m`` (its size r and cosine c) scaled
-    by f: f^2 r^2 - 2 f r c + 1."""
-    return max(f * f * m["size"] ** 2 - 2 * f * m["size"] * m["cos"] + 1.0, 0.0)
+    """:func:`framework.evaluation.scaled_sq_error` of a shape's metrics ``m`` (its size and cosine)."""
+    return float(scaled_sq_error(m["size"], m["cos"], f))
 
 
 def size_or_direction(results: dict, backends: list[str], groups: dict[str, list[str]], head: str) -> str:

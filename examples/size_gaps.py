@@ -37,7 +37,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from framework import landmarks as lm  # noqa: E402
-from framework.evaluation import evaluate  # noqa: E402
+from framework.evaluation import evaluate, scaled_sq_error  # noqa: E402
 from framework.io import load_character, load_shapes  # noqa: E402
 
 #: the 68 landmarks' groups, each brow on its own
@@ -67,16 +67,13 @@ def spread_scale(src_motion: np.ndarray, own_motion: np.ndarray, ratios, share: 
     return float(np.clip(num / den, 0.5, 2.0)) if den > 0 and num > 0 else 1.0
 
 
-def best_common_factor(pairs, factors=np.linspace(0.2, 2.0, 181)) -> tuple[float, float, float]:
-    """(f, mean before, mean at f): the one factor f of ``factors`` that, applied to every shape's offsets
-    P of ``pairs`` ((P, T) with T the true offsets), gives the lowest mean relative error |f P - T| / |T|."""
-    r, c = [], []
-    for P, T in pairs:
-        nt, npr = float(np.linalg.norm(T)), float(np.linalg.norm(P))
-        r.append(npr / max(nt, 1e-30))
-        c.append(float((P * T).sum()) / max(npr * nt, 1e-30))
-    r, c = np.array(r), np.array(c)
-    err = lambda f: float(np.sqrt(np.maximum(f * f * r * r - 2 * f * r * c + 1, 0)).mean())  # noqa: E731
+def best_common_factor(metrics, factors=np.linspace(0.2, 2.0, 181)) -> tuple[float, float, float]:
+    """(f, mean before, mean at f): the one factor f of ``factors`` that, applied to every shape of
+    ``metrics`` (their per-shape scores, :func:`framework.evaluation.evaluate`'s: size and cosine
+    against the truth), gives the lowest mean relative error (:func:`scaled_sq_error`)."""
+    r = np.array([m["size"] for m in metrics])
+    c = np.array([m["cos"] for m in metrics])
+    err = lambda f: float(np.sqrt(scaled_sq_error(r, c, f)).mean())  # noqa: E731
     best = min(factors, key=err)
     return float(best), err(1.0), err(best)
 
@@ -103,14 +100,15 @@ def main(argv=None) -> int:
         ratios = spread_ratios(Ns[src.landmarks], N[tgt.landmarks]) \
             if src.landmarks is not None and tgt.landmarks is not None else None
         truth, got = load_shapes(cdir / "truth", tgt), load_shapes(run / "blendshapes", tgt)
-        moves = set(evaluate(got, truth, tgt)["per_shape"])          # the scored shapes: truth moves
+        scored = evaluate(got, truth, tgt)
+        moves = set(scored["per_shape"])                              # the scored shapes: truth moves
         sources = json.loads((run / "shape_sources.json").read_text()) if (run / "shape_sources.json").exists() else {}
         report = json.loads((run / "metrics.json").read_text()).get("report", {}) if (run / "metrics.json").exists() else {}
         oracle, spread, ss, not_made = {}, {}, [], []
         for n in moves:
             T, P = truth[n].astype(np.float64) - N, got[n].astype(np.float64) - N
             if "the rig does not make" in sources.get(n, ""):
-                not_made.append((P, T))
+                not_made.append(scored["per_shape"][n])
             s = float((P * T).sum() / max((P * P).sum(), 1e-30))
             ss.append(s)
             per_shape.setdefault(n, []).append(s)
@@ -119,7 +117,7 @@ def main(argv=None) -> int:
                 k = spread_scale((src.blendshapes[n].astype(np.float64) - Ns)[src.landmarks], P[tgt.landmarks], ratios)
                 spread[n] = N + k * P
         mean = lambda shapes: evaluate(shapes, truth, tgt)["summary"]["all"]["rel_mean"] if shapes else float("nan")  # noqa: E731
-        row = (mean(got), mean(oracle), mean(spread))
+        row = (scored["summary"]["all"]["rel_mean"], mean(oracle), mean(spread))
         rows.append(row)
         k = report.get("rig/size_trust")
         made = "-"

@@ -52,6 +52,12 @@ def best_size_error(cos: float) -> float:
     return float(np.sqrt(max(1.0 - c * c, 0.0)))
 
 
+def scaled_sq_error(size, cos, f):
+    """|f (R - N) - (G - N)|^2 / |G - N|^2 of a motion whose size is ``size`` x the truth's and whose
+    cosine with it is ``cos``, scaled by f: f^2 size^2 - 2 f size cos + 1 (numbers or arrays)."""
+    return np.maximum(f * f * size * size - 2 * f * size * cos + 1.0, 0.0)
+
+
 def _summary(per: dict[str, dict[str, float]], names) -> dict[str, float]:
     names = [n for n in names if n in per and np.isfinite(per[n]["rel"])]
     if not names:

@@ -305,10 +305,9 @@ def test_the_artist_heads_own_blinks_keep_its_eye_closes_from_sizing_the_eye_tur
     (Fcl_EYE_Close_L/_R) are the blinks'. Before, unclaimed, they grew eyeLookDownLeft/Right
     2.5 / 2.7 x, to 3.2 / 3.6 x the truth's size (error 2.5 / 2.9), and the other shapes erred
     0.790; now 0.715, no eye turn grown."""
-    from framework.io import load_character, load_shapes
+    from framework.benchmark import load_case
 
-    s, t = load_character(hm08_vroid_case / "source"), load_character(hm08_vroid_case / "target")
-    truth = load_shapes(hm08_vroid_case / "truth", t)
+    s, t, truth = load_case(hm08_vroid_case.parent, hm08_vroid_case.name)
     kept = ("eyeBlinkLeft", "eyeBlinkRight")
     rr = create("backend", "rig_regions")
     out = rr.transfer(s, t.replace(blendshapes={n: truth[n] for n in kept}))
@@ -545,20 +544,26 @@ def test_the_transfers_are_restyled_as_the_targets_rig_moves_and_not_by_another_
         np.testing.assert_array_equal(x[n], y[n])
 
 
-def _demo_case_and_example(demo_vroid, tmp_path, script: str):
-    """The demo VRoid pair written as benchmark case ``demo_vroid`` under tmp_path/cases, and
-    examples/<script>.py loaded as a module."""
+def _example(script: str):
+    """examples/<script>.py loaded as a module."""
     import importlib.util
 
     from conftest import REPO
-    from framework.benchmark import write_case
 
-    s, t, truth, _ = demo_vroid
-    write_case(tmp_path / "cases" / "demo_vroid", s, t, truth, {})
     spec = importlib.util.spec_from_file_location(script, REPO / "examples" / f"{script}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def _demo_case_and_example(demo_vroid, tmp_path, script: str):
+    """The demo VRoid pair written as benchmark case ``demo_vroid`` under tmp_path/cases, and
+    examples/<script>.py loaded as a module."""
+    from framework.benchmark import write_case
+
+    s, t, truth, _ = demo_vroid
+    write_case(tmp_path / "cases" / "demo_vroid", s, t, truth, {})
+    return _example(script)
 
 
 def test_style_weights_prints_the_restyled_transfers_closer_to_the_truth(demo_vroid, tmp_path, capsys):
@@ -729,22 +734,21 @@ def test_size_gaps_finds_the_one_factor_common_to_shapes_that_err_least():
     error; a shape twice the truth beside one at its size: (|2f - 1| + |f - 1|) / 2 is least at 0.5
     (0.25, against 0.5 at 1); a shape at right angles to its truth errs least not moving (the
     smallest factor)."""
-    import importlib.util
+    from framework.evaluation import shape_metrics
 
-    from conftest import REPO
+    mod = _example("size_gaps")
 
-    spec = importlib.util.spec_from_file_location("size_gaps", REPO / "examples" / "size_gaps.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     rng = np.random.default_rng(0)
     T = [rng.normal(size=(30, 3)) for _ in range(4)]
-    f, before, after = mod.best_common_factor([(2 * t, t) for t in T])
+    N = np.zeros((30, 3))
+    scores = lambda pairs: [shape_metrics(P, t, N, 1.0) for P, t in pairs]  # noqa: E731
+    f, before, after = mod.best_common_factor(scores([(2 * t, t) for t in T]))
     assert f == pytest.approx(0.5) and before == pytest.approx(1.0) and after == pytest.approx(0.0, abs=1e-9)
-    f, before, after = mod.best_common_factor([(t, t) for t in T])
+    f, before, after = mod.best_common_factor(scores([(t, t) for t in T]))
     assert f == pytest.approx(1.0) and before == pytest.approx(0.0, abs=1e-9) == after
-    f, before, after = mod.best_common_factor([(2 * T[0], T[0]), (T[1], T[1])])
+    f, before, after = mod.best_common_factor(scores([(2 * T[0], T[0]), (T[1], T[1])]))
     assert f == pytest.approx(0.5) and before == pytest.approx(0.5) and after == pytest.approx(0.25)
-    f, _, _ = mod.best_common_factor([(np.cross(T[0], [1.0, 0.0, 0.0]), T[0])])   # cosine 0, row by row
+    f, _, _ = mod.best_common_factor(scores([(np.cross(T[0], [1.0, 0.0, 0.0]), T[0])]))   # cosine 0, row by row
     assert f == pytest.approx(0.2)
 
 
