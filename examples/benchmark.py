@@ -6,7 +6,9 @@
 
 Cases (framework/benchmark.py) are built once from ../shared/data into --cases: four stylized ICT
 identities (synthetic, ground truth known exactly) and the MPFB hm08 head (artist-made shapes),
-each with the hidden full rig and with VRChat / VRoid rigs (rig given, or only an animation).
+each with the hidden full rig and with VRChat / VRoid rigs (rig given, or only an animation);
+``--rigs mmd`` builds MMD-morph rigs instead (``framework.rigs.MMD``, a kind no rule was chosen on;
+give it its own ``--cases`` and ``--out``).
 ``--heldout`` builds and runs instead the held-out set (``framework.benchmark.HELDOUT_CASES``,
 default folders heldout_cases/ and heldout_out/): four other identities, two proportions the
 default cases lack, wider artist sizes; no default of any backend was chosen on it. ``--fresh``
@@ -31,7 +33,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.benchmark import SETS, build_cases, rig_kind  # noqa: E402
+from framework.benchmark import RIG_KINDS, SETS, build_cases, rig_kind  # noqa: E402
+from framework.rigs import RIG_RECIPES  # noqa: E402
 from framework.evaluation import best_size_error, scaled_sq_error  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
@@ -62,6 +65,14 @@ def _config(overrides: list[str], case: Path, out: Path, extra: list[str]):
             f"target.groundtruth={case / 'truth'}", f"output_dir={out}", "tracking=none"])
 
 
+#: how the tables name the realistic rig kinds
+RIG_NAMES = {"vrchat": "VRChat", "vroid": "VRoid", "mmd": "MMD"}
+
+
+def _rig_order(kind: str) -> int:
+    return list(RIG_RECIPES).index(kind) if kind in RIG_RECIPES else len(RIG_RECIPES)
+
+
 def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
     """Markdown: per case mean / global relative error and mean cosine per backend, means per rig
     kind (synthetic and artist apart), and seconds per run."""
@@ -73,10 +84,12 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
         lines.append(f"| {case} | {rig_kind(infos[case])} | " +
                      " | ".join(f(row[b]["summary"]["all"]) for b in backends) + " |")
     groups: dict[str, list[str]] = {}
+    kinds = sorted({i.get("rig", "full") for i in infos.values()} - {"full"}, key=_rig_order)
+    everyone = f"all realistic rigs ({', '.join(RIG_NAMES.get(k, k) for k in kinds)})"
     for case, info in infos.items():
         groups.setdefault(f"{rig_kind(info)}, {info['kind']}", []).append(case)
         if info.get("rig", "full") != "full":
-            groups.setdefault("all realistic rigs (VRChat, VRoid)", []).append(case)
+            groups.setdefault(everyone, []).append(case)
             groups.setdefault(f"all realistic rigs, {info['kind']}", []).append(case)
     group_head = head.replace("| case | rig |", "| mean over | cases |")
     means = [group_head]
@@ -168,6 +181,9 @@ def main() -> None:
                     help="when building: the source head of every case (mpfb: the MakeHuman head's artist-made shapes)")
     ap.add_argument("--shared", default=str(REPO.parent / "shared" / "data"))
     ap.add_argument("--frames", type=int, default=1200, help="frames of each target's animation")
+    ap.add_argument("--rigs", nargs="+", default=list(RIG_KINDS), choices=list(RIG_RECIPES),
+                    help="when building: the realistic rig kinds of each identity (default %(default)s; "
+                         "mmd: MikuMikuDance's morphs, a kind no rule was chosen on)")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run")
     ap.add_argument("--set", nargs="*", default=[], help="extra overrides for every run, e.g. experiment=paper")
     ap.add_argument("--collect", action="store_true",
@@ -182,7 +198,8 @@ def main() -> None:
     cases = sorted(p for p in cases_dir.glob("*") if (p / "case.json").exists()) if cases_dir.exists() else []
     if not cases or not any(json.loads((c / "case.json").read_text()).get("rig", "full") != "full" for c in cases):
         print(f"building benchmark cases into {cases_dir} ...")
-        cases = build_cases(args.shared, cases_dir, n_frames=args.frames, source=args.source, **SETS[stem])
+        cases = build_cases(args.shared, cases_dir, n_frames=args.frames, source=args.source, rigs=args.rigs,
+                            **SETS[stem])
     if args.only:
         cases = [c for c in cases if c.name in args.only]
     variants = {}

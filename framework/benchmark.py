@@ -16,7 +16,9 @@ shapes are never in ``target/``. Rig kinds (``case.json``: ``rig``, ``given``):
   left / right, vowels ...), given as ``rig/<controller>.obj``; on the synthetic cases the truth
   carries a style of its own first (:func:`framework.rigs.style_shapes`: a wider jaw, a higher
   smile), which the rig carries and a plain transfer misses; MPFB keeps its artist's shapes;
-- ``vrchat_anim`` / ``vroid_anim``: only a performance made with that rig (``animation.npz``).
+- ``vrchat_anim`` / ``vroid_anim``: only a performance made with that rig (``animation.npz``);
+- ``mmd`` / ``mmd_anim``, only where asked (``rigs=("mmd",)``): MMD's Japanese-named morphs, a
+  third kind that no rule of any backend was chosen on.
 """
 from __future__ import annotations
 
@@ -125,8 +127,9 @@ def benchmark_source(ict_npz, edge: float = SOURCE_EDGE) -> Character:
     return src
 
 
-#: the realistic rig kinds of every case, besides the hidden full rig
-RIG_KINDS = tuple(RIG_RECIPES)
+#: the realistic rig kinds of every case, besides the hidden full rig (``mmd``, the third kind of
+#: :data:`framework.rigs.RIG_RECIPES`, only where asked: ``examples/benchmark.py --rigs mmd``)
+RIG_KINDS = ("vrchat", "vroid")
 
 
 def rig_kind(info: dict) -> str:
@@ -163,7 +166,8 @@ def _realistic_cases(out: Path, name: str, source: Character, target: Character,
                      jitter: float = JITTER) -> list[Path]:
     """Per rig kind: ``<name>_<kind>`` (rig given) and ``<name>_<kind>_anim`` (a performance)."""
     paths = []
-    for r, kind in enumerate(rigs):
+    for kind in rigs:
+        r = list(RIG_RECIPES).index(kind) if kind in RIG_RECIPES else len(RIG_RECIPES)  # each kind its own draws
         rigged, key = realistic_rig(target, truth, kind, seed=seed + 17 * r, jitter=jitter)
         rigged = rigged.replace(name=f"{name}_{kind}", animation=None)
         paths.append(write_case(out / f"{name}_{kind}", source, rigged, truth,

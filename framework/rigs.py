@@ -96,11 +96,48 @@ VROID: dict[str, dict[str, float]] = {
     "Fcl_MTH_Sorrow": _both(mouthFrown_=0.7, mouthShrugLower=0.3),
 }
 
+#: MMD (MikuMikuDance): a PMX model's standard morphs by their Japanese names: eye morphs (blink,
+#: smile-eyes, the happy wink and the plain wink per side, surprise, half-lidded), the vowels
+#: and mouth shapes (a smirk on one side only), and brow-only morphs. A third rig kind that no
+#: rule of any backend was chosen on (``examples/benchmark.py --rigs mmd``).
+MMD: dict[str, dict[str, float]] = {
+    "まばたき": _both(eyeBlink_=1.0),
+    "笑い": _both(eyeBlink_=0.85, cheekSquint_=0.5, eyeSquint_=0.3),
+    "ウィンク": {"eyeBlinkLeft": 0.85, "cheekSquintLeft": 0.5, "eyeSquintLeft": 0.3},
+    "ウィンク右": {"eyeBlinkRight": 0.85, "cheekSquintRight": 0.5, "eyeSquintRight": 0.3},
+    "ウィンク２": {"eyeBlinkLeft": 1.0},
+    "ｳｨﾝｸ２右": {"eyeBlinkRight": 1.0},
+    "はぅ": _both(eyeBlink_=1.0, eyeSquint_=0.6, browDown_=0.2),
+    "なごみ": _both(eyeBlink_=0.6, browInnerUp=0.2, cheekSquint_=0.2),
+    "びっくり": _both(eyeWide_=1.0),
+    "じと目": _both(eyeBlink_=0.45, eyeSquint_=0.3),
+    "キリッ": _both(eyeSquint_=0.5, browDown_=0.3),
+    "あ": _both(jawOpen=0.6, mouthLowerDown_=0.3, mouthUpperUp_=0.1),
+    "い": _both(mouthStretch_=0.5, mouthSmile_=0.3, jawOpen=0.1),
+    "う": _both(mouthPucker=0.75, mouthFunnel=0.35, jawOpen=0.1),
+    "え": _both(jawOpen=0.3, mouthStretch_=0.45, mouthUpperUp_=0.15),
+    "お": _both(jawOpen=0.45, mouthFunnel=0.65, mouthPucker=0.15),
+    "▲": _both(jawOpen=0.3, mouthFunnel=0.25, mouthUpperUp_=0.35),
+    "∧": _both(mouthFrown_=0.6, mouthPress_=0.3, mouthShrugLower=0.35),
+    "ω": _both(mouthPucker=0.35, mouthUpperUp_=0.2, mouthSmile_=0.3),
+    "にやり": {"mouthSmileLeft": 0.75, "cheekSquintLeft": 0.3, "mouthDimpleLeft": 0.25},
+    "にやり２": _both(mouthSmile_=0.6, mouthDimple_=0.2, jawOpen=0.1),
+    "口角上げ": _both(mouthSmile_=0.6),
+    "口角下げ": _both(mouthFrown_=0.7),
+    "口横広げ": _both(mouthStretch_=0.6),
+    "真面目": _both(browDown_=0.5, browInnerUp=0.15),
+    "困る": _both(browInnerUp=0.9, browDown_=0.15),
+    "にこり": _both(browOuterUp_=0.4, browInnerUp=0.25),
+    "怒り": _both(browDown_=0.9, noseSneer_=0.25),
+    "上": _both(browInnerUp=0.6, browOuterUp_=0.6),
+    "下": _both(browDown_=0.6),
+}
+
 #: the default spread of a realistic rig's recipe weights (the artist's sizes): each weight x U(1 -/+ it)
 JITTER = 0.2
 
 #: rig kind -> controller -> ARKit weights
-RIG_RECIPES: dict[str, dict[str, dict[str, float]]] = {"vrchat": VRCHAT, "vroid": VROID}
+RIG_RECIPES: dict[str, dict[str, dict[str, float]]] = {"vrchat": VRCHAT, "vroid": VROID, "mmd": MMD}
 
 
 def style_shapes(neutral: np.ndarray, shapes: dict[str, np.ndarray], seed: int = 0,
@@ -173,4 +210,4 @@ def realistic_rig(ch: Character, shapes: dict[str, np.ndarray], kind: str, seed:
     return ch.replace(blendshapes={}, rig=rig), key
 
 
-__all__ = ["JITTER", "RIG_RECIPES", "VRCHAT", "VROID", "style_shapes", "realistic_rig"]
+__all__ = ["JITTER", "MMD", "RIG_RECIPES", "VRCHAT", "VROID", "style_shapes", "realistic_rig"]
