@@ -171,11 +171,12 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
 #: VRChat's Blink_Left_Eye, eyes_closed ...): a name with any other word (Fcl_EYE_Joy,
 #: Blink_Happy, Close_Mouth) is not a plain blink
 _BLINK_WORDS = frozenset({"blink", "eye", "eyes", "close", "closed", "fcl", "both", "l", "r", "left", "right"})
-#: MMD's standard morphs (after NFKC, so half-width ｳｨﾝｸ is ウィンク): まばたき ("blink") closes
-#: both eyes, ウィンク ("wink") the left one, ウィンク右 ("wink right") the right one (the body's own
-#: sides; some models swap them, and the named-blink test of the motion then refuses the wink);
-#: ウィンク２ is a smiling wink, not a plain close
-_BLINK_NAMES = {"まばたき": "both", "ウィンク": "Left", "ウィンク右": "Right"}
+#: MMD's standard morphs (after NFKC, so half-width ｳｨﾝｸ２右 is ウィンク2右): まばたき ("blink") closes
+#: both eyes, ウィンク２ ("wink 2") the left one as まばたき does, ウィンク２右 the right one (the body's
+#: own sides; some models swap them, and the named-blink test of the motion then refuses the wink).
+#: ウィンク / ウィンク右 are the smiling winks, one eye of 笑い ("laugh": the lid closes in an arc and
+#: the cheek rises), not a plain close: converters to VRM take ウィンク２ as blinkLeft
+_BLINK_NAMES = {"まばたき": "both", "ウィンク2": "Left", "ウィンク2右": "Right"}
 
 
 def _words(raw: str) -> list[str]:
@@ -192,8 +193,9 @@ def blink_controller(raw: str) -> str | None:
     name is not a plain blink (an emotion that also closes the eyes is not one).
 
     ``Blink``, ``Fcl_EYE_Close``, ``EyeClose``, ``eyes_closed``, ``まばたき`` -> both;
-    ``Blink_L``, ``blinkLeft``, ``Fcl_EYE_Close_L``, ``Blink_Left_Eye``, MMD's ``ウィンク`` -> Left;
-    ``Wink_R``, ``ウィンク右`` -> Right (a wink names its side, or it is not taken).
+    ``Blink_L``, ``blinkLeft``, ``Fcl_EYE_Close_L``, ``Blink_Left_Eye``, MMD's ``ウィンク２`` -> Left;
+    ``Wink_R``, ``ｳｨﾝｸ２右`` -> Right (a wink names its side, or it is not taken); MMD's smiling
+    ``ウィンク`` (one eye of 笑い) -> None.
     """
     import unicodedata
 

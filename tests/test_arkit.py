@@ -33,8 +33,8 @@ def test_names_that_end_like_sides(raw, expected):
     ("Blink", "both"), ("Fcl_EYE_Close", "both"), ("EyeClose", "both"), ("eyes_closed", "both"), ("まばたき", "both"),
     ("Blink_L", "Left"), ("blinkLeft", "Left"), ("Fcl_EYE_Close_L", "Left"), ("Blink_Left_Eye", "Left"),
     ("Fcl_EYE_Close_R", "Right"), ("blink_right", "Right"), ("Wink_R", "Right"),
-    ("ウィンク", "Left"), ("ウィンク右", "Right"), ("ｳｨﾝｸ", "Left"), ("ｳｨﾝｸ右", "Right"), (" ウィンク右 ", "Right"),
-    ("ウィンク２", None), ("ｳｨﾝｸ２右", None),     # MMD's smiling winks are not plain closes
+    ("ウィンク２", "Left"), ("ｳｨﾝｸ２右", "Right"), ("ウィンク２右", "Right"), ("ｳｨﾝｸ2", "Left"), (" ウィンク２ ", "Left"),
+    ("ウィンク", None), ("ウィンク右", None), ("ｳｨﾝｸ", None), ("笑い", None),   # MMD's smiling winks are not plain closes
     # not plain blinks: an emotion that also closes the eyes, a wink without its side, other shapes
     ("Fcl_EYE_Joy", None), ("Fcl_EYE_Joy_L", None), ("Blink_Happy", None), ("Wink", None),
     ("Close_Mouth", None), ("Fcl_ALL_Joy", None), ("vrc.v_aa", None), ("Fcl_EYE_Surprised", None),

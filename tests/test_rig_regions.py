@@ -450,15 +450,39 @@ def test_a_controller_named_a_blink_is_the_targets_blink_as_the_artist_made_it(d
     out2 = rr2.transfer(s, t.replace(rig=rig))
     assert "Blink_R" not in rr2.report_["rig/named"]["eyeBlinkRight"]
     np.testing.assert_allclose(out2["eyeBlinkRight"], out["eyeBlinkRight"], atol=1e-5 * t.diagonal)
-    # MMD's winks name their side: ウィンク右 is Fcl_EYE_Close_R by its MMD name; a ウィンク (left)
-    # that closes the right eye, as some models have it, is refused for the left blink
-    for mmd, blink in (("ウィンク右", "eyeBlinkRight"), ("ウィンク", "eyeBlinkLeft")):
+    # MMD's plain winks name their side: ｳｨﾝｸ２右 is Fcl_EYE_Close_R by its MMD name; a ウィンク２
+    # (left) that closes the right eye, as some models have it, is refused for the left blink
+    for mmd, blink in (("ｳｨﾝｸ２右", "eyeBlinkRight"), ("ウィンク２", "eyeBlinkLeft")):
         rig = dict(t.rig)
         rig[mmd] = rig.pop("Fcl_EYE_Close_R")
         rr3 = create("backend", "rig_regions")
         out3 = rr3.transfer(s, t.replace(rig=rig))
         assert (mmd in rr3.report_["rig/named"][blink]) == (blink == "eyeBlinkRight"), rr3.report_["rig/named"]
         np.testing.assert_allclose(out3[blink], out[blink], atol=1e-5 * t.diagonal)
+
+
+def test_an_mmd_rigs_plain_winks_are_its_blinks_and_its_smiling_winks_are_not(demo):
+    """An MMD rig (framework.rigs.MMD) made from the demo's styled truth: eyeBlinkLeft is the mean
+    of まばたき's left half and ウィンク２ (the plain wink, as VRM converters take it), not the
+    smiling ウィンク (one eye of 笑い: the blink with the cheek and the squint). Were the smiling
+    wink's name the plain one's, the blink would carry its cheek: 0.012 -> 0.411."""
+    from framework.rigs import MMD
+
+    s, t, gt = demo
+    styled = style_shapes(t.neutral, gt, seed=3)
+    rigged, key = realistic_rig(t, styled, "mmd", seed=0, jitter=0.0)
+    rigged = rigged.replace(animation=None)
+    assert set(rigged.rig) == set(MMD) and key["ウィンク"] == MMD["ウィンク"]
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, rigged)
+    assert rr.report_["rig/named"] == {"eyeBlinkLeft": "the mean of まばたき (left half) and ウィンク２",
+                                       "eyeBlinkRight": "the mean of まばたき (right half) and ｳｨﾝｸ２右"}
+    swapped = dict(rigged.rig)
+    swapped["ウィンク２"], swapped["ウィンク"] = rigged.rig["ウィンク"], rigged.rig["ウィンク２"]
+    rr2 = create("backend", "rig_regions")
+    out2 = rr2.transfer(s, rigged.replace(rig=swapped))
+    e, e2 = (evaluate(x, styled, rigged)["per_shape"]["eyeBlinkLeft"]["rel"] for x in (out, out2))
+    assert e < 0.1 and e2 > 2 * e, (e, e2)                 # 0.012 and 0.411
 
 
 def test_what_the_rig_cannot_make_stays_geometric(demo_vroid, demo_vroid_result):
@@ -877,6 +901,32 @@ def test_benchmark_cases_take_the_source_asked_for(tmp_path):
     assert src.n_vertices == 4409 and "eyeBlinkLeft" in src.blendshapes
     with pytest.raises(ValueError, match="unknown benchmark source 'x'"):
         build_cases(SHARED, tmp_path / "x", cases=(), source="x")
+
+
+@needs_shared
+def test_benchmark_cases_take_the_rig_kinds_asked_for(tmp_path):
+    """build_cases(rigs=("mmd",)), as ``examples/benchmark.py --rigs mmd`` builds them: besides the
+    full-rig case, an MMD rig given (its morphs by their Japanese names, framework.rigs.MMD) and
+    a performance made with it; an MMD rig is no VRChat rig: its artist's sizes are drawn apart."""
+    import json
+
+    from framework.benchmark import HELDOUT_CASES, build_cases
+    from framework.io import load_character
+    from framework.rigs import MMD
+
+    paths = build_cases(SHARED, tmp_path, n_frames=20, cases=HELDOUT_CASES[:1], mpfb=False, rigs=("mmd",))
+    name = HELDOUT_CASES[0].name
+    assert [p.name for p in paths] == [name, f"{name}_mmd", f"{name}_mmd_anim"]
+    info = json.loads((paths[1] / "case.json").read_text())
+    assert info["rig"] == "mmd" and info["given"] == "rig" and info["controllers"] == len(MMD)
+    rigged = load_character(paths[1] / "target")
+    assert set(rigged.rig) == set(MMD) and rigged.blendshapes == {}
+    anim = load_character(paths[2] / "target")
+    assert anim.rig == {} and anim.animation.shape[0] == 20
+    vrchat = build_cases(SHARED, tmp_path / "v", n_frames=20, cases=HELDOUT_CASES[:1], mpfb=False, rigs=("vrchat",))
+    a = np.asarray(rigged.rig["まばたき"], np.float64) - rigged.neutral
+    b = np.asarray(load_character(vrchat[1] / "target").rig["Blink"], np.float64) - rigged.neutral
+    assert np.abs(a - b).max() > 1e-3 * np.abs(b).max()           # the same recipe, another artist's size
 
 
 @needs_shared
