@@ -181,10 +181,20 @@ _BLINK_NAMES = {"まばたき": "both", "ウィンク2": "Left", "ウィンク2�
 
 def _words(raw: str) -> list[str]:
     """Lower-case words of a name: split at separators, camelCase and digits (``Fcl_EYE_Close_L``
-    -> fcl, eye, close, l; ``blinkLeft`` -> blink, left)."""
-    s = re.split(r"[.|:]", raw.strip())[-1]
+    -> fcl, eye, close, l; ``blinkLeft`` -> blink, left). A namespace before a dot is dropped
+    (``vrc.blink_left``), but not a side after it (Blender's ``Blink.L``: blink, l); so is Daz's
+    control prefix (``eCTRLEyesClosedL``: eyes, closed, l)."""
+    s = re.split(r"[|:]", raw.strip())[-1]
+    parts = s.split(".")
+    s = parts[-2] + " " + parts[-1] if len(parts) > 1 and parts[-1].lower() in _SIDES else parts[-1]
+    s = re.sub(r"^[ep]?CTRL_?", "", s)
     s = re.sub(r"([a-z])([A-Z])", r"\1 \2", s)
+    s = re.sub(r"([A-Z]+)([A-Z][a-z])", r"\1 \2", s)
     return [w.lower() for w in re.split(r"[^A-Za-z]+", s) if w]
+
+
+#: a side after a dot (Blender's ``.L`` / ``.R``)
+_SIDES = frozenset({"l", "r", "left", "right"})
 
 
 def blink_controller(raw: str) -> str | None:

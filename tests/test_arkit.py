@@ -33,6 +33,9 @@ def test_names_that_end_like_sides(raw, expected):
     ("Blink", "both"), ("Fcl_EYE_Close", "both"), ("EyeClose", "both"), ("eyes_closed", "both"), ("まばたき", "both"),
     ("Blink_L", "Left"), ("blinkLeft", "Left"), ("Fcl_EYE_Close_L", "Left"), ("Blink_Left_Eye", "Left"),
     ("Fcl_EYE_Close_R", "Right"), ("blink_right", "Right"), ("Wink_R", "Right"),
+    ("Blink.L", "Left"), ("EyeClose.R", "Right"), ("Head.Blink.L", "Left"), ("vrc.blink_right", "Right"),
+    ("eCTRLEyesClosed", "both"), ("eCTRLEyesClosedL", "Left"), ("eCTRLEyesClosedR", "Right"),
+    ("eCTRLMouthSmile", None), ("Smile.L", None), ("vrc.lowerlid_left", None), ("Blink.X", None),
     ("ウィンク２", "Left"), ("ｳｨﾝｸ２右", "Right"), ("ウィンク２右", "Right"), ("ｳｨﾝｸ2", "Left"), (" ウィンク２ ", "Left"),
     ("ウィンク", None), ("ウィンク右", None), ("ｳｨﾝｸ", None), ("笑い", None),   # MMD's smiling winks are not plain closes
     # not plain blinks: an emotion that also closes the eyes, a wink without its side, other shapes
