@@ -75,10 +75,19 @@ _LOWER = {n.lower(): n for n in ARKIT_NAMES}
 _LOWER.update({k.lower(): k for k in SPLIT_TO_SINGLE})
 
 
+#: a side after a dot (Blender's ``.L`` / ``.R``)
+_SIDES = frozenset({"l", "r", "left", "right"})
+#: Character Creator numbers its ARKit morphs: A01_Brow_Inner_Up ... A14_Eye_Blink_Left ... A52_Tongue_Out
+_CC_NUMBER = re.compile(r"^A\d\d_")
+
+
 def _canonical_key(raw: str) -> str:
     """Lower-case key of a raw name with prefixes, separators and side suffixes unified."""
     s = re.sub(r"\.(obj|ply|glb|gltf)$", "", raw.strip(), flags=re.I)
-    s = re.split(r"[.|:]", s)[-1]     # blendShape2.eyeBlink_L, Maya/Blender prefixes
+    s = re.split(r"[|:]", s)[-1]
+    parts = s.split(".")              # blendShape2.eyeBlink_L, Maya/Blender prefixes, but eyeBlink.L
+    s = parts[-2] + "_" + parts[-1] if len(parts) > 1 and parts[-1].lower() in _SIDES else parts[-1]
+    s = _CC_NUMBER.sub("", s)         # Character Creator's A14_Eye_Blink_Left
     # side suffixes: _L, _R, .L, _l, Left, _left ...
     m = re.match(r"^(.*?)[_\-\s]?(l|r|left|right)$", s, flags=re.I)
     side = ""
@@ -135,6 +144,16 @@ def sort_arkit(names) -> list[str]:
     return sorted(names, key=lambda n: (order.get(n, len(order)), n))
 
 
+def _tail(raw: str) -> str:
+    """A raw name without its namespace (``blendShape1.jawOpen`` -> ``jawOpen``)."""
+    return re.split(r"[.|:]", raw.strip())[-1]
+
+
+def _cc_numbered(raw: str) -> bool:
+    """Whether ``raw`` is the ARKit ``name`` as Character Creator numbers it (A14_Eye_Blink_Left)."""
+    return bool(_CC_NUMBER.match(_tail(raw)))
+
+
 def normalize_names(raw_names, where: str = "") -> dict[str, str]:
     """Normalise a list of raw names; warn about the ones that are not ARKit.
 
@@ -146,20 +165,35 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
         raw name -> ARKit name, for the names that are ARKit shapes (or split halves).
 
     Raises:
-        InputError (a ValueError): two raw names mean the same shape.
+        InputError (a ValueError): two raw names mean the same shape (``JawOpen`` and ``jawOpen``),
+        but for Character Creator's numbered ARKit morph beside one of its own that a loose alias
+        reads the same (``A14_Eye_Blink_Left`` and ``Eye_Blink_L``): the numbered one is the shape,
+        the other a rig controller.
     """
     out: dict[str, str] = {}
     seen: dict[str, str] = {}
-    unknown = []
+    unknown, shadowed = [], []
     for raw in raw_names:
         n = normalize_name(raw)
         if n is None:
             unknown.append(raw)
             continue
         if n in seen:
-            raise InputError(where, f"blendshapes '{seen[n]}' and '{raw}' both mean '{n}'; keep one of them")
+            old = seen[n]
+            numbered = [_cc_numbered(x) for x in (old, raw)]
+            if numbered[0] == numbered[1] or n in (_tail(old), _tail(raw)):
+                raise InputError(where, f"blendshapes '{old}' and '{raw}' both mean '{n}'; keep one of them")
+            if numbered[0]:
+                shadowed.append(f"{raw} ({old} is {n})")
+                continue
+            del out[old]
+            shadowed.append(f"{old} ({raw} is {n})")
         seen[n] = raw
         out[raw] = n
+    if shadowed:
+        warnings.warn(f"{where}: {len(shadowed)} names spell an ARKit shape that another name spells more exactly "
+                      f"and are kept as rig controllers: {', '.join(shadowed[:4])}{' ...' if len(shadowed) > 4 else ''}",
+                      stacklevel=2)
     if unknown:
         warnings.warn(f"{where}: {len(unknown)} names are not ARKit blendshapes and are kept as rig "
                       f"controllers: {', '.join(unknown[:8])}{' ...' if len(unknown) > 8 else ''}",
@@ -192,9 +226,6 @@ def _words(raw: str) -> list[str]:
     s = re.sub(r"([A-Z]+)([A-Z][a-z])", r"\1 \2", s)
     return [w.lower() for w in re.split(r"[^A-Za-z]+", s) if w]
 
-
-#: a side after a dot (Blender's ``.L`` / ``.R``)
-_SIDES = frozenset({"l", "r", "left", "right"})
 
 
 def blink_controller(raw: str) -> str | None:

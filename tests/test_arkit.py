@@ -64,6 +64,24 @@ def test_duplicate_meaning_is_an_error():
         arkit.normalize_names(["eyeBlink_L", "EyeBlinkLeft"], "x")
 
 
+def test_character_creators_numbered_arkit_morphs_are_the_shapes_beside_its_own():
+    """CC4 numbers its ARKit morphs (A14_Eye_Blink_Left) and keeps its own beside them (Eye_Blink_L,
+    Mouth_Smile_L), which loose aliases read as the same shapes: the numbered ones are the ARKit
+    shapes, the others rig controllers, said so; Blender's side after a dot is a side."""
+    assert arkit.normalize_name("A14_Eye_Blink_Left") == "eyeBlinkLeft"
+    assert arkit.normalize_name("A01_Brow_Inner_Up") == "browInnerUp"
+    assert arkit.normalize_name("A52_Tongue_Out") == "tongueOut"
+    assert arkit.normalize_name("eyeBlink.L") == "eyeBlinkLeft" and arkit.normalize_name("mouthSmile.R") == "mouthSmileRight"
+    assert arkit.normalize_name("blendShape1.jawOpen") == "jawOpen" and arkit.normalize_name("A99_Smirk") is None
+    with pytest.warns(UserWarning, match="another name spells more exactly .* Eye_Blink_L .A14_Eye_Blink_Left is eyeBlinkLeft."):
+        out = arkit.normalize_names(["Eye_Blink_L", "A14_Eye_Blink_Left", "A38_Mouth_Smile_Left", "Mouth_Smile_L",
+                                     "V_Open"], "x")
+    assert out == {"A14_Eye_Blink_Left": "eyeBlinkLeft", "A38_Mouth_Smile_Left": "mouthSmileLeft"}
+    for pair in (["A25_Jaw_Open", "jawOpen"], ["A25_Jaw_Open", "A26_Jaw_Open"]):   # as exact, or both numbered
+        with pytest.raises(ValueError, match="both mean 'jawOpen'"):
+            arkit.normalize_names(pair, "x")
+
+
 def test_unknown_names_warn():
     with pytest.warns(UserWarning, match="not ARKit"):
         out = arkit.normalize_names(["jawOpen", "smirk"], "x")

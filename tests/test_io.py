@@ -229,3 +229,20 @@ def test_glb_of_character_and_load_shapes(tmp_path, demo):
     write_obj(tmp_path / "gt" / "jawOpen.obj", gt["jawOpen"], t.polygons)
     shapes = load_shapes(tmp_path / "gt", t)
     np.testing.assert_allclose(shapes["jawOpen"], gt["jawOpen"], atol=1e-5)
+
+
+def test_a_character_creator_glbs_numbered_arkit_morphs_are_its_shapes_and_its_own_are_rig(tmp_path):
+    """A CC4 export carries its ARKit morphs numbered (A14_Eye_Blink_Left) beside its own (Eye_Blink_L,
+    V_Open): read back, the numbered ones are the blendshapes under their ARKit names, the others
+    the rig, offsets as written."""
+    ch = tetra_character()
+    rng = np.random.default_rng(0)
+    names = ["A14_Eye_Blink_Left", "Eye_Blink_L", "A25_Jaw_Open", "V_Open", "A38_Mouth_Smile_Left", "Mouth_Smile_L"]
+    shapes = {n: ch.neutral + rng.normal(size=ch.neutral.shape).astype(np.float32) * 0.01 for n in names}
+    write_character_glb(tmp_path / "cc4.glb", ch.replace(blendshapes={}), shapes)
+    with pytest.warns(UserWarning, match="spells more exactly"):
+        got = load_character(tmp_path / "cc4.glb")
+    assert list(got.blendshapes) == ["eyeBlinkLeft", "jawOpen", "mouthSmileLeft"]
+    assert sorted(got.rig) == ["Eye_Blink_L", "Mouth_Smile_L", "V_Open"]
+    np.testing.assert_allclose(got.blendshapes["eyeBlinkLeft"], shapes["A14_Eye_Blink_Left"], atol=1e-6)
+    np.testing.assert_allclose(got.rig["Eye_Blink_L"], shapes["Eye_Blink_L"], atol=1e-6)
