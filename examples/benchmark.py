@@ -33,11 +33,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from framework.benchmark import RIG_KINDS, SETS, build_cases, rig_kind  # noqa: E402
-from framework.rigs import RIG_RECIPES  # noqa: E402
+from framework.benchmark import RIG_KINDS, SETS, build_cases, rig_index, rig_kind  # noqa: E402
 from framework.evaluation import best_size_error, scaled_sq_error  # noqa: E402
 from framework.pipeline import run  # noqa: E402
 from framework.registry import load_plugins  # noqa: E402
+from framework.rigs import RIG_RECIPES  # noqa: E402
 
 
 #: the default variants: label -> Hydra overrides (the same tokens as on run.py's command line)
@@ -69,10 +69,6 @@ def _config(overrides: list[str], case: Path, out: Path, extra: list[str]):
 RIG_NAMES = {"vrchat": "VRChat", "vroid": "VRoid", "mmd": "MMD"}
 
 
-def _rig_order(kind: str) -> int:
-    return list(RIG_RECIPES).index(kind) if kind in RIG_RECIPES else len(RIG_RECIPES)
-
-
 def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
     """Markdown: per case mean / global relative error and mean cosine per backend, means per rig
     kind (synthetic and artist apart), and seconds per run."""
@@ -84,7 +80,7 @@ def tables(results: dict, backends: list[str], cases_dir: Path) -> str:
         lines.append(f"| {case} | {rig_kind(infos[case])} | " +
                      " | ".join(f(row[b]["summary"]["all"]) for b in backends) + " |")
     groups: dict[str, list[str]] = {}
-    kinds = sorted({i.get("rig", "full") for i in infos.values()} - {"full"}, key=_rig_order)
+    kinds = sorted({i.get("rig", "full") for i in infos.values()} - {"full"}, key=rig_index)
     everyone = f"all realistic rigs ({', '.join(RIG_NAMES.get(k, k) for k in kinds)})"
     for case, info in infos.items():
         groups.setdefault(f"{rig_kind(info)}, {info['kind']}", []).append(case)

@@ -150,7 +150,7 @@ def _tail(raw: str) -> str:
 
 
 def _cc_numbered(raw: str) -> bool:
-    """Whether ``raw`` is the ARKit ``name`` as Character Creator numbers it (A14_Eye_Blink_Left)."""
+    """Whether ``raw`` is an ARKit name as Character Creator numbers it (A14_Eye_Blink_Left)."""
     return bool(_CC_NUMBER.match(_tail(raw)))
 
 
@@ -225,7 +225,6 @@ def _words(raw: str) -> list[str]:
     s = re.sub(r"([a-z])([A-Z])", r"\1 \2", s)
     s = re.sub(r"([A-Z]+)([A-Z][a-z])", r"\1 \2", s)
     return [w.lower() for w in re.split(r"[^A-Za-z]+", s) if w]
-
 
 
 def blink_controller(raw: str) -> str | None:

@@ -132,6 +132,12 @@ def benchmark_source(ict_npz, edge: float = SOURCE_EDGE) -> Character:
 RIG_KINDS = ("vrchat", "vroid")
 
 
+def rig_index(kind: str) -> int:
+    """A rig kind's place among :data:`framework.rigs.RIG_RECIPES` (an unknown kind after them): the
+    tables' order, and the seed offset of its artist's sizes, so that each kind draws its own."""
+    return list(RIG_RECIPES).index(kind) if kind in RIG_RECIPES else len(RIG_RECIPES)
+
+
 def rig_kind(info: dict) -> str:
     """A case's rig as its ``case.json`` says: "full", "vroid (rig given)", "vrchat (animation only)" ..."""
     rig = info.get("rig", "full")
@@ -167,7 +173,7 @@ def _realistic_cases(out: Path, name: str, source: Character, target: Character,
     """Per rig kind: ``<name>_<kind>`` (rig given) and ``<name>_<kind>_anim`` (a performance)."""
     paths = []
     for kind in rigs:
-        r = list(RIG_RECIPES).index(kind) if kind in RIG_RECIPES else len(RIG_RECIPES)  # each kind its own draws
+        r = rig_index(kind)
         rigged, key = realistic_rig(target, truth, kind, seed=seed + 17 * r, jitter=jitter)
         rigged = rigged.replace(name=f"{name}_{kind}", animation=None)
         paths.append(write_case(out / f"{name}_{kind}", source, rigged, truth,
