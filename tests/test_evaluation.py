@@ -109,3 +109,26 @@ def test_the_benchmarks_size_table_splits_each_backends_error_into_size_and_dire
     # (|2f - 1| + sqrt(f^2 - 1.6 f + 1)) / 2, least at the grid's 0.5: (0 + sqrt(0.45)) / 2, global
     # sqrt(0.45 / 2). old: (0.8 + 1) / 2 = 0.9 at the best sizes, no sizes
     assert row == ["| realistic | 1 | 0.800 / 0.300 / 1.50 / 0.335 (x0.50, global 0.474) | 0.750 / 0.900 / - |"]
+
+
+def test_the_benchmarks_tables_name_the_rig_kinds_they_hold(tmp_path):
+    """examples/benchmark.py's means: the all-realistic row names the kinds its cases have, in
+    framework.rigs' order (an MMD set: "all realistic rigs (MMD)"; with VRChat cases beside it
+    "(VRChat, MMD)"), and each kind has its own row."""
+    import json
+
+    bench = _benchmark_script()
+    info = {"a": {"kind": "synthetic", "rig": "mmd", "given": "rig"},
+            "b": {"kind": "synthetic", "rig": "vrchat", "given": "animation"},
+            "full": {"kind": "synthetic", "rig": "full", "given": "animation"}}
+    for c, i in info.items():
+        (tmp_path / c).mkdir()
+        (tmp_path / c / "case.json").write_text(json.dumps(i))
+    run = lambda rel: {"summary": {"all": {"rel_mean": rel, "rel_global": rel, "cos_mean": 0.9}},  # noqa: E731
+                       "per_shape": {"jawOpen": {"rel": rel, "cos": 0.9, "motion_sq": 1.0}}, "seconds": 1.0}
+    results = {c: {"deformation_transfer": run(0.4), "new": run(0.2)} for c in info}
+    table = bench.tables(results, ["deformation_transfer", "new"], tmp_path)
+    assert "| all realistic rigs (VRChat, MMD) | 2 | 0.400 / 0.400 / 0.900 | 0.200 / 0.200 / 0.900 |" in table
+    assert "| mmd (rig given), synthetic | 1 |" in table and "| vrchat (animation only), synthetic | 1 |" in table
+    only_mmd = bench.tables({"a": results["a"]}, ["deformation_transfer", "new"], tmp_path)
+    assert "| all realistic rigs (MMD) | 1 |" in only_mmd
