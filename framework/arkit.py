@@ -81,12 +81,17 @@ _SIDES = frozenset({"l", "r", "left", "right"})
 _CC_NUMBER = re.compile(r"^A\d\d_")
 
 
+def _local_name(raw: str) -> str:
+    """A raw name without its namespace (Maya's ``blendShape2.eyeBlink_L``, ``mesh|name``,
+    ``ns:name``, VRChat's ``vrc.blink_left``), but with a side after a dot, Blender's
+    (``eyeBlink.L`` -> ``eyeBlink_L``)."""
+    parts = re.split(r"[|:]", raw.strip())[-1].split(".")
+    return parts[-2] + "_" + parts[-1] if len(parts) > 1 and parts[-1].lower() in _SIDES else parts[-1]
+
+
 def _canonical_key(raw: str) -> str:
     """Lower-case key of a raw name with prefixes, separators and side suffixes unified."""
-    s = re.sub(r"\.(obj|ply|glb|gltf)$", "", raw.strip(), flags=re.I)
-    s = re.split(r"[|:]", s)[-1]
-    parts = s.split(".")              # blendShape2.eyeBlink_L, Maya/Blender prefixes, but eyeBlink.L
-    s = parts[-2] + "_" + parts[-1] if len(parts) > 1 and parts[-1].lower() in _SIDES else parts[-1]
+    s = _local_name(re.sub(r"\.(obj|ply|glb|gltf)$", "", raw.strip(), flags=re.I))
     s = _CC_NUMBER.sub("", s)         # Character Creator's A14_Eye_Blink_Left
     # side suffixes: _L, _R, .L, _l, Left, _left ...
     m = re.match(r"^(.*?)[_\-\s]?(l|r|left|right)$", s, flags=re.I)
@@ -144,14 +149,9 @@ def sort_arkit(names) -> list[str]:
     return sorted(names, key=lambda n: (order.get(n, len(order)), n))
 
 
-def _tail(raw: str) -> str:
-    """A raw name without its namespace (``blendShape1.jawOpen`` -> ``jawOpen``)."""
-    return re.split(r"[.|:]", raw.strip())[-1]
-
-
 def _cc_numbered(raw: str) -> bool:
     """Whether ``raw`` is an ARKit name as Character Creator numbers it (A14_Eye_Blink_Left)."""
-    return bool(_CC_NUMBER.match(_tail(raw)))
+    return bool(_CC_NUMBER.match(_local_name(raw)))
 
 
 def normalize_names(raw_names, where: str = "") -> dict[str, str]:
@@ -181,7 +181,7 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
         if n in seen:
             old = seen[n]
             numbered = [_cc_numbered(x) for x in (old, raw)]
-            if numbered[0] == numbered[1] or n in (_tail(old), _tail(raw)):
+            if numbered[0] == numbered[1] or n in (_local_name(old), _local_name(raw)):
                 raise InputError(where, f"blendshapes '{old}' and '{raw}' both mean '{n}'; keep one of them")
             if numbered[0]:
                 shadowed.append(f"{raw} ({old} is {n})")
@@ -218,10 +218,7 @@ def _words(raw: str) -> list[str]:
     -> fcl, eye, close, l; ``blinkLeft`` -> blink, left). A namespace before a dot is dropped
     (``vrc.blink_left``), but not a side after it (Blender's ``Blink.L``: blink, l); so is Daz's
     control prefix (``eCTRLEyesClosedL``: eyes, closed, l)."""
-    s = re.split(r"[|:]", raw.strip())[-1]
-    parts = s.split(".")
-    s = parts[-2] + " " + parts[-1] if len(parts) > 1 and parts[-1].lower() in _SIDES else parts[-1]
-    s = re.sub(r"^[ep]?CTRL_?", "", s)
+    s = re.sub(r"^[ep]?CTRL_?", "", _local_name(raw))
     s = re.sub(r"([a-z])([A-Z])", r"\1 \2", s)
     s = re.sub(r"([A-Z]+)([A-Z][a-z])", r"\1 \2", s)
     return [w.lower() for w in re.split(r"[^A-Za-z]+", s) if w]
