@@ -216,9 +216,11 @@ _BLINK_NAMES = {"まばたき": "both", "ウィンク2": "Left", "ウィンク2�
 def _words(raw: str) -> list[str]:
     """Lower-case words of a name: split at separators, camelCase and digits (``Fcl_EYE_Close_L``
     -> fcl, eye, close, l; ``blinkLeft`` -> blink, left). A namespace before a dot is dropped
-    (``vrc.blink_left``), but not a side after it (Blender's ``Blink.L``: blink, l); so is Daz's
-    control prefix (``eCTRLEyesClosedL``: eyes, closed, l)."""
+    (``vrc.blink_left``), but not a side after it (Blender's ``Blink.L``: blink, l); so are Daz's
+    control prefix (``eCTRLEyesClosedL``: eyes, closed, l) and the material VRoid Studio's exports put
+    before its morphs (``Face.M_F00_000_00_Fcl_EYE_Close_L``: fcl, eye, close, l)."""
     s = re.sub(r"^[ep]?CTRL_?", "", _local_name(raw))
+    s = re.sub(r"^.*?_(?=Fcl_)", "", s, flags=re.I)
     s = re.sub(r"([a-z])([A-Z])", r"\1 \2", s)
     s = re.sub(r"([A-Z]+)([A-Z][a-z])", r"\1 \2", s)
     return [w.lower() for w in re.split(r"[^A-Za-z]+", s) if w]

@@ -36,6 +36,9 @@ def test_names_that_end_like_sides(raw, expected):
     ("Blink.L", "Left"), ("EyeClose.R", "Right"), ("Head.Blink.L", "Left"), ("vrc.blink_right", "Right"),
     ("eCTRLEyesClosed", "both"), ("eCTRLEyesClosedL", "Left"), ("eCTRLEyesClosedR", "Right"),
     ("eCTRLMouthSmile", None), ("Smile.L", None), ("vrc.lowerlid_left", None), ("Blink.X", None),
+    ("Face.M_F00_000_00_Fcl_EYE_Close", "both"), ("Face.M_F00_000_00_Fcl_EYE_Close_L", "Left"),
+    ("M_M00_000_00_Fcl_EYE_Close_R", "Right"), ("Face.M_F00_000_00_Fcl_EYE_Joy_L", None),
+    ("Face.M_F00_000_00_Fcl_MTH_A", None),
     ("ウィンク２", "Left"), ("ｳｨﾝｸ２右", "Right"), ("ウィンク２右", "Right"), ("ｳｨﾝｸ2", "Left"), (" ウィンク２ ", "Left"),
     ("ウィンク", None), ("ウィンク右", None), ("ｳｨﾝｸ", None), ("笑い", None),   # MMD's smiling winks are not plain closes
     # not plain blinks: an emotion that also closes the eyes, a wink without its side, other shapes
