@@ -309,6 +309,9 @@ def _print_summary(m: dict[str, Any]) -> None:
     rep = m.get("report", {})
     if "registration/motion/explained_start" in rep:
         q0, q, k = (rep[f"registration/motion/{x}"] for x in ("explained_start", "explained", "rounds"))
+        if rep.get("registration/motion/left_out"):
+            print(f"  registration: {rep['registration/motion/left_out']} rig shapes left out as no expressions (the "
+                  f"source's shapes explain them far less than the rest)")
         if k:
             print(f"  registration slid by the target's rig: {100 * rep['registration/motion/slide']:.2f}% of the head "
                   f"on average, its source shapes' mixes now explain {q:.3f} of the rig (the landmarks': {q0:.3f})")
@@ -330,6 +333,11 @@ def _print_summary(m: dict[str, Any]) -> None:
             print(f"  the target's rig: {rep['rig/atoms']} of its animation's frames, not the "
                   f"{rep['rig/recovered_controllers']} controllers recovered from it (the transfers explain those as "
                   f"from another artist's source: threshold scale {rep['rig/recovered_threshold_scale']:.2f})")
+        if rep.get("rig/not_expressions"):
+            out = rep["rig/not_expressions"]
+            switch = "backend.drop_outliers" if m.get("backend") == "rig_regions" else "+backend.rig.drop_outliers"
+            print(f"  left out of the rig, not expressions (the transfers explain them far less than the rest; "
+                  f"{switch}=false keeps them): " + ", ".join(f"{n} ({e:.2f})" for n, e in out.items()))
         if rep.get("rig/style/applied"):
             print(f"  the transfers restyled as the target's rig moves: {100 * rep['rig/style/mean_change']:.0f}% "
                   f"changed on average (at most {100 * rep['rig/style/max_change']:.0f}%), their mixes now explain "

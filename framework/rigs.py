@@ -211,3 +211,34 @@ def realistic_rig(ch: Character, shapes: dict[str, np.ndarray], kind: str, seed:
 
 
 __all__ = ["JITTER", "MMD", "RIG_RECIPES", "VRCHAT", "VROID", "style_shapes", "realistic_rig"]
+
+
+#: VRoid's skin-fang controllers: a fang's bump under the upper lip, both sides, the left, the right
+FANGS = ("Fcl_MTH_SkinFung", "Fcl_MTH_SkinFung_L", "Fcl_MTH_SkinFung_R")
+
+
+def with_fangs(ch: Character, amount: float = 0.04, radius: float = 0.15) -> Character:
+    """``ch`` with VRoid's three skin-fang controllers (:data:`FANGS`) added to its rig: each a
+    smooth bump of ``amount`` of the mouth's width (outer corners, landmarks 48 and 54) forward
+    of the upper lip between its landmarks 49-50 (right) or 52-53 (left), Gaussian of ``radius``
+    of the width. A VRoid face carries them beside its expressions; they are no expression (no mix
+    of ARKit shapes makes one), as a VRChat avatar's face-shape sliders are not.
+
+    Raises:
+        ValueError: ``ch`` has no landmarks.
+    """
+    if ch.landmarks is None or (np.asarray(ch.landmarks) < 0).any():
+        raise ValueError(f"{ch.name}: fangs are placed from the 68 landmarks, and it has none (or not all)")
+    N = ch.neutral.astype(np.float64)
+    P = N[ch.landmarks]
+    width = float(np.linalg.norm(P[54] - P[48]))
+    forward = np.cross(P[45] - P[36], P[8] - P[27])
+    forward /= np.linalg.norm(forward) * np.sign(forward @ (P[30] - N.mean(0)))
+    bump = {}
+    for side, (a, b) in (("L", (52, 53)), ("R", (49, 50))):
+        d = np.linalg.norm(N - 0.5 * (P[a] + P[b]), axis=1) / (radius * width)
+        bump[side] = amount * width * np.exp(-d ** 2)[:, None] * forward
+    rig = dict(ch.rig)
+    for name, off in zip(FANGS, (bump["L"] + bump["R"], bump["L"], bump["R"])):
+        rig[name] = (N + off).astype(np.float32)
+    return ch.replace(rig=rig)

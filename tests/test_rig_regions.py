@@ -2,14 +2,14 @@
 import numpy as np
 import pytest
 
-from conftest import SHARED, needs_shared
+from conftest import REPO, SHARED, needs_shared
 from framework.evaluation import evaluate
 from framework.registry import create, load_plugins
-from framework.rigs import RIG_RECIPES, realistic_rig, style_shapes
+from framework.rigs import FANGS, RIG_RECIPES, realistic_rig, style_shapes, with_fangs
 from framework.synth import arkit_weights
 from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, STYLE_FROM, alone_at, half_weights,
                                           limit_change, style_map, mid_plane, mirror_name, nonneg_fit,
-                                          sparse_gram_fit, sparse_nonneg_fit, unmix_rig)
+                                          not_expressions, sparse_gram_fit, sparse_nonneg_fit, unmix_rig)
 
 load_plugins()
 
@@ -1208,3 +1208,77 @@ def test_the_rig_slides_the_registration_per_rig_and_the_classical_transfers_kee
     still = create("backend", "rig_regions", motion_registration=False).transfer(s, t_vroid)
     slid, kept = (evaluate(x, truth, t_vroid)["summary"]["all"]["rel_mean"] for x in (result, still))
     assert slid < kept, (slid, kept)
+
+
+def test_rig_shapes_far_below_the_rest_are_not_expressions():
+    """The shares the transfers explain: three far below a tight rig are left out; an artist's rig,
+    spread from 0.25 to 0.91, loses none, nor does one whose median is 0.8 its shape at 0.22 (the
+    MakeHuman source's Fcl_BRW_Sorrow on a held-out head: another artist's brow, not a fang); a
+    tight rig keeps its least explained (0.95 about 0.97: many deviations, but not 0.3 below), and a
+    third of it low is the rig, not outliers."""
+    tight = np.r_[np.linspace(0.95, 0.99, 18)]
+    assert not_expressions(tight) == []
+    assert not_expressions(np.r_[tight, 0.07, 0.04, 0.03]) == [18, 19, 20]
+    assert not_expressions(np.r_[tight[:6], 0.1, 0.1, 0.1]) == []           # 3 of 9: more than a quarter
+    assert not_expressions(np.r_[tight, 0.3]) == [18]
+    other = np.r_[np.linspace(0.7, 0.9, 33), 0.22]
+    assert np.median(other) < 0.9 and not_expressions(other) == [] and not_expressions(other + 0.15) == [33]
+    artist = np.linspace(0.25, 0.91, 34)
+    assert not_expressions(artist) == [] and not_expressions(np.r_[artist, 0.05]) == []
+    assert not_expressions([0.9, 0.1, 0.9]) == []                            # too few to tell
+
+
+def test_a_vroid_rigs_fangs_are_left_out_and_do_not_make_it_another_artists(demo_vroid, demo_vroid_result):
+    """A VRoid face's fang bumps are no expression: counted in, the transfers explain the rig as
+    another artist's (threshold scale 0.95 where it was 1) and the shapes are worse (0.197 -> 0.214
+    per shape); left out (explained 0.04-0.10), the threshold scale and the error are the plain rig's."""
+    s, t, truth, _ = demo_vroid
+    _, rr, out = demo_vroid_result
+    fanged = with_fangs(t)
+    assert set(fanged.rig) - set(t.rig) == set(FANGS)
+    on = create("backend", "rig_regions")
+    got = on.transfer(s, fanged)
+    assert set(on.report_["rig/not_expressions"]) == {"Fcl_MTH_SkinFung", "Fcl_MTH_SkinFung_L", "Fcl_MTH_SkinFung_R"}
+    assert max(on.report_["rig/not_expressions"].values()) < 0.5
+    assert on.report_["rig/threshold_scale"] == pytest.approx(rr.report_["rig/threshold_scale"], abs=0.01)
+    off = create("backend", "rig_regions", drop_outliers=False)
+    kept = off.transfer(s, fanged)
+    assert "rig/not_expressions" not in off.report_
+    assert off.report_["rig/threshold_scale"] < rr.report_["rig/threshold_scale"] - 0.03
+    e = {k: evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for k, x in (("plain", out), ("left out", got),
+                                                                              ("counted", kept))}
+    assert abs(e["left out"] - e["plain"]) < 0.002, e
+    assert e["counted"] > e["left out"] + 0.01, e
+
+
+def test_add_fangs_makes_a_case_whose_fangs_the_cli_leaves_out_and_says_so(demo_vroid, tmp_path):
+    """examples/add_fangs.py copies a case with the three fangs in its target's rig; run.py on it
+    leaves them out of the rig and of the registration's slide, says so in one line each, and
+    reports their shares; a case without rig controllers is refused."""
+    import json
+    import subprocess
+    import sys
+
+    from framework.io import load_character
+
+    mod = _demo_case_and_example(demo_vroid, tmp_path, "add_fangs")
+    cases, out = tmp_path / "cases", tmp_path / "fangs"
+    assert mod.main(["--cases", str(cases), "--out", str(out), "demo_vroid"]) == 0
+    t = load_character(out / "demo_vroid" / "target")
+    assert set(FANGS) <= set(t.rig) and len(t.rig) == len(demo_vroid[1].rig) + 3
+    assert json.loads((out / "demo_vroid" / "case.json").read_text())["fangs"] is True
+    case = out / "demo_vroid"
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}",
+                        f"target.path={case / 'target'}", f"output_dir={tmp_path / 'run'}", "backend=rig_regions",
+                        "tracking=none"], capture_output=True, text=True, timeout=900, cwd=REPO)
+    assert p.returncode == 0, p.stderr[-2000:]
+    line = next(x for x in p.stdout.splitlines() if "left out of the rig, not expressions" in x)
+    assert all(f in line for f in FANGS) and "backend.drop_outliers=false" in line, line
+    assert "registration: 3 rig shapes left out as no expressions" in p.stdout
+    rep = json.loads((tmp_path / "run" / "metrics.json").read_text())["report"]
+    assert set(rep["rig/not_expressions"]) == set(FANGS) and rep["registration/motion/left_out"] == 3
+    s, t0, truth, _ = demo_vroid
+    from framework.benchmark import write_case
+    write_case(cases / "no_rig", s, t0.replace(rig={}), truth, {})
+    with pytest.raises(SystemExit):
+        mod.main(["--cases", str(cases), "--out", str(out), "no_rig"])

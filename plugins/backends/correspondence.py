@@ -102,8 +102,9 @@ def register_pair(source: Character, target: Character, landmarks="all",
     if mkey not in _CACHE:
         from .rig_regions import rig_atoms
 
-        _, atoms, _ = rig_atoms(target, recover=False)
-        _CACHE[mkey] = motion_refined(_CACHE[key], source, target, atoms)
+        names, atoms, kind = rig_atoms(target, recover=False)
+        screen = np.array([kind == "controllers" and n not in target.blendshapes for n in names])
+        _CACHE[mkey] = motion_refined(_CACHE[key], source, target, atoms, screen=screen)
     return _CACHE[mkey]
 
 
@@ -120,7 +121,8 @@ def _map_target(reg: Registration, source: Character, target: Character, X: np.n
 
 def motion_refined(reg: Registration, source: Character, target: Character, atoms: np.ndarray,
                    rounds: int = 3, steps: int = 3, max_step: float = 0.005, stiffness: float = 1.0,
-                   floor: float = 0.3, damping: float = 0.01, min_explained: float = 0.85) -> Registration:
+                   floor: float = 0.3, damping: float = 0.01, min_explained: float = 0.85,
+                   screen: np.ndarray | None = None) -> Registration:
     """The registration slid along the target's surface until the source's motions match the
     target's own: the landmarks place each source point to about half an edge (a slide along
     the surface that the neutral's shape cannot see), and the target's rig controllers (or its
@@ -153,9 +155,14 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     inputs (a character read back from Blender) grew into another slide (the rig explained 0.934
     against 0.940, shapes 0.2 apart on a 47-unit head).
 
+    ``screen`` (J,) bool marks the atoms that may be left out as no expressions
+    (:func:`~plugins.backends.rig_regions.not_expressions`: a VRoid fang under the lip, which no
+    source shape makes, would take the share below ``min_explained`` and keep the registration from
+    sliding); None: none (a performance's frames).
+
     ``reg.report``: ``motion/explained_start`` and ``motion/explained`` (the start's share and the
-    kept one's), ``motion/min_explained``, ``motion/rounds`` kept and ``motion/slide`` (mean move
-    of the source vertices, over the diagonal).
+    kept one's), ``motion/min_explained``, ``motion/rounds`` kept, ``motion/slide`` (mean move
+    of the source vertices, over the diagonal) and ``motion/left_out`` (how many atoms were left out).
     """
     import copy
 
@@ -165,7 +172,7 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
 
     from framework.geometry.registration import _normalized_laplacian, closest_points
 
-    from .rig_regions import gram_nnls
+    from .rig_regions import gram_nnls, not_expressions
 
     if not len(atoms) or reg.source_faces is None:
         return reg
@@ -176,6 +183,22 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     names = list(source.blendshapes)
     D = np.stack([source.blendshapes[n] - source.neutral for n in names]).astype(np.float64)
     D = reg.scale * D @ reg.rotation.T                                      # (K, V_s, 3) in target space
+
+    def explained(m) -> tuple[float, np.ndarray]:
+        # every skin vertex at the point it maps to, valid or not: a vertex whose closest point
+        # faces sideways flips between the two with rounding, and the rounds are chosen by this
+        Dt = m.apply(D, source.triangles)
+        Dt[:, ~reg.target_skin] = 0.0
+        W, share = gram_nnls(Dt, atoms)
+        return float(share.mean()), W
+
+    left_out = []
+    if screen is not None and len(atoms) >= 4:
+        Dt = reg.target_on_source.apply(D, source.triangles)
+        Dt[:, ~reg.target_skin] = 0.0
+        left_out = [j for j in not_expressions(gram_nnls(Dt, atoms)[1]) if screen[j]]
+        del Dt
+        atoms = np.delete(np.asarray(atoms), left_out, axis=0)
     J = len(atoms)
     Rv = np.asarray(atoms, np.float64).transpose(1, 0, 2).reshape(len(V0), 3 * J)
     # the atoms' gradient per vertex (the area-weighted mean of its triangles'), so that a point's
@@ -195,19 +218,12 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     LtL = _normalized_laplacian(reg.registered.astype(np.float64), Fs)
     LtL = (LtL.T @ LtL).tocsr()
 
-    def explained(m) -> tuple[float, np.ndarray]:
-        # every skin vertex at the point it maps to, valid or not: a vertex whose closest point
-        # faces sideways flips between the two with rounding, and the rounds are chosen by this
-        Dt = m.apply(D, source.triangles)
-        Dt[:, ~reg.target_skin] = 0.0
-        W, share = gram_nnls(Dt, atoms)
-        return float(share.mean()), W
-
     X = reg.registered.astype(np.float64)
     m0 = reg.target_on_source
     q0, W = explained(m0)
     history = [(q0, X, m0)]
-    rep = {"motion/explained_start": q0, "motion/min_explained": float(min_explained)}
+    rep = {"motion/explained_start": q0, "motion/min_explained": float(min_explained),
+           "motion/left_out": len(left_out)}
     if q0 >= min_explained:
         for _ in range(rounds):
             P = np.einsum("jk,kvc->vjc", W, D).reshape(len(X), 3 * J)[used]   # predicted atom motion

@@ -96,6 +96,15 @@ SHARE_FROM = 0.85
 STYLE_FROM = 0.95
 
 
+#: a rig shape is not an expression (:func:`not_expressions`) where the rig's median share explained
+#: is at least OUTLIER_FROM and it lies OUTLIER_SIGMAS robust deviations and OUTLIER_GAP below that
+#: median, such shapes being at most OUTLIER_MOST of the rig. The ICT-style heads' rigs have medians
+#: 0.97-0.985 (shares 0.94-0.99: up to 4.8 deviations below, but within 0.04), three fang bumps added
+#: to them 0.03-0.30 (50-80 deviations below); another artist's rigs have medians 0.64-0.83 (the
+#: artist head 0.64 / 0.83, the MakeHuman source's onto the held-out heads 0.75-0.82), and there,
+#: without the median's test, a brow or a viseme 0.22-0.46 was taken on 6 of 16 cases, 4 worse, none better
+OUTLIER_FROM, OUTLIER_SIGMAS, OUTLIER_GAP, OUTLIER_MOST = 0.9, 4.0, 0.3, 0.25
+
 #: the scaled controller-size test never goes below this share: a controller that explains less of a
 #: shape's transfer is not that motion alone (a vowel explains 0.6 of the lower lip's transfer on
 #: the artist head, and would grow it 9.6 x)
@@ -479,6 +488,33 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
     return keep[np.array(chosen)], size
 
 
+def not_expressions(share: np.ndarray, median_from: float = OUTLIER_FROM, sigmas: float = OUTLIER_SIGMAS,
+                    gap: float = OUTLIER_GAP, most: float = OUTLIER_MOST) -> list[int]:
+    """The rig shapes that are not the character's expressions, by the shares ``share`` (J,) of
+    them that mixes of the transfers explain: where the rig's median share is at least
+    ``median_from`` (the source's motions are the target's style), those far below the rest (at
+    least ``sigmas`` robust deviations, the median's absolute deviation x 1.4826, and ``gap``
+    below the median), when they are at most a share ``most`` of the rig. A VRoid face carries such controllers beside
+    its expressions (``Fcl_MTH_SkinFung``: a fang's bump under the lip), a VRChat avatar its
+    face-shape sliders; no mix of ARKit shapes makes them, and counted with the expressions they
+    read as another artist's rig (the threshold scale), and the unmixing and the restyling bend
+    the transfers towards them. Another artist's rig cannot be told from them: its expressions are
+    explained less, some as little as a fang (the MakeHuman source's onto the held-out heads'
+    brows down to 0.22, 5 deviations below medians of 0.75-0.82; fangs on the ICT-style heads
+    0.10-0.30), so nothing is taken there, and there the fangs cost nothing (the artist head's VRoid
+    rig with them 0.682 -> 0.676 per shape)."""
+    share = np.asarray(share, np.float64)
+    if len(share) < 4:
+        return []
+    med = float(np.median(share))
+    if med < median_from:
+        return []
+    spread = 1.4826 * float(np.median(np.abs(share - med)))
+    below = min(med - sigmas * spread, med - gap)
+    out = np.nonzero(share < below)[0]
+    return [int(j) for j in out] if len(out) <= most * len(share) else []
+
+
 def rig_atoms(target, max_frames: int = 200, seed: int = 0,
               recover: bool = True) -> tuple[list[str], np.ndarray, str]:
     """(names, (K, V, 3) offsets, kind): the target's rig controllers and its own ARKit shapes
@@ -654,6 +690,10 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         style_smooth: the map's smoothness between neighbouring vertices, relative to the mean
             per-vertex motion of the rig's recipes.
         style_ridge: the map's pull towards no change, relative as ``style_smooth``.
+        drop_outliers: leave out the rig shapes that are not expressions (:func:`not_expressions`:
+            the transfers explain them far less than the rest of the rig), reported in
+            ``rig/not_expressions``; the target's own ARKit shapes always stay. (The registration's
+            slide, ``motion_registration``, leaves them out whatever this says.)
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -669,7 +709,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True,
                  size_trust_power: float = 1.0,
                  motion_registration: bool = True, style_map: bool = True, style_smooth: float = 0.3,
-                 style_ridge: float = 0.02):
+                 style_ridge: float = 0.02, drop_outliers: bool = True):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance,
                          motion_registration=motion_registration)
         self.init = check_name("backend.init", "backend", init)
@@ -708,6 +748,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.style_map = bool(style_map)
         self.style_smooth = float(style_smooth)
         self.style_ridge = float(style_ridge)
+        self.drop_outliers = bool(drop_outliers)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -739,6 +780,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             return out
         G0 = np.stack([base[n].astype(np.float64) - N0 for n in names])         # (K, V, 3)
         atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, self.recover_controllers)
+        if kind != "frames":
+            atom_names, A = self._expressions(G0, atom_names, A, set(target.blendshapes))
         kappa = self._threshold_scale(G0, A)
         recovered = None
         if kind == "recovered" and kappa <= SHARE_FROM:
@@ -1023,6 +1066,25 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/style/map_mean": float(np.linalg.norm(L, axis=(1, 2)).mean()),
         })
         return G, change
+
+    def _expressions(self, G0: np.ndarray, atom_names: list[str], A: np.ndarray,
+                     kept: set) -> tuple[list[str], np.ndarray]:
+        """The rig without the controllers that are not expressions (:func:`not_expressions`: a
+        VRoid fang under the lip, a face-shape slider), reported in ``rig/not_expressions``; the
+        target's own ARKit shapes (``kept``) always stay. Controllers, given or recovered, not a
+        performance's frames (they mix its controllers: the artist head's VRoid performance has
+        frames explained 0.09 where its median is 0.66)."""
+        if not self.drop_outliers or len(A) < 4:
+            return atom_names, A
+        from .hybrid import explained_share
+
+        share = explained_share(G0, A)
+        out = [j for j in not_expressions(share) if atom_names[j] not in kept]
+        self.report_["rig/not_expressions"] = {atom_names[j]: round(float(share[j]), 4) for j in out}
+        if not out:
+            return atom_names, A
+        keep = np.setdiff1d(np.arange(len(A)), out)
+        return [atom_names[j] for j in keep], A[keep]
 
     def _threshold_scale(self, G0: np.ndarray, A: np.ndarray) -> float:
         """kappa = min(1, q / calibrate), q the mean share of the rig shapes A that non-negative
