@@ -494,15 +494,15 @@ def not_expressions(share: np.ndarray, median_from: float = OUTLIER_FROM, sigmas
     them that mixes of the transfers explain: where the rig's median share is at least
     ``median_from`` (the source's motions are the target's style), those far below the rest (at
     least ``sigmas`` robust deviations, the median's absolute deviation x 1.4826, and ``gap``
-    below the median), when they are at most a share ``most`` of the rig. A VRoid face carries such controllers beside
-    its expressions (``Fcl_MTH_SkinFung``: a fang's bump under the lip), a VRChat avatar its
-    face-shape sliders; no mix of ARKit shapes makes them, and counted with the expressions they
-    read as another artist's rig (the threshold scale), and the unmixing and the restyling bend
-    the transfers towards them. Another artist's rig cannot be told from them: its expressions are
-    explained less, some as little as a fang (the MakeHuman source's onto the held-out heads'
-    brows down to 0.22, 5 deviations below medians of 0.75-0.82; fangs on the ICT-style heads
-    0.10-0.30), so nothing is taken there, and there the fangs cost nothing (the artist head's VRoid
-    rig with them 0.682 -> 0.676 per shape)."""
+    below the median), when they are at most a share ``most`` of the rig. A VRoid face carries
+    such controllers beside its expressions (``Fcl_MTH_SkinFung``: a fang's bump under the lip), a
+    VRChat avatar its face-shape sliders; no mix of ARKit shapes makes them, and counted with the
+    expressions they read as another artist's rig (the threshold scale), and the unmixing and the
+    restyling bend the transfers towards them. Another artist's rig cannot be told from them: its
+    expressions are explained less, some as little as a fang (the MakeHuman source's onto the
+    held-out heads' brows down to 0.22, 5 deviations below medians of 0.75-0.82; fangs on the
+    ICT-style heads 0.03-0.30), so nothing is taken there, and there the fangs cost nothing (the
+    artist head's VRoid rig with them 0.682 -> 0.675 per shape)."""
     share = np.asarray(share, np.float64)
     if len(share) < 4:
         return []
