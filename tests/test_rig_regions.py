@@ -1231,7 +1231,8 @@ def test_rig_shapes_far_below_the_rest_are_not_expressions():
 def test_a_vroid_rigs_fangs_are_left_out_and_do_not_make_it_another_artists(demo_vroid, demo_vroid_result):
     """A VRoid face's fang bumps are no expression: counted in, the transfers explain the rig as
     another artist's (threshold scale 0.95 where it was 1) and the shapes are worse (0.197 -> 0.214
-    per shape); left out (explained 0.04-0.10), the threshold scale and the error are the plain rig's."""
+    per shape); left out (explained 0.04-0.10) of the rig, the registration's slide and hybrid's
+    wrap share, the threshold scale, the share and the error are the plain rig's."""
     s, t, truth, _ = demo_vroid
     _, rr, out = demo_vroid_result
     fanged = with_fangs(t)
@@ -1241,6 +1242,8 @@ def test_a_vroid_rigs_fangs_are_left_out_and_do_not_make_it_another_artists(demo
     assert set(on.report_["rig/not_expressions"]) == {"Fcl_MTH_SkinFung", "Fcl_MTH_SkinFung_L", "Fcl_MTH_SkinFung_R"}
     assert max(on.report_["rig/not_expressions"].values()) < 0.5
     assert on.report_["rig/threshold_scale"] == pytest.approx(rr.report_["rig/threshold_scale"], abs=0.01)
+    assert on.report_["hybrid/left_out"] == 3 and rr.report_["hybrid/left_out"] == 0
+    assert on.report_["hybrid/wrap_share"] == rr.report_["hybrid/wrap_share"]
     off = create("backend", "rig_regions", drop_outliers=False)
     kept = off.transfer(s, fanged)
     assert "rig/not_expressions" not in off.report_

@@ -76,9 +76,20 @@ class HybridBackend(DeformationTransferBackend):
         N0 = target.neutral.astype(np.float64)
         return names, Dwrap, np.stack([dt[n] - N0 for n in names])
 
-    def evidence(self, Dwrap: np.ndarray, Ddt: np.ndarray, atoms: np.ndarray) -> dict[float, float]:
-        """share -> mean share of ``atoms`` that the mix ``share * Dwrap + (1 - share) * Ddt`` explains."""
-        return {s: float(explained_share(s * Dwrap + (1 - s) * Ddt, atoms).mean()) for s in self.shares}
+    def evidence(self, Dwrap: np.ndarray, Ddt: np.ndarray, atoms: np.ndarray,
+                 screen: np.ndarray | None = None) -> dict[float, float]:
+        """share -> mean share of ``atoms`` that the mix ``share * Dwrap + (1 - share) * Ddt`` explains;
+        ``screen`` (J,) bool: the atoms that may be left out as no expressions
+        (:func:`~plugins.backends.rig_regions.not_expressions`, judged on the members' even mix: a VRoid
+        fang pulls every share down, but not alike; ``hybrid/left_out`` says how many)."""
+        keep = np.ones(len(atoms), bool)
+        if screen is not None:
+            from .rig_regions import not_expressions
+
+            out = [j for j in not_expressions(explained_share(0.5 * (Dwrap + Ddt), atoms)) if screen[j]]
+            keep[out] = False
+            self.report_["hybrid/left_out"] = len(out)
+        return {s: float(explained_share(s * Dwrap + (1 - s) * Ddt, atoms[keep]).mean()) for s in self.shares}
 
     def _transfer(self, source, target):
         names, Dwrap, Ddt = self.members(source, target)
@@ -87,7 +98,8 @@ class HybridBackend(DeformationTransferBackend):
         # rig, whose animation rig_regions then leaves to the dictionary anyway)
         atom_names, atoms, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
         if len(atoms):
-            scores = self.evidence(Dwrap, Ddt, atoms)
+            screen = np.array([kind == "controllers" and n not in target.blendshapes for n in atom_names])
+            scores = self.evidence(Dwrap, Ddt, atoms, screen)
             share = max(scores, key=scores.get)
             self.report_["hybrid/explained"] = {f"{s:g}": round(v, 5) for s, v in scores.items()}
             self.report_["hybrid/evidence"] = f"{len(atoms)} {'frames' if kind == 'frames' else 'rig shapes'} of the target"

@@ -693,7 +693,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         drop_outliers: leave out the rig shapes that are not expressions (:func:`not_expressions`:
             the transfers explain them far less than the rest of the rig), reported in
             ``rig/not_expressions``; the target's own ARKit shapes always stay. (The registration's
-            slide, ``motion_registration``, leaves them out whatever this says.)
+            slide, ``motion_registration``, and ``hybrid``'s wrap share leave them out whatever
+            this says.)
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
