@@ -1244,6 +1244,7 @@ def test_a_vroid_rigs_fangs_are_left_out_and_do_not_make_it_another_artists(demo
     assert on.report_["rig/threshold_scale"] == pytest.approx(rr.report_["rig/threshold_scale"], abs=0.01)
     assert on.report_["hybrid/left_out"] == 3 and rr.report_["hybrid/left_out"] == 0
     assert on.report_["hybrid/wrap_share"] == rr.report_["hybrid/wrap_share"]
+    assert on.report_["hybrid/evidence"] == rr.report_["hybrid/evidence"] + ", 3 left out as no expressions"
     off = create("backend", "rig_regions", drop_outliers=False)
     kept = off.transfer(s, fanged)
     assert "rig/not_expressions" not in off.report_

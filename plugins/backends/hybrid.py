@@ -102,7 +102,9 @@ class HybridBackend(DeformationTransferBackend):
             scores = self.evidence(Dwrap, Ddt, atoms, screen)
             share = max(scores, key=scores.get)
             self.report_["hybrid/explained"] = {f"{s:g}": round(v, 5) for s, v in scores.items()}
-            self.report_["hybrid/evidence"] = f"{len(atoms)} {'frames' if kind == 'frames' else 'rig shapes'} of the target"
+            out = self.report_.get("hybrid/left_out", 0)
+            self.report_["hybrid/evidence"] = (f"{len(atoms) - out} {'frames' if kind == 'frames' else 'rig shapes'} of "
+                                               f"the target" + (f", {out} left out as no expressions" if out else ""))
         else:
             share = self.default_share
             self.report_["hybrid/evidence"] = "none (no rig, animation or ARKit shapes): the default share"
