@@ -100,11 +100,10 @@ def register_pair(source: Character, target: Character, landmarks="all",
         motions.append(np.asarray(target.animation))
     mkey = key + ("motion", content_key(*motions, *target.rig, *target.blendshapes))
     if mkey not in _CACHE:
-        from .rig_regions import rig_atoms
+        from .rig_regions import rig_atoms, screenable
 
         names, atoms, kind = rig_atoms(target, recover=False)
-        screen = np.array([kind == "controllers" and n not in target.blendshapes for n in names])
-        _CACHE[mkey] = motion_refined(_CACHE[key], source, target, atoms, screen=screen)
+        _CACHE[mkey] = motion_refined(_CACHE[key], source, target, atoms, screen=screenable(names, kind, target))
     return _CACHE[mkey]
 
 
@@ -156,9 +155,10 @@ def motion_refined(reg: Registration, source: Character, target: Character, atom
     against 0.940, shapes 0.2 apart on a 47-unit head).
 
     ``screen`` (J,) bool marks the atoms that may be left out as no expressions
-    (:func:`~plugins.backends.rig_regions.not_expressions`: a VRoid fang under the lip, which no
-    source shape makes, would take the share below ``min_explained`` and keep the registration from
-    sliding); None: none (a performance's frames).
+    (:func:`~plugins.backends.rig_regions.not_expressions` among
+    :func:`~plugins.backends.rig_regions.screenable`: a VRoid fang under the lip, which no source
+    shape makes, would take the share below ``min_explained`` and keep the registration from
+    sliding); None: none.
 
     ``reg.report``: ``motion/explained_start`` and ``motion/explained`` (the start's share and the
     kept one's), ``motion/min_explained``, ``motion/rounds`` kept, ``motion/slide`` (mean move

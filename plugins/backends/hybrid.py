@@ -21,7 +21,7 @@ import numpy as np
 from framework.registry import register
 
 from .deformation_transfer import DeformationTransferBackend
-from .rig_regions import gram_nnls, rig_atoms
+from .rig_regions import gram_nnls, not_expressions, rig_atoms, screenable
 
 
 def explained_share(shapes: np.ndarray, atoms: np.ndarray) -> np.ndarray:
@@ -84,8 +84,6 @@ class HybridBackend(DeformationTransferBackend):
         fang pulls every share down, but not alike; ``hybrid/left_out`` says how many)."""
         keep = np.ones(len(atoms), bool)
         if screen is not None:
-            from .rig_regions import not_expressions
-
             out = [j for j in not_expressions(explained_share(0.5 * (Dwrap + Ddt), atoms)) if screen[j]]
             keep[out] = False
             self.report_["hybrid/left_out"] = len(out)
@@ -98,8 +96,7 @@ class HybridBackend(DeformationTransferBackend):
         # rig, whose animation rig_regions then leaves to the dictionary anyway)
         atom_names, atoms, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
         if len(atoms):
-            screen = np.array([kind == "controllers" and n not in target.blendshapes for n in atom_names])
-            scores = self.evidence(Dwrap, Ddt, atoms, screen)
+            scores = self.evidence(Dwrap, Ddt, atoms, screenable(atom_names, kind, target))
             share = max(scores, key=scores.get)
             self.report_["hybrid/explained"] = {f"{s:g}": round(v, 5) for s, v in scores.items()}
             out = self.report_.get("hybrid/left_out", 0)

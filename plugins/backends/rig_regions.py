@@ -515,6 +515,14 @@ def not_expressions(share: np.ndarray, median_from: float = OUTLIER_FROM, sigmas
     return [int(j) for j in out] if len(out) <= most * len(share) else []
 
 
+def screenable(names: list[str], kind: str, target) -> np.ndarray:
+    """(J,) bool: which of :func:`rig_atoms`' shapes ``names`` (of that ``kind``) may be left out as no
+    expressions (:func:`not_expressions`): controllers, given or recovered; never a performance's
+    frames (they mix its controllers: the artist head's VRoid performance has frames explained 0.09
+    where its median is 0.66) or the target's own ARKit shapes (the artist's, kept as they are)."""
+    return np.array([kind != "frames" and n not in target.blendshapes for n in names], bool)
+
+
 def rig_atoms(target, max_frames: int = 200, seed: int = 0,
               recover: bool = True) -> tuple[list[str], np.ndarray, str]:
     """(names, (K, V, 3) offsets, kind): the target's rig controllers and its own ARKit shapes
@@ -781,8 +789,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             return out
         G0 = np.stack([base[n].astype(np.float64) - N0 for n in names])         # (K, V, 3)
         atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, self.recover_controllers)
-        if kind != "frames":
-            atom_names, A = self._expressions(G0, atom_names, A, set(target.blendshapes))
+        atom_names, A = self._expressions(G0, atom_names, A, screenable(atom_names, kind, target))
         kappa = self._threshold_scale(G0, A)
         recovered = None
         if kind == "recovered" and kappa <= SHARE_FROM:
@@ -1069,18 +1076,16 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         return G, change
 
     def _expressions(self, G0: np.ndarray, atom_names: list[str], A: np.ndarray,
-                     kept: set) -> tuple[list[str], np.ndarray]:
-        """The rig without the controllers that are not expressions (:func:`not_expressions`: a
-        VRoid fang under the lip, a face-shape slider), reported in ``rig/not_expressions``; the
-        target's own ARKit shapes (``kept``) always stay. Controllers, given or recovered, not a
-        performance's frames (they mix its controllers: the artist head's VRoid performance has
-        frames explained 0.09 where its median is 0.66)."""
-        if not self.drop_outliers or len(A) < 4:
+                     screen: np.ndarray) -> tuple[list[str], np.ndarray]:
+        """The rig without the shapes that are not expressions (:func:`not_expressions`: a VRoid
+        fang under the lip, a face-shape slider) among those ``screen`` marks (:func:`screenable`),
+        reported in ``rig/not_expressions``."""
+        if not self.drop_outliers or not screen.any():
             return atom_names, A
         from .hybrid import explained_share
 
         share = explained_share(G0, A)
-        out = [j for j in not_expressions(share) if atom_names[j] not in kept]
+        out = [j for j in not_expressions(share) if screen[j]]
         self.report_["rig/not_expressions"] = {atom_names[j]: round(float(share[j]), 4) for j in out}
         if not out:
             return atom_names, A
