@@ -135,6 +135,7 @@ class Character:
                                     f"but the file has {V} vertices")
         if ((self.polygons[:, :3] < 0).any()):
             raise InputError(where, "a face has fewer than 3 corners")
+        _has_extent(self.neutral, self.triangles, where)
         for kind in ("blendshapes", "rig"):
             shapes = getattr(self, kind)
             for n, s in list(shapes.items()):
@@ -172,6 +173,18 @@ def _finite(a: np.ndarray, where: str, what: str) -> np.ndarray:
         n = int((~np.isfinite(a)).any(-1).sum()) if a.ndim >= 2 else 1
         raise InputError(where, f"{what} has NaN or infinite coordinates at {n} vertices")
     return a
+
+
+def _has_extent(V: np.ndarray, T: np.ndarray, where: str) -> None:
+    """Raise InputError where the neutral is no surface: every vertex at one point (a compressed
+    file's positions read as zeros) or on one line, so that no face has any area."""
+    scale = float(np.linalg.norm(V.max(0) - V.min(0)))
+    if scale == 0.0:
+        raise InputError(where, f"all {len(V)} vertices of the neutral lie at one point; a head needs a surface")
+    area = np.linalg.norm(np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]]), axis=1).sum()
+    if area <= 1e-9 * scale * scale:
+        raise InputError(where, "no face of the neutral has any area (its vertices lie on a line); a head "
+                                "needs a surface")
 
 
 def _mesh_warnings(V: np.ndarray, T: np.ndarray, where: str) -> None:

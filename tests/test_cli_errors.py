@@ -19,6 +19,7 @@ import sys
 import time
 
 import numpy as np
+import pygltflib
 import pytest
 
 from conftest import REPO
@@ -86,6 +87,14 @@ def malformed_corpus(good, root, demo_target):
     b = (glb / "whole.glb").read_bytes()
     (glb / "truncated.glb").write_bytes(b[: len(b) // 3])
     cases["truncated_glb"] = (glb / "truncated.glb", glb / "truncated.glb")
+    g = pygltflib.GLTF2.load_binary(str(glb / "whole.glb"))
+    g.extensionsUsed = g.extensionsRequired = ["KHR_draco_mesh_compression"]
+    g.save_binary(str(glb / "draco.glb"))
+    cases["draco_glb"] = (glb / "draco.glb", glb / "draco.glb")
+    g = pygltflib.GLTF2.load_binary(str(glb / "whole.glb"))
+    g.accessors[g.meshes[0].primitives[0].attributes.POSITION].bufferView = None  # read as zeros
+    g.save_binary(str(glb / "no_positions.glb"))
+    cases["positions_at_one_point"] = (glb / "no_positions.glb", glb / "no_positions.glb")
     (glb / "garbage.npz").write_bytes(b"\x00\x01 not an archive")
     cases["garbage_npz"] = (glb / "garbage.npz", glb / "garbage.npz")
     return cases

@@ -246,3 +246,63 @@ def test_a_character_creator_glbs_numbered_arkit_morphs_are_its_shapes_and_its_o
     assert sorted(got.rig) == ["Eye_Blink_L", "Mouth_Smile_L", "V_Open"]
     np.testing.assert_allclose(got.blendshapes["eyeBlinkLeft"], shapes["A14_Eye_Blink_Left"], atol=1e-6)
     np.testing.assert_allclose(got.rig["Eye_Blink_L"], shapes["Eye_Blink_L"], atol=1e-6)
+
+
+@pytest.mark.parametrize("extension, says", [
+    ("KHR_draco_mesh_compression", "compressed \\(KHR_draco_mesh_compression\\).*Compression off"),
+    ("EXT_meshopt_compression", "compressed \\(EXT_meshopt_compression\\).*without mesh compression$")])
+def test_a_glb_that_requires_mesh_compression_is_refused_with_what_to_do(tmp_path, extension, says):
+    """A file that requires a compression extension has no plain copy of its vertices: read as they
+    lie, its accessors would give zeros or compressed bytes as positions. One that only uses it
+    keeps the plain data beside (the extension's fallback) and reads as without it."""
+    import pygltflib
+
+    ch = tetra_character()
+    write_character_glb(tmp_path / "plain.glb", ch, {})
+    g = pygltflib.GLTF2.load_binary(str(tmp_path / "plain.glb"))
+    g.extensionsUsed = [extension]
+    g.save_binary(str(tmp_path / "used.glb"))
+    np.testing.assert_array_equal(load_character(tmp_path / "used.glb").neutral, ch.neutral)
+    g.extensionsRequired = [extension]
+    g.save_binary(str(tmp_path / "required.glb"))
+    with pytest.raises(InputError, match=says):
+        load_character(tmp_path / "required.glb")
+
+
+def test_a_neutral_at_one_point_or_on_a_line_is_refused():
+    """A head needs a surface: positions that all read as zeros (an accessor without data) or lie on
+    one line are an input error, not a crash inside landmark detection."""
+    from framework.character import Character
+
+    ch = tetra_character()
+    with pytest.raises(InputError, match="all 6 vertices of the neutral lie at one point"):
+        Character(name="p", neutral=np.zeros_like(ch.neutral), polygons=ch.polygons).validate()
+    line = np.outer(np.arange(6), [1.0, 2.0, 0.5]).astype(np.float32)
+    with pytest.raises(InputError, match="no face of the neutral has any area"):
+        Character(name="l", neutral=line, polygons=ch.polygons).validate()
+    Character(name="ok", neutral=ch.neutral, polygons=ch.polygons).validate()  # a real surface passes
+
+
+def test_normalized_signed_morph_offsets_read_as_gltf_says(tmp_path):
+    """KHR_mesh_quantization stores offsets as normalized integers: c / 127 for a byte, and the
+    most negative byte, -128, is -1 (glTF clamps it), not -1.008."""
+    import base64
+
+    import pygltflib as g
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    D = np.array([[0, 0, 127, 0], [0, -128, 0, 0], [64, 0, 0, 0]], np.int8)  # VEC3 padded to 4 bytes
+    data = V.tobytes() + D.tobytes()
+    gl = g.GLTF2(scene=0, scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0)],
+                 meshes=[g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0), targets=[{"POSITION": 1}])],
+                                extras={"targetNames": ["jawOpen"]})],
+                 accessors=[g.Accessor(bufferView=0, componentType=g.FLOAT, count=3, type=g.VEC3),
+                            g.Accessor(bufferView=1, componentType=g.BYTE, normalized=True, count=3, type=g.VEC3)],
+                 bufferViews=[g.BufferView(buffer=0, byteOffset=0, byteLength=36),
+                              g.BufferView(buffer=0, byteOffset=36, byteLength=12, byteStride=4)],
+                 buffers=[g.Buffer(byteLength=len(data),
+                                   uri="data:application/octet-stream;base64," + base64.b64encode(data).decode())],
+                 extensionsUsed=["KHR_mesh_quantization"], extensionsRequired=["KHR_mesh_quantization"])
+    gl.save(str(tmp_path / "q.gltf"))
+    got = read_gltf(tmp_path / "q.gltf").target_deltas[0]
+    np.testing.assert_allclose(got, [[0, 0, 1], [0, -1, 0], [64 / 127, 0, 0]], atol=1e-7)

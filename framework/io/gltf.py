@@ -15,6 +15,10 @@ _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 51
 #: the most elements one accessor may declare (a broken count fails before memory is taken)
 MAX_ELEMENTS = 50_000_000
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+#: glTF extensions that store a mesh's vertices compressed; a file that *requires* one has no
+#: uncompressed copy to read (where it only uses one, the accessors hold the plain data too)
+COMPRESSED = {"KHR_draco_mesh_compression": "Draco", "EXT_meshopt_compression": "meshopt",
+              "KHR_meshopt_compression": "meshopt"}
 
 
 @dataclass
@@ -128,8 +132,8 @@ class _Reader:
             out = np.zeros((acc.count, ncomp), dtype)
         else:
             out = self._view(acc.bufferView, acc.byteOffset, acc.count, dtype, ncomp)
-        if acc.normalized and dtype != np.float32:
-            out = out.astype(np.float32) / np.iinfo(dtype).max
+        if acc.normalized and dtype != np.float32:  # glTF: c / max, and signed values at least -1
+            out = np.maximum(out.astype(np.float32) / np.iinfo(dtype).max, -1.0)
         if acc.sparse is not None and acc.sparse.count:
             sp = acc.sparse
             idx = self._view(sp.indices.bufferView, sp.indices.byteOffset, sp.count,
@@ -208,6 +212,12 @@ def read_gltf(path, head: str | None = None) -> GltfMesh:
         raise InputError(path, f"not a readable glTF/GLB file ({why})") from None
     if gltf is None or not gltf.meshes:
         raise InputError(path, "the file holds no mesh")
+    required = [e for e in gltf.extensionsRequired or [] if e in COMPRESSED]
+    if required:
+        hint = " (Blender's glTF import reads Draco: export it with Compression off)" \
+            if "KHR_draco_mesh_compression" in required else ""
+        raise InputError(path, f"its meshes are compressed ({', '.join(required)}), which blendforge does "
+                               f"not decode; save it again without mesh compression{hint}")
     try:
         return _read_meshes(gltf, path, head)
     except InputError:
