@@ -342,6 +342,9 @@ def _print_summary(m: dict[str, Any]) -> None:
             print(f"  the transfers restyled as the target's rig moves: {100 * rep['rig/style/mean_change']:.0f}% "
                   f"changed on average (at most {100 * rep['rig/style/max_change']:.0f}%), their mixes now explain "
                   f"{rep['rig/style/explained_after']:.3f} of the rig ({rep['rig/style/explained_before']:.3f} before)")
+        elif rep.get("rig/style/blinks_only"):
+            print("  the transfers not restyled by the rig: its shapes are blinks alone, which say how far the "
+                  "eyes close, not how the rest of the face moves")
         elif rep.get("rig/style/applied") is False:
             print(f"  the transfers not restyled by the rig: they explain it only as another artist's (threshold "
                   f"scale {rep['rig/style/threshold_scale']:.2f}, below {rep['rig/style/min_scale']:.2f})")

@@ -568,6 +568,31 @@ def test_the_transfers_are_restyled_as_the_targets_rig_moves_and_not_by_another_
         np.testing.assert_array_equal(x[n], y[n])
 
 
+def test_a_rig_of_blinks_alone_restyles_nothing(demo_vroid, capsys):
+    """A rig of eye closes alone (many avatars ship no more) teaches no style: a transferred blink
+    stops short because the eye is another shape, and a map learned from the lids alone bent the
+    brows and nose around them (the anime head's VRChat rig cut to ``Blink``: 0.358 per shape with
+    the map, 0.279 without; ``hybrid``, which uses no rig, 0.317). The result is the one without the
+    map, exactly, and
+    the log says why; with any other rig shape beside them the map is learned as before."""
+    from framework.pipeline import _print_summary
+
+    s, t, truth, _ = demo_vroid
+    closes = t.replace(rig={n: t.rig[n] for n in ("Fcl_EYE_Close", "Fcl_EYE_Close_L", "Fcl_EYE_Close_R")})
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, closes)
+    assert rr.report_["rig/style/applied"] is False and rr.report_["rig/style/blinks_only"] is True
+    off = create("backend", "rig_regions", style_map=False).transfer(s, closes)
+    for n in out:
+        np.testing.assert_array_equal(out[n], off[n])
+    _print_summary({"shapes": out, "output_dir": "OUT", "report": rr.report_})
+    assert "not restyled by the rig: its shapes are blinks alone" in capsys.readouterr().out
+    with_mouth = t.replace(rig={n: t.rig[n] for n in ("Fcl_EYE_Close", "Fcl_MTH_A")})
+    rr2 = create("backend", "rig_regions")
+    rr2.transfer(s, with_mouth)
+    assert rr2.report_["rig/style/applied"] is True and "rig/style/blinks_only" not in rr2.report_
+
+
 def _example(script: str):
     """examples/<script>.py loaded as a module."""
     import importlib.util

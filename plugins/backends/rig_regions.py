@@ -801,7 +801,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             recovered = (atom_names, A)
             atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
             kappa = self._threshold_scale(G0, A)
-        restyled = self._restyle(G0, A, target.triangles, kappa) if self.style_map and len(A) else None
+        restyled = None
+        if self.style_map and len(A):
+            restyled = self._restyle(G0, A, target.triangles, kappa, atom_names)
         restyle_change = None                                   # per shape, where the transfers were restyled
         if restyled is not None:
             G0, restyle_change = restyled
@@ -1048,14 +1050,27 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                 out[n] = best
         return out
 
-    def _restyle(self, G0: np.ndarray, A: np.ndarray, triangles: np.ndarray, kappa: float):
+    def _restyle(self, G0: np.ndarray, A: np.ndarray, triangles: np.ndarray, kappa: float,
+                 atom_names: list[str]):
         """The transfers G0 (K, V, 3) moved as the rig A says the target moves (:func:`style_map`),
         and each one's relative change; None (reported why) where the transfers explain the rig only
-        as another artist's does (threshold scale below STYLE_FROM)."""
+        as another artist's does (threshold scale below STYLE_FROM), or where the rig is blinks alone
+        (``rig/style/blinks_only``): a transferred blink stops short because the target's eye is
+        another shape, not because its artist moves otherwise, and the map learned from the lids
+        alone bends every other motion around them (the anime head's VRChat rig cut to ``Blink``:
+        0.279 per shape without the map, 0.358 with it, where ``hybrid``, using no rig, gives 0.317;
+        the blinks' size reaches the eye's other shapes by ``share_growth`` already). Beside any
+        other rig shape they stay in: left out there, 6 of the default set's 8 synthetic given rigs
+        erred 0.001-0.005 more, none less."""
         from .hybrid import explained_share
 
         self.report_["rig/style/threshold_scale"] = kappa
         self.report_["rig/style/min_scale"] = STYLE_FROM
+        blinks = {j for parts in named_blinks(atom_names).values() for j, _ in parts}
+        if len(blinks) == len(A):
+            self.report_["rig/style/applied"] = False
+            self.report_["rig/style/blinks_only"] = True
+            return None
         if kappa < STYLE_FROM:
             # another artist's rig: its motions differ from the source's by more than a smooth map of
             # them, and the map learned from it measured worse (the artist head's four realistic rigs
