@@ -593,6 +593,37 @@ def test_a_rig_of_blinks_alone_restyles_nothing(demo_vroid, capsys):
     assert rr2.report_["rig/style/applied"] is True and "rig/style/blinks_only" not in rr2.report_
 
 
+def test_cut_rigs_makes_a_blinks_only_case_that_the_cli_runs_unrestyled_and_says_so(demo_vroid, tmp_path):
+    """examples/cut_rigs.py copies a case with only the named controllers in its target's rig;
+    run.py on a cut to the eye closes says the rig is blinks alone and restyles nothing; a
+    controller the rig lacks is refused, naming the ones it has."""
+    import json
+    import subprocess
+    import sys
+
+    from framework.io import load_character
+
+    mod = _demo_case_and_example(demo_vroid, tmp_path, "cut_rigs")
+    cases, out = tmp_path / "cases", tmp_path / "cut"
+    keep = ["Fcl_EYE_Close_L", "Fcl_EYE_Close_R"]
+    assert mod.main(["--cases", str(cases), "--out", str(out), "--keep", *keep, "--suffix", "b2", "demo_vroid"]) == 0
+    case = out / "demo_vroid_b2"
+    t = load_character(case / "target")
+    assert sorted(t.rig) == keep
+    for n in keep:
+        np.testing.assert_allclose(t.rig[n], demo_vroid[1].rig[n], atol=1e-5)
+    assert json.loads((case / "case.json").read_text())["kept"] == keep
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}",
+                        f"target.path={case / 'target'}", f"output_dir={tmp_path / 'run'}", "backend=rig_regions",
+                        "tracking=none"], capture_output=True, text=True, timeout=900, cwd=REPO)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "the transfers not restyled by the rig: its shapes are blinks alone" in p.stdout
+    rep = json.loads((tmp_path / "run" / "metrics.json").read_text())["report"]
+    assert rep["rig/style/blinks_only"] is True and rep["rig/style/applied"] is False
+    with pytest.raises(SystemExit):
+        mod.main(["--cases", str(cases), "--out", str(out), "--keep", "Blink", "--suffix", "x", "demo_vroid"])
+
+
 def _example(script: str):
     """examples/<script>.py loaded as a module."""
     import importlib.util
