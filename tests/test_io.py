@@ -306,3 +306,26 @@ def test_normalized_signed_morph_offsets_read_as_gltf_says(tmp_path):
     gl.save(str(tmp_path / "q.gltf"))
     got = read_gltf(tmp_path / "q.gltf").target_deltas[0]
     np.testing.assert_allclose(got, [[0, 0, 1], [0, -1, 0], [64 / 127, 0, 0]], atol=1e-7)
+
+
+def test_a_gltfs_percent_encoded_buffer_uri_names_the_file_with_a_space(tmp_path):
+    """glTF URIs are percent-encoded: Blender writes ``my%20head.bin`` for ``my head.bin``. The file
+    is found (it was "missing" before); a file literally named ``my%20head.bin`` would win."""
+    import pygltflib
+
+    ch = tetra_character()
+    write_character_glb(tmp_path / "t.glb", ch, {})
+    g = pygltflib.GLTF2.load_binary(str(tmp_path / "t.glb"))
+    folder = tmp_path / "a folder"
+    folder.mkdir()
+    (folder / "my head.bin").write_bytes(g.binary_blob())
+    g.buffers[0].uri = "my%20head.bin"
+    g.save_json(str(folder / "my head.gltf"))
+    np.testing.assert_array_equal(load_character(folder / "my head.gltf").neutral, ch.neutral)
+    (folder / "my%20head.bin").write_bytes(b"\0" * len(g.binary_blob()))  # named literally: read instead
+    with pytest.raises(InputError, match="lie at one point"):                # (its zeros, not the head)
+        load_character(folder / "my head.gltf")
+    (folder / "my head.bin").unlink()
+    (folder / "my%20head.bin").unlink()
+    with pytest.raises(InputError, match="buffer 0 refers to 'my%20head.bin', which is missing"):
+        load_character(folder / "my head.gltf")

@@ -53,6 +53,17 @@ class GltfMesh:
     materials: list = field(default_factory=list)  # the file's materials (framework.appearance.Material)
 
 
+def uri_file(folder: Path, uri: str) -> Path:
+    """The file a glTF's relative URI names in ``folder``. URIs are percent-encoded (Blender writes
+    ``my%20head.bin`` for ``my head.bin``); a file named literally so, where one exists, wins."""
+    from urllib.parse import unquote
+
+    f = folder / uri
+    if not f.exists() and (folder / unquote(uri)).exists():
+        return folder / unquote(uri)
+    return f
+
+
 class _Reader:
     def __init__(self, gltf, path: Path):
         self.gltf, self.path = gltf, path
@@ -73,7 +84,7 @@ class _Reader:
                 except (IndexError, ValueError) as e:
                     raise InputError(self.path, f"buffer {i}: its data: URI is not base64 ({e})") from None
             else:
-                f = self.path.parent / buf.uri
+                f = uri_file(self.path.parent, buf.uri)
                 try:
                     data = f.read_bytes()
                 except OSError:
@@ -311,7 +322,7 @@ def _materials(gltf, rd: _Reader, path: Path) -> list:
             elif im is not None and isinstance(im.uri, str) and im.uri.startswith("data:"):
                 data = base64.b64decode(im.uri.split(",", 1)[1], validate=False)
             elif im is not None and isinstance(im.uri, str):
-                f = path.parent / im.uri
+                f = uri_file(path.parent, im.uri)
                 try:
                     data = f.read_bytes()
                 except OSError:
