@@ -309,8 +309,9 @@ def test_normalized_signed_morph_offsets_read_as_gltf_says(tmp_path):
 
 
 def test_a_gltfs_percent_encoded_buffer_uri_names_the_file_with_a_space(tmp_path):
-    """glTF URIs are percent-encoded: Blender writes ``my%20head.bin`` for ``my head.bin``. The file
-    is found (it was "missing" before); a file literally named ``my%20head.bin`` would win."""
+    """glTF URIs are percent-encoded: ``my%20head.bin`` for ``my head.bin`` (Blender's exporter writes
+    its texture paths so). The file is found (it was "missing" before); a file literally named
+    ``my%20head.bin`` wins."""
     import pygltflib
 
     ch = tetra_character()

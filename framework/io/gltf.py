@@ -54,8 +54,9 @@ class GltfMesh:
 
 
 def uri_file(folder: Path, uri: str) -> Path:
-    """The file a glTF's relative URI names in ``folder``. URIs are percent-encoded (Blender writes
-    ``my%20head.bin`` for ``my head.bin``); a file named literally so, where one exists, wins."""
+    """The file a glTF's relative URI names in ``folder``. URIs are percent-encoded (``my%20head.bin``
+    for ``my head.bin``; Blender's exporter writes its texture paths so); a file named literally so,
+    where one exists, wins."""
     from urllib.parse import unquote
 
     f = folder / uri
