@@ -330,3 +330,39 @@ def test_a_gltfs_percent_encoded_buffer_uri_names_the_file_with_a_space(tmp_path
     (folder / "my%20head.bin").unlink()
     with pytest.raises(InputError, match="buffer 0 refers to 'my%20head.bin', which is missing"):
         load_character(folder / "my head.gltf")
+
+
+@pytest.mark.parametrize("mode, indices, triangles", [
+    (5, [0, 1, 2, 3], [[0, 1, 2], [1, 3, 2]]),                        # a strip: every other one turned
+    (5, [0, 1, 2, 2, 2, 3], [[0, 1, 2]]),                             # its joins (zero area) dropped
+    (6, [0, 1, 3, 2], [[1, 3, 0], [3, 2, 0]]),                        # a fan around vertex 0
+])
+def test_triangle_strips_and_fans_read_as_glTF_defines_them(tmp_path, mode, indices, triangles):
+    """glTF's TRIANGLE_STRIP (5) and TRIANGLE_FAN (6) are triangle lists as the spec defines them,
+    each triangle facing the same way (+z on this square); a primitive of lines (1) is still refused."""
+    import base64
+
+    import pygltflib as g
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], np.float32)
+    I = np.array(indices, np.uint16)
+    data = V.tobytes() + I.tobytes() + b"\0" * (len(I) % 2 * 2)
+
+    def write(mode):
+        gl = g.GLTF2(scene=0, scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0)],
+                     meshes=[g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0), indices=1, mode=mode)])],
+                     accessors=[g.Accessor(bufferView=0, componentType=g.FLOAT, count=4, type=g.VEC3),
+                                g.Accessor(bufferView=1, componentType=g.UNSIGNED_SHORT, count=len(I), type=g.SCALAR)],
+                     bufferViews=[g.BufferView(buffer=0, byteOffset=0, byteLength=48),
+                                  g.BufferView(buffer=0, byteOffset=48, byteLength=2 * len(I))],
+                     buffers=[g.Buffer(byteLength=len(data),
+                                       uri="data:application/octet-stream;base64," + base64.b64encode(data).decode())])
+        gl.save(str(tmp_path / f"m{mode}.gltf"))
+        return tmp_path / f"m{mode}.gltf"
+
+    T = read_gltf(write(mode)).triangles
+    np.testing.assert_array_equal(T, triangles)
+    n = np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]])
+    assert (n[:, 2] > 0).all() and not n[:, :2].any()
+    with pytest.raises(InputError, match="mode 1; only triangles"):
+        read_gltf(write(1))

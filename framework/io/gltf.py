@@ -362,6 +362,22 @@ def _save_glb(gltf, path) -> None:
     os.replace(tmp, path)
 
 
+def strip_or_fan(idx: np.ndarray, mode: int) -> np.ndarray:
+    """A TRIANGLE_STRIP (mode 5) or TRIANGLE_FAN (6)'s indices as a triangle list (flat), as glTF
+    defines them: strip triangle i is (p_i, p_i+1+i%2, p_i+2-i%2), fan triangle i (p_i+1, p_i+2, p_0);
+    the zero-area triangles that join a strip's runs are dropped."""
+    n = len(idx) - 2
+    if n <= 0:
+        return idx[:0]
+    i = np.arange(n)
+    if mode == 5:
+        T = np.stack([idx[i], idx[i + 1 + i % 2], idx[i + 2 - i % 2]], 1)
+    else:
+        T = np.stack([idx[i + 1], idx[i + 2], np.full(n, idx[0])], 1)
+    keep = (T[:, 0] != T[:, 1]) & (T[:, 1] != T[:, 2]) & (T[:, 0] != T[:, 2])
+    return T[keep].ravel()
+
+
 def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     mesh = gltf.meshes[mi]
     where = f"mesh {mi}{f' ({mesh.name})' if mesh.name else ''}: " if len(gltf.meshes) > 1 else ""
@@ -369,8 +385,10 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     n_targets = None
     offset = 0
     for pi, prim in enumerate(mesh.primitives):
-        if prim.mode not in (None, 4):
-            raise InputError(path, f"{where}primitive {pi} has mode {prim.mode}; only triangles (4) are read")
+        mode = 4 if prim.mode is None else prim.mode
+        if mode not in (4, 5, 6):
+            raise InputError(path, f"{where}primitive {pi} has mode {prim.mode}; only triangles (4), triangle "
+                                   f"strips (5) and fans (6) are read")
         if prim.attributes.POSITION is None:
             raise InputError(path, f"{where}primitive {pi} has no POSITION")
         P = rd.accessor(prim.attributes.POSITION, "VEC3").astype(np.float32)
@@ -381,10 +399,12 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
             idx = I[:, 0].astype(np.int64)
         else:
             idx = np.arange(len(P))
-        if len(idx) % 3:
+        if mode == 4 and len(idx) % 3:
             raise InputError(path, f"{where}primitive {pi} has {len(idx)} indices, not a multiple of 3")
         if len(idx) and (idx.max() >= len(P) or idx.min() < 0):
             raise InputError(path, f"{where}primitive {pi}: index {int(idx.max())} but {len(P)} vertices")
+        if mode != 4:
+            idx = strip_or_fan(idx, mode)
         targets = prim.targets or []
         if n_targets is None:
             n_targets = len(targets)
