@@ -12,15 +12,13 @@ they are (case.json gains ``"fangs": true``).
 from __future__ import annotations
 
 import argparse
-import json
-import shutil
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from framework.benchmark import copy_case  # noqa: E402
 from framework.io import load_character  # noqa: E402
-from framework.io.character_io import save_character_folder  # noqa: E402
 from framework.rigs import with_fangs  # noqa: E402
 
 
@@ -36,13 +34,7 @@ def main(argv=None) -> int:
         target = load_character(case / "target")
         if not target.rig:
             ap.error(f"{name}: its target has no rig controllers (an animation-only case?)")
-        dst = out / name
-        if dst.exists():
-            shutil.rmtree(dst)
-        shutil.copytree(case, dst, ignore=shutil.ignore_patterns("target"))
-        save_character_folder(with_fangs(target), dst / "target")
-        info = json.loads((case / "case.json").read_text())
-        (dst / "case.json").write_text(json.dumps({**info, "fangs": True}, indent=1))
+        dst = copy_case(case, out / name, with_fangs(target), fangs=True)
         print(f"{dst}: {len(target.rig)} + 3 rig controllers")
     return 0
 

@@ -14,15 +14,13 @@ stay as they are (case.json gains ``"kept": [...]``).
 from __future__ import annotations
 
 import argparse
-import json
-import shutil
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from framework.benchmark import copy_case  # noqa: E402
 from framework.io import load_character  # noqa: E402
-from framework.io.character_io import save_character_folder  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -41,13 +39,8 @@ def main(argv=None) -> int:
         if missing:
             ap.error(f"{name}: its target's rig has no {', '.join(missing)} "
                      f"(it has: {', '.join(sorted(target.rig)) or 'no controllers'})")
-        dst = out / f"{name}_{a.suffix}"
-        if dst.exists():
-            shutil.rmtree(dst)
-        shutil.copytree(case, dst, ignore=shutil.ignore_patterns("target"))
-        save_character_folder(target.replace(rig={n: target.rig[n] for n in a.keep}), dst / "target")
-        info = json.loads((case / "case.json").read_text())
-        (dst / "case.json").write_text(json.dumps({**info, "kept": list(a.keep)}, indent=1))
+        cut = target.replace(rig={n: target.rig[n] for n in a.keep})
+        dst = copy_case(case, out / f"{name}_{a.suffix}", cut, kept=list(a.keep))
         print(f"{dst}: {len(a.keep)} of {len(target.rig)} rig controllers")
     return 0
 

@@ -105,6 +105,22 @@ def write_case(root: Path, source: Character, target: Character, truth: dict[str
     return root
 
 
+def copy_case(case: Path, dst: Path, target: Character, **info) -> Path:
+    """The case folder ``case`` copied to ``dst`` (replaced) with ``target`` as its target and
+    ``info`` added to its case.json; source and truth as they are (a variant of a case, e.g.
+    ``examples/add_fangs.py``, ``examples/cut_rigs.py``)."""
+    import shutil
+
+    case, dst = Path(case), Path(dst)
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(case, dst, ignore=shutil.ignore_patterns("target"))
+    save_character_folder(target, dst / "target")
+    meta = json.loads((case / "case.json").read_text())
+    (dst / "case.json").write_text(json.dumps({**meta, **info}, indent=1))
+    return dst
+
+
 def load_case(cases, name: str) -> tuple[Character, Character, dict[str, np.ndarray]]:
     """(source, target, truth) of the case ``name`` under the folder ``cases``; FileNotFoundError
     saying how to build it when it is not there."""
