@@ -135,7 +135,8 @@ class Character:
                                     f"but the file has {V} vertices")
         if ((self.polygons[:, :3] < 0).any()):
             raise InputError(where, "a face has fewer than 3 corners")
-        _has_extent(self.neutral, self.triangles, where)
+        area, scale = _face_areas(self.neutral, self.triangles)
+        _has_extent(area, scale, V, where)
         for kind in ("blendshapes", "rig"):
             shapes = getattr(self, kind)
             for n, s in list(shapes.items()):
@@ -164,7 +165,7 @@ class Character:
                                         f"neutral has {V} vertices")
             self.landmarks = lm.astype(np.int32)
         if check_mesh:
-            _mesh_warnings(self.neutral, self.triangles, where)
+            _mesh_warnings(area, scale, self.triangles, where)
         return self
 
 
@@ -175,23 +176,25 @@ def _finite(a: np.ndarray, where: str, what: str) -> np.ndarray:
     return a
 
 
-def _has_extent(V: np.ndarray, T: np.ndarray, where: str) -> None:
-    """Raise InputError where the neutral is no surface: every vertex at one point (a compressed
-    file's positions read as zeros) or on one line, so that no face has any area."""
-    scale = float(np.linalg.norm(V.max(0) - V.min(0)))
+def _face_areas(V: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, float]:
+    """(T,) twice each triangle's area, and the neutral's box diagonal."""
+    area = np.linalg.norm(np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]]), axis=1)
+    return area, float(np.linalg.norm(V.max(0) - V.min(0)))
+
+
+def _has_extent(area: np.ndarray, scale: float, n_vertices: int, where: str) -> None:
+    """Raise InputError where the neutral is no surface (:func:`_face_areas`' ``area``, ``scale``):
+    every vertex at one point (a compressed file's positions read as zeros) or on one line, so that
+    no face has any area."""
     if scale == 0.0:
-        raise InputError(where, f"all {len(V)} vertices of the neutral lie at one point; a head needs a surface")
-    area = np.linalg.norm(np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]]), axis=1).sum()
-    if area <= 1e-9 * scale * scale:
+        raise InputError(where, f"all {n_vertices} vertices of the neutral lie at one point; a head needs a surface")
+    if area.sum() <= 1e-9 * scale * scale:
         raise InputError(where, "no face of the neutral has any area (its vertices lie on a line); a head "
                                 "needs a surface")
 
 
-def _mesh_warnings(V: np.ndarray, T: np.ndarray, where: str) -> None:
-    e1 = V[T[:, 1]] - V[T[:, 0]]
-    e2 = V[T[:, 2]] - V[T[:, 0]]
-    area = np.linalg.norm(np.cross(e1, e2), axis=1)
-    scale = float(np.linalg.norm(V.max(0) - V.min(0))) or 1.0
+def _mesh_warnings(area: np.ndarray, scale: float, T: np.ndarray, where: str) -> None:
+    """Warn of zero-area faces (by :func:`_face_areas`' ``area`` and ``scale``) and non-manifold edges."""
     degenerate = int((area <= 1e-12 * scale * scale).sum()) + int(
         ((T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])).sum())
     if degenerate:

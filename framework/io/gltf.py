@@ -17,8 +17,7 @@ MAX_ELEMENTS = 50_000_000
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 #: glTF extensions that store a mesh's vertices compressed; a file that *requires* one has no
 #: uncompressed copy to read (where it only uses one, the accessors hold the plain data too)
-COMPRESSED = {"KHR_draco_mesh_compression": "Draco", "EXT_meshopt_compression": "meshopt",
-              "KHR_meshopt_compression": "meshopt"}
+COMPRESSED = frozenset({"KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_meshopt_compression"})
 
 
 @dataclass
