@@ -1,9 +1,9 @@
 """``blendforge batch DIR --output OUT [overrides]``: every character in a folder, one sweep.
 
 The characters are DIR's character folders (``neutral.obj``, an ICT ``FaceXModel`` folder, or a
-folder with one .glb/.gltf/.npz) and its .glb/.gltf/.npz files. They run as one Hydra multirun of
-``run.py`` (``-m target.path=A,B,... output_dir=OUT``), so everything a multirun does holds:
-``OUT/<character>/`` per character, ``OUT/sweep_summary.md`` with one row each (a character that
+folder with one character file) and its character files (.glb/.gltf/.vrm/.npz, and .fbx/.blend read
+through Blender). They run as one Hydra multirun of ``run.py`` (``-m target.path=A,B,...
+output_dir=OUT``), so everything a multirun does holds: ``OUT/<character>/`` per character, ``OUT/sweep_summary.md`` with one row each (a character that
 fails says why there; the others finish), ``hydra/launcher=joblib`` or ``hydra/launcher=ray`` to run
 them side by side, any other override as for ``run.py``.
 """
@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 from .errors import InputError
+from .io.character_io import CHARACTER_FILES, folder_file
 
-CHARACTER_FILES = (".glb", ".gltf", ".vrm", ".npz")
 
 
 def find_characters(folder) -> list[Path]:
@@ -31,11 +31,11 @@ def find_characters(folder) -> list[Path]:
         if p.is_file() and p.suffix.lower() in CHARACTER_FILES:
             found.append(p)
         elif p.is_dir() and ((p / "neutral.obj").exists() or (p / "generic_neutral_mesh.obj").exists()
-                             or len([q for q in p.iterdir() if q.suffix.lower() in CHARACTER_FILES]) == 1):
+                             or folder_file(p) is not None):
             found.append(p)
     if not found:
         raise InputError(folder, "holds no characters: expected character folders (neutral.obj ...) "
-                                 "or .glb/.gltf/.npz files")
+                                 "or .glb/.gltf/.vrm/.npz/.fbx/.blend files")
     return found
 
 
@@ -57,7 +57,7 @@ def batch_command(characters: list[Path], output: Path, overrides: list[str]) ->
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="blendforge batch", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folder", help="a folder of character folders and .glb/.gltf/.npz files")
+    ap.add_argument("folder", help="a folder of character folders and .glb/.gltf/.vrm/.npz/.fbx/.blend files")
     ap.add_argument("--output", "-o", required=True, help="where the run folders and sweep_summary.md go")
     ap.add_argument("overrides", nargs="*", help="as for run.py: backend=wrap tracking=none hydra/launcher=joblib ...")
     a = ap.parse_intermixed_args(argv)

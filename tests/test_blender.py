@@ -105,3 +105,109 @@ np.savez(sys.argv[2], **keys)
     # and the command line's on the head as given, up to what Blender's float32 copy of it (1e-7 of its
     # coordinates) moves rig_regions' choices by: measured 7e-5 of the diagonal
     assert worst["cli"] < 1e-3 * t.diagonal, worst
+
+
+_MAKE_FBX_AND_BLEND = """
+import sys, bpy, numpy as np
+z = np.load(sys.argv[1])
+bpy.ops.wm.read_factory_settings(use_empty=True)
+def add(name, V, F, keys, scale=1.0, loc=(0.0, 0.0, 0.0)):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([(x, -w, y) for x, y, w in V], [], [list(f) for f in F])   # blendforge Y-up -> Z-up
+    o = bpy.data.objects.new(name, me)
+    o.scale, o.location = (scale,) * 3, loc
+    bpy.context.scene.collection.objects.link(o)
+    if keys:
+        o.shape_key_add(name="Basis", from_mix=False)
+        for k in keys:
+            S = z["key_" + k]
+            o.shape_key_add(name=k, from_mix=False).data.foreach_set("co", np.stack([S[:, 0], -S[:, 2], S[:, 1]], 1).ravel())
+add("Body_Head", z["V"], z["F"], [n[4:] for n in z.files if n.startswith("key_")], 0.01, (0.0, 0.0, 1.5))
+add("Eye_L", z["V"][:4], [[0, 1, 2], [0, 2, 3]], [])
+bpy.ops.export_scene.fbx(filepath=sys.argv[2], object_types={"MESH"}, bake_anim=False)
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[3])
+"""
+
+
+def _fbx_and_blend(tmp_path, t):
+    """The demo target as Blender objects (scaled 0.01 and lifted 1.5 along Blender's z), two of its rig
+    controllers and an ARKit eyeBlink_L as shape keys, beside a 4-vertex eye, saved as .fbx and .blend."""
+    rig = dict(list(t.rig.items())[:2])
+    keys = {f"key_{n}": s for n, s in rig.items()}
+    keys["key_eyeBlink_L"] = t.neutral + np.float32(0.25)
+    np.savez(tmp_path / "in.npz", V=t.neutral, F=np.asarray(t.polygons), **keys)
+    (tmp_path / "fbx").mkdir()
+    fbx, blend = tmp_path / "fbx" / "hero.fbx", tmp_path / "hero.blend"
+    _bpy(_MAKE_FBX_AND_BLEND, str(tmp_path / "in.npz"), str(fbx), str(blend))
+    return fbx, blend, rig
+
+
+def test_an_fbx_and_a_blend_read_in_their_vertex_order_with_their_shape_keys(tmp_path, demo, monkeypatch):
+    from framework.errors import InputError
+    from framework.io import load_character
+
+    _bpy_python()
+    _, t, _ = demo
+    monkeypatch.setenv("BLENDFORGE_CACHE", str(tmp_path / "cache"))
+    fbx, blend, rig = _fbx_and_blend(tmp_path, t)
+    lift = np.array([0.0, 1.5, 0.0])                     # Blender's +z is blendforge's +y
+    for path in (fbx, blend, fbx.parent):                # the folder holding one .fbx reads as it
+        ch = load_character(path)
+        assert ch.name == "hero" and ch.n_vertices == t.n_vertices
+        np.testing.assert_allclose(ch.neutral, t.neutral * 0.01 + lift, atol=1e-5)   # world space, order kept
+        assert sorted(ch.rig) == sorted(rig) and list(ch.blendshapes) == ["eyeBlinkLeft"]
+        for n, s in rig.items():
+            np.testing.assert_allclose(ch.rig[n], s * 0.01 + lift, atol=1e-5)
+        np.testing.assert_allclose(ch.blendshapes["eyeBlinkLeft"] - ch.neutral, 0.0025, atol=1e-6)
+        assert [m.name for m in ch.meshes] == ["Eye_L"] and len(ch.meshes[0].neutral) == 4
+        assert len(ch.triangles) == len(t.triangles)
+    # read once: a second read of the same file does not need Blender
+    monkeypatch.setenv("BLENDFORGE_BLENDER_PYTHON", str(tmp_path / "no-such-python"))
+    assert load_character(fbx).n_vertices == t.n_vertices
+    other = tmp_path / "other.fbx"
+    other.write_bytes(fbx.read_bytes() + b"\0")          # other bytes: Blender is asked, and cannot start
+    with pytest.raises(InputError, match=r"other.fbx: could not start Blender's Python .*no-such-python"):
+        load_character(other)
+
+
+def test_an_fbx_blender_cannot_read_is_one_line_naming_it(tmp_path, monkeypatch):
+    from framework.errors import InputError
+    from framework.io import load_character
+
+    _bpy_python()
+    monkeypatch.setenv("BLENDFORGE_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "empty.fbx").write_bytes(b"")
+    (tmp_path / "text.fbx").write_text("; FBX 7.4.0 project file\n")
+    (tmp_path / "junk.blend").write_bytes(b"not a blend file")
+    with pytest.raises(InputError, match=r"empty.fbx: the file is empty"):
+        load_character(tmp_path / "empty.fbx")
+    with pytest.raises(InputError, match=r"text.fbx: Blender could not read it: ASCII FBX files are not supported"):
+        load_character(tmp_path / "text.fbx")
+    with pytest.raises(InputError, match=r"junk.blend: Blender could not read it: File format is not supported"):
+        load_character(tmp_path / "junk.blend")
+    assert not list((tmp_path / "cache").rglob("*.glb"))   # nothing half-written is kept
+
+
+@pytest.mark.slow
+def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
+    """``run.py target.path=hero.fbx``: the 51 shapes in the FBX's vertex order, its eye a part, hero.glb."""
+    import os
+
+    import pygltflib
+
+    _, t, _ = demo
+    fbx, _, _ = _fbx_and_blend(tmp_path, t)
+    out = tmp_path / "run"
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"target.path={fbx}", f"output_dir={out}",
+                        "backend=deformation_transfer", "tracking=none"], cwd=REPO, capture_output=True, text=True,
+                       timeout=900, env={**os.environ, "BLENDFORGE_CACHE": str(tmp_path / "cache")})
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "-> hero (2867 vertices)" in p.stdout
+    files = sorted((out / "blendshapes").glob("*.obj"))
+    assert len(files) == 51
+    moved = read_obj(out / "blendshapes" / "jawOpen.obj", vertices_only=True).vertices
+    assert moved.shape == t.neutral.shape and np.abs(moved - (t.neutral * 0.01 + [0, 1.5, 0])).max() > 1e-4
+    g = pygltflib.GLTF2.load_binary(str(out / "hero.glb"))
+    names = g.meshes[0].extras["targetNames"]
+    assert len(names) == 51 and "jawOpen" in names
+    assert g.accessors[g.meshes[0].primitives[0].attributes.POSITION].count == t.n_vertices

@@ -366,3 +366,24 @@ def test_triangle_strips_and_fans_read_as_glTF_defines_them(tmp_path, mode, indi
     assert (n[:, 2] > 0).all() and not n[:, :2].any()
     with pytest.raises(InputError, match="mode 1; only triangles"):
         read_gltf(write(1))
+
+
+def test_a_folder_of_one_character_file_names_it_fbx_and_blend_after_the_files_blendforge_reads(tmp_path):
+    """``folder_file``: one .glb/.gltf/.vrm/.npz, else one .fbx/.blend (case aside); the batch finds the same."""
+    from framework.batch import find_characters
+    from framework.io.character_io import folder_file
+
+    def folder(name, *files):
+        d = tmp_path / "chars" / name
+        d.mkdir(parents=True)
+        for f in files:
+            (d / f).write_bytes(b"x")
+        return d
+
+    assert folder_file(folder("fbx", "Hero.FBX", "notes.txt")).name == "Hero.FBX"
+    assert folder_file(folder("exported", "hero.blend", "hero.glb", "hero.blend1")).name == "hero.glb"
+    assert folder_file(folder("two_fbx", "a.fbx", "b.fbx")) is None
+    assert folder_file(folder("two_glb", "a.glb", "b.vrm", "a.blend")) is None    # no guess between GLBs
+    assert folder_file(folder("none", "readme.md", ".hidden.glb")) is None
+    (tmp_path / "chars" / "loose.blend").write_bytes(b"x")
+    assert [p.name for p in find_characters(tmp_path / "chars")] == ["exported", "fbx", "loose.blend"]

@@ -62,6 +62,30 @@ def blender_command() -> list[str]:
                           "set BLENDFORGE_BLENDER_PYTHON to a Python that has bpy, or put blender on PATH")
 
 
+class ScriptFailed(BlendforgeError):
+    """A script run with bpy failed; ``why`` is its RuntimeError's message, else its last line."""
+
+    def __init__(self, why: str, raised: bool):
+        self.why, self.raised = why, raised
+        super().__init__(why)
+
+
+def run_script(script: Path, args: list[str], marker: str, timeout: float | None = None) -> dict:
+    """Run ``script`` with bpy (:func:`blender_command`) and return the JSON it prints after
+    ``marker: ``. Raises :class:`ScriptFailed` (``raised``: the script raised a RuntimeError, whose
+    message says why) when it fails or prints no such line; BlendforgeError when no Blender is
+    found; OSError when it cannot start; subprocess.TimeoutExpired past ``timeout``."""
+    cmd = blender_command()
+    full = cmd + [str(script)] + (["--"] if cmd[-1] == "--python" else []) + list(args)
+    p = subprocess.run(full, capture_output=True, text=True, timeout=timeout)
+    line = next((l for l in p.stdout.splitlines() if l.startswith(marker + ": ")), None)
+    if p.returncode != 0 or line is None:
+        err = [l for l in (p.stderr + p.stdout).splitlines() if l.strip()]
+        why = next((l.split("RuntimeError: ", 1)[1] for l in reversed(err) if "RuntimeError: " in l), None)
+        raise ScriptFailed(why or (err[-1] if err else f"exit status {p.returncode}"), why is not None)
+    return json.loads(line.split(": ", 1)[1])
+
+
 def run_headless(target, output, overrides: list[str]) -> dict:
     """Load ``target`` (any character blendforge reads), build it in Blender, run the add-on's
     operator with ``overrides``, save ``output`` (.blend). Returns the run's summary."""
@@ -74,19 +98,12 @@ def run_headless(target, output, overrides: list[str]) -> dict:
     work = Path(tempfile.mkdtemp(prefix="blendforge-blender-"))
     try:
         folder = save_character_folder(ch, work / "character")
-        cmd = blender_command()
-        script = [str(HERE / "headless.py")]
         args = ["--character", str(folder), "--output", str(output), "--name", ch.name,
                 "--python", sys.executable, "--run-py", str(run_py()), "--work", str(work / "job"), *overrides]
-        full = cmd + script + (["--"] if cmd[-1] == "--python" else []) + args
-        p = subprocess.run(full, capture_output=True, text=True)
-        line = next((l for l in p.stdout.splitlines() if l.startswith("blendforge-blender: ")), None)
-        if p.returncode != 0 or line is None:
-            err = [l for l in (p.stderr + p.stdout).splitlines() if l.strip()]
-            why = next((l.split("RuntimeError: ", 1)[1] for l in reversed(err) if "RuntimeError: " in l),
-                       err[-1] if err else f"exit status {p.returncode}")
-            raise BlendforgeError(f"{target}: the Blender job failed: {why}")
-        return json.loads(line.split(": ", 1)[1])
+        try:
+            return run_script(HERE / "headless.py", args, "blendforge-blender")
+        except ScriptFailed as e:
+            raise BlendforgeError(f"{target}: the Blender job failed: {e.why}") from None
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

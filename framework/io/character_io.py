@@ -24,11 +24,12 @@ from ..character import LANDMARK_SCHEME, N_LANDMARKS, Character
 from ..errors import InputError
 from ..processes import pid_alive
 from ..appearance import Appearance, obj_appearance
+from .blender_file import BLENDER_SUFFIXES, read_blender_character
 from .gltf import read_gltf, write_glb
 from .obj import read_obj, write_obj
 
 CHARACTER_FORMATS = ("character folder (neutral.obj ...)", "ICT FaceKit FaceXModel/ folder",
-                     ".glb/.gltf/.vrm", ".npz")
+                     ".glb/.gltf/.vrm", ".npz", ".fbx/.blend (through Blender)")
 
 
 def split_named_shapes(neutral: np.ndarray, named_deltas: dict[str, np.ndarray], where: str):
@@ -199,17 +200,19 @@ def read_facekit_folder(path) -> Character:
                      appearance=obj_appearance(path / "generic_neutral_mesh.obj", obj)).validate()
 
 
-def read_gltf_character(path, head: str | None = None) -> Character:
+def read_gltf_character(path, head: str | None = None, where=None) -> Character:
     """Read a .glb/.gltf: ARKit-named morph targets are blendshapes, the others rig controllers.
 
     The character is the file's head mesh (see :func:`read_gltf`; ``head`` names it); the other
-    meshes (teeth, eyes, hair ...) come in ``meshes``, each with its own targets, for the parts."""
+    meshes (teeth, eyes, hair ...) come in ``meshes``, each with its own targets, for the parts.
+    ``where``: the file its warnings name (default ``path``; the .fbx a GLB was made from)."""
     from ..parts import Mesh
 
     path = Path(path)
+    where = path if where is None else where
     g = read_gltf(path, head=head)
     deltas = dict(zip(g.target_names, g.target_deltas))
-    bs, rig = split_named_shapes(g.vertices, deltas, str(path))
+    bs, rig = split_named_shapes(g.vertices, deltas, str(where))
     anim = None
     if g.weights is not None and len(g.target_names):
         anim = g.vertices[None] + np.einsum("nk,kvc->nvc", g.weights, g.target_deltas)
@@ -217,7 +220,7 @@ def read_gltf_character(path, head: str | None = None) -> Character:
     lm = read_landmarks(lm_file, len(g.vertices)) if lm_file.exists() else None
     meshes = []
     for o in g.others:
-        obs, orig = split_named_shapes(o.vertices, dict(zip(o.target_names, o.target_deltas)), f"{path} ({o.name})")
+        obs, orig = split_named_shapes(o.vertices, dict(zip(o.target_names, o.target_deltas)), f"{where} ({o.name})")
         meshes.append(Mesh(name=o.name, neutral=o.vertices, triangles=o.triangles, blendshapes=obs, rig=orig,
                            index=o.index, matrix=o.matrix, primitive_sizes=o.primitive_sizes,
                            uv=o.uv, triangle_materials=o.triangle_materials if g.materials else None))
@@ -294,11 +297,27 @@ def read_npz_character(path) -> Character:
                      animation=anim, landmarks=lm, units=units, source=str(path)).validate()
 
 
+#: the files a character can be, beside the folders
+CHARACTER_FILES = (".glb", ".gltf", ".vrm", ".npz") + BLENDER_SUFFIXES
+
+
+def folder_file(path: Path) -> Path | None:
+    """The one character file in folder ``path`` (not a character folder itself), or None: a single
+    .glb/.gltf/.vrm/.npz, else a single .fbx/.blend (a .glb exported beside its .blend is the one meant)."""
+    files = sorted(f for f in path.iterdir() if f.is_file() and not f.name.startswith("."))
+    for kinds in ((".glb", ".gltf", ".vrm", ".npz"), BLENDER_SUFFIXES):
+        inner = [f for f in files if f.suffix.lower() in kinds]
+        if inner:
+            return inner[0] if len(inner) == 1 else None
+    return None
+
+
 def load_character(path, head: str | None = None) -> Character:
     """Read a character from any supported place (see :data:`CHARACTER_FORMATS`).
 
     Args:
-        path: a character folder, a FaceXModel folder, a .glb/.gltf or an .npz file.
+        path: a character folder, a FaceXModel folder, a .glb/.gltf/.vrm, an .npz, or an .fbx/.blend
+            (read through Blender: :mod:`framework.io.blender_file`).
 
     Raises:
         InputError: the path is none of these, or a file in it is unusable.
@@ -311,18 +330,19 @@ def load_character(path, head: str | None = None) -> Character:
             return read_character_folder(path)
         if (path / "generic_neutral_mesh.obj").exists():
             return read_facekit_folder(path)
-        inner = sorted(path.glob("*.glb")) + sorted(path.glob("*.gltf")) + sorted(path.glob("*.vrm")) + \
-            sorted(path.glob("*.npz"))
-        if len(inner) == 1:
-            return load_character(inner[0], head=head)
+        inner = folder_file(path)
+        if inner is not None:
+            return load_character(inner, head=head)
         raise InputError(path, "is not a character folder: expected neutral.obj (with optional "
                                "blendshapes/, rig/, animation.npz, landmarks.json), an ICT FaceKit "
-                               "generic_neutral_mesh.obj, or a single .glb/.gltf/.npz inside")
+                               "generic_neutral_mesh.obj, or a single .glb/.gltf/.vrm/.npz/.fbx/.blend inside")
     suffix = path.suffix.lower()
     if suffix in (".glb", ".gltf", ".vrm"):
         return read_gltf_character(path, head=head)
     if suffix == ".npz":
         return read_npz_character(path)
+    if suffix in BLENDER_SUFFIXES:
+        return read_blender_character(path, head=head)
     if suffix == ".obj":
         obj = read_obj(path)
         return Character(name=path.stem, neutral=obj.vertices, polygons=obj.polygons, groups=obj.groups,
@@ -468,4 +488,4 @@ def write_character_glb(path, ch: Character, shapes: dict[str, np.ndarray] | Non
 __all__ = ["load_character", "load_shapes", "read_character_folder", "read_facekit_folder",
            "read_gltf_character", "read_npz_character", "save_character_folder",
            "save_character_npz", "write_character_glb", "read_landmarks", "write_landmarks",
-           "atomic_folder", "split_named_shapes"]
+           "atomic_folder", "split_named_shapes", "folder_file", "CHARACTER_FILES"]
