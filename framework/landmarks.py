@@ -224,7 +224,47 @@ def unsnap(ids: np.ndarray, unsnapped: np.ndarray, features: list[str], openings
     return out
 
 
-def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5):
+def moving_vertices(character, share: float = 0.05, max_frames: int = 64) -> np.ndarray | None:
+    """(V,) bool: the vertices the character's own shapes move (blendshapes, rig controllers, frames
+    of its animation), more than ``share`` of the largest motion; None when nothing moves. On an
+    avatar whose face is part of one body mesh (VRChat's "Body"), that is the face."""
+    N = np.asarray(character.neutral, np.float64)
+    shapes = list(character.blendshapes.values()) + list(character.rig.values())
+    if character.animation is not None and len(character.animation):
+        A = character.animation
+        shapes += list(A[np.linspace(0, len(A) - 1, min(len(A), max_frames)).astype(int)])
+    if not shapes:
+        return None
+    m = np.zeros(len(N))
+    for S in shapes:
+        m = np.maximum(m, np.linalg.norm(np.asarray(S, np.float64) - N, axis=1))
+    top = float(m.max())
+    return m > share * top if top > 0 else None
+
+
+def _face_region_tries(V: np.ndarray, size: int, moving: np.ndarray | None) -> list:
+    """Framings of the face when the whole mesh is more than a head (a body, an avatar): the box of
+    what its shapes move, widened (the lids and lips they move lie inside the face), then the top
+    of the mesh in slabs of a full-body figure's head (an eighth of its height), a chibi's (a
+    fifth, a third)."""
+    from .render import Camera
+
+    out = []
+    if moving is not None and moving.sum() >= 3:
+        lo, hi = V[moving, :2].min(0), V[moving, :2].max(0)
+        c, half = (lo + hi) / 2, float((hi - lo).max() / 2)
+        for widen in (1.6, 2.4):
+            out.append((f"part its shapes move (x{widen})", Camera(c, max(half * widen, 1e-9), size)))
+    height = float(np.ptp(V[:, 1]))
+    for part in (8, 5, 3):
+        top = V[:, 1] > V[:, 1].max() - height / part
+        if top.sum() >= 3:
+            out.append((f"top {1 / part:.0%} of its height", Camera.fit(V, size, margin=1.15, region=top)))
+    return out
+
+
+def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5,
+                     moving: np.ndarray | None = None):
     """The 68 landmark vertices of a character's neutral, found on renders by MediaPipe.
 
     Renders the neutral (the whole head, then ``views`` framings of the detected face),
@@ -236,6 +276,9 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
         size: render size in pixels.
         landmarker: a :class:`framework.perception.FaceLandmarker` (one is made when None).
         views: framings of the face whose detections are averaged (1 to 5).
+        moving: (V,) bool, the vertices the character's own shapes move (:func:`moving_vertices`):
+            where the three usual renders find no face, the face is looked for there, then at the
+            top of the mesh (a head that is part of a whole body).
 
     Returns:
         ((68,) int32 vertex ids, report dict: the render it used ("image", "camera", "render"),
@@ -258,6 +301,7 @@ def detect_landmarks(character, size: int = 512, landmarker=None, views: int = 5
     tries.append(("upper part", Camera.fit(V, size, region=top)))
     front = V[:, 2] > np.quantile(V[:, 2], 0.5)
     tries.append(("front half", Camera.fit(V, size, region=front & top)))
+    tries += _face_region_tries(V, size, moving)        # rendered only where those find no face
     result, cam, how = None, None, None
     for how_, cam_ in tries:
         r = det(np.repeat(render_grey(RV, RT, cam_)[..., None], 3, -1))
@@ -347,10 +391,14 @@ def detect_landmarks_any_facing(character, **kwargs):
     from .orientation import FACINGS, describe, facing_turn, turn_character
     from .seams import weld
 
+    moving = moving_vertices(character)
     bare = character.replace(blendshapes={}, rig={}, animation=None)   # only the neutral and its meshes are rendered
     # seams welded: a cut surface shades each piece on its own (normals per piece), and the detector
     # saw the cuts (a cut demo target's landmarks moved, its shapes by up to 4% of the largest motion)
     bare, seam = weld(bare)
+    if seam is not None and moving is not None:
+        moving = seam.take(moving[:, None].astype(np.float64) * np.ones(3))[:, 0] > 0
+    kwargs.setdefault("moving", moving)
     first = None
     for R in FACINGS:
         R = None if np.array_equal(R, np.eye(3)) else R
