@@ -121,6 +121,45 @@ def copy_case(case: Path, dst: Path, target: Character, **info) -> Path:
     return dst
 
 
+def on_a_body(ch: Character) -> tuple[Character, np.ndarray]:
+    """``ch`` as the head of a whole figure in one mesh, as VRChat avatars' "Body" is: a torso with
+    its neck (a cylinder 3 heads wide, 4 heads tall) under the head and two arms (cylinders) beside
+    it, appended after the head's vertices (its ids, landmarks included, stay), still in every
+    shape (blendshapes, rig, animation). Returns (the figure, (B, 3) the body's vertices, to append
+    to shapes made elsewhere: a case's truth)."""
+    V = ch.neutral.astype(np.float64)
+    lo, hi = V.min(0), V.max(0)
+    h, c = float(hi[1] - lo[1]), (lo + hi) / 2
+    pts, tris = [], []
+
+    def cylinder(x, y0, y1, r, along_x=False, nu=48, nv=24):
+        u, w = np.meshgrid(np.linspace(0, 2 * np.pi, nu, endpoint=False), np.linspace(0, 1, nv))
+        a, b = r * np.cos(u), y0 + (y1 - y0) * w
+        P = np.stack([x + b, c[1] - 1.2 * h + a, c[2] + r * np.sin(u)] if along_x else
+                     [x + a, b, c[2] + r * np.sin(u)], -1).reshape(-1, 3)
+        off = len(V) + sum(len(p) for p in pts)
+        for j in range(nv - 1):
+            for i in range(nu):
+                p, q = off + j * nu + i, off + j * nu + (i + 1) % nu
+                tris.extend([[p, q, q + nu], [p, q + nu, p + nu]])
+        pts.append(P)
+
+    cylinder(c[0], lo[1] - 4 * h, lo[1] + 0.1 * h, 1.5 * h)                       # torso and neck
+    cylinder(c[0] + 1.5 * h, 0.0, 2.5 * h, 0.3 * h, along_x=True)                # arms
+    cylinder(c[0] - 4.0 * h, 0.0, 2.5 * h, 0.3 * h, along_x=True)
+    body = np.concatenate(pts).astype(np.float32)
+
+    def pad(S):
+        return np.concatenate([np.asarray(S, np.float32), np.broadcast_to(body, S.shape[:-2] + body.shape)], -2)
+
+    polys = np.concatenate([np.asarray(ch.triangles), np.array(tris)]).astype(np.int32)
+    return ch.replace(neutral=pad(ch.neutral), polygons=polys, texcoords=None, face_texcoords=None, groups=[],
+                      blendshapes={n: pad(x) for n, x in ch.blendshapes.items()},
+                      rig={n: pad(x) for n, x in ch.rig.items()},
+                      animation=None if ch.animation is None else pad(ch.animation),
+                      meshes=[], file_mesh={}), body
+
+
 def load_case(cases, name: str) -> tuple[Character, Character, dict[str, np.ndarray]]:
     """(source, target, truth) of the case ``name`` under the folder ``cases``; FileNotFoundError
     saying how to build it when it is not there."""

@@ -455,35 +455,9 @@ def test_emotion_landmark_run_logs_the_miner_report_to_mlflow(tmp_path):
 
 
 def _on_a_body(ch, rig: bool):
-    """``ch`` as the head of a whole figure in one mesh, as VRChat avatars' "Body" is: a torso and arms
-    (cylinders, 3 heads wide, 4 heads tall) under it, its rig shapes kept (the body does not move)."""
-    V = ch.neutral.astype(np.float64)
-    lo, hi = V.min(0), V.max(0)
-    h = float(hi[1] - lo[1])
-    c = (lo + hi) / 2
-    pts, tris = [], []
+    from framework.benchmark import on_a_body
 
-    def cylinder(x, y0, y1, r, along_x=False, nu=48, nv=24):
-        u, w = np.meshgrid(np.linspace(0, 2 * np.pi, nu, endpoint=False), np.linspace(0, 1, nv))
-        a, b = r * np.cos(u), y0 + (y1 - y0) * w
-        P = np.stack([x + b, c[1] - 1.2 * h + a, c[2] + r * np.sin(u)] if along_x else
-                     [x + a, b, c[2] + r * np.sin(u)], -1).reshape(-1, 3)
-        off = len(V) + sum(len(p) for p in pts)
-        for j in range(nv - 1):
-            for i in range(nu):
-                p, q = off + j * nu + i, off + j * nu + (i + 1) % nu
-                tris.extend([[p, q, q + nu], [p, q + nu, p + nu]])
-        pts.append(P)
-
-    cylinder(c[0], lo[1] - 4 * h, lo[1] + 0.1 * h, 1.5 * h)                       # torso and neck
-    cylinder(c[0] + 1.5 * h, 0.0, 2.5 * h, 0.3 * h, along_x=True)                # arms
-    cylinder(c[0] - 4.0 * h, 0.0, 2.5 * h, 0.3 * h, along_x=True)
-    body = np.concatenate(pts)
-    N = np.concatenate([V, body]).astype(np.float32)
-    P = np.concatenate([np.asarray(ch.triangles), np.array(tris)]).astype(np.int32)
-    shapes = {n: np.concatenate([s, body]).astype(np.float32) for n, s in ch.rig.items()} if rig else {}
-    return ch.replace(neutral=N, polygons=P, rig=shapes, blendshapes={}, animation=None, landmarks=None,
-                      meshes=[], file_mesh={})
+    return on_a_body(ch.replace(landmarks=None, blendshapes={}, animation=None, rig=ch.rig if rig else {}))[0]
 
 
 def test_a_face_that_is_part_of_a_whole_body_mesh_is_found_where_its_rig_moves_or_at_the_top(demo):

@@ -1342,3 +1342,38 @@ def test_add_fangs_makes_a_case_whose_fangs_the_cli_leaves_out_and_says_so(demo_
     write_case(cases / "no_rig", s, t0.replace(rig={}), truth, {})
     with pytest.raises(SystemExit):
         mod.main(["--cases", str(cases), "--out", str(out), "no_rig"])
+
+
+@pytest.mark.slow
+def test_add_body_puts_the_head_on_a_figure_that_the_cli_finds_the_face_of(demo_vroid, demo_vroid_result, tmp_path):
+    """examples/add_body.py copies a case with its target's head inside one mesh with a torso and arms
+    (its landmarks left out), the body in every rig shape and truth, unmoved; run.py finds the face
+    where the rig moves and scores as the head alone does with its known landmarks (measured 0.200
+    against 0.197 per shape; the body's vertices never move)."""
+    import json
+    import subprocess
+    import sys
+
+    from framework.benchmark import load_case
+
+    s, t, truth, _ = demo_vroid
+    mod = _demo_case_and_example(demo_vroid, tmp_path, "add_body")
+    assert mod.main(["--cases", str(tmp_path / "cases"), "--out", str(tmp_path / "body"), "demo_vroid"]) == 0
+    case = tmp_path / "body" / "demo_vroid_body"
+    _, fig, fig_truth = load_case(tmp_path / "body", "demo_vroid_body")
+    B = json.loads((case / "case.json").read_text())["body_vertices"]
+    assert fig.n_vertices == t.n_vertices + B and fig.landmarks is None and sorted(fig.rig) == sorted(t.rig)
+    np.testing.assert_allclose(fig.neutral[:t.n_vertices], t.neutral, atol=1e-5)
+    for n in t.rig:
+        np.testing.assert_allclose(fig.rig[n][t.n_vertices:], fig.neutral[t.n_vertices:], atol=0)
+    for n in truth:
+        np.testing.assert_allclose(fig_truth[n][:t.n_vertices], truth[n], atol=1e-5)
+    run = tmp_path / "run"
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}",
+                        f"target.path={case / 'target'}", f"target.groundtruth={case / 'truth'}", f"output_dir={run}",
+                        "backend=rig_regions", "tracking=none"], capture_output=True, text=True, timeout=900, cwd=REPO)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "found on renders of the part its shapes move" in p.stdout
+    m = json.loads((run / "metrics.json").read_text())["summary"]["all"]
+    alone = evaluate(demo_vroid_result[2], truth, t)["summary"]["all"]
+    assert m["rel_mean"] < alone["rel_mean"] + 0.03, (m["rel_mean"], alone["rel_mean"])
