@@ -11,7 +11,6 @@ figure (``--keep-landmarks`` keeps it). case.json gains ``"body_vertices"``.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -19,16 +18,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from framework.benchmark import copy_case, load_case, on_a_body  # noqa: E402
+from framework.benchmark import copy_case, load_case, on_a_body, variant_parser  # noqa: E402
 from framework.io import write_obj  # noqa: E402
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", required=True, help="folder of benchmark cases (examples/benchmark.py)")
-    ap.add_argument("--out", required=True, help="folder for the cases on a body")
+    ap = variant_parser(__doc__, "folder for the cases on a body", "cases to copy")
     ap.add_argument("--keep-landmarks", action="store_true", help="keep the target's landmarks.json")
-    ap.add_argument("names", nargs="+", help="cases to copy")
     a = ap.parse_args(argv)
     for name in a.names:
         try:

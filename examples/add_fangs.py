@@ -11,22 +11,19 @@ they are (case.json gains ``"fangs": true``).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from framework.benchmark import copy_case  # noqa: E402
+from framework.benchmark import copy_case, variant_parser  # noqa: E402
 from framework.io import load_character  # noqa: E402
 from framework.rigs import with_fangs  # noqa: E402
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", required=True, help="folder of benchmark cases (examples/benchmark.py)")
-    ap.add_argument("--out", required=True, help="folder for the cases with fangs")
-    ap.add_argument("names", nargs="+", help="cases to copy (their targets must have rig controllers)")
+    ap = variant_parser(__doc__, "folder for the cases with fangs",
+                        "cases to copy (their targets must have rig controllers)")
     a = ap.parse_args(argv)
     cases, out = Path(a.cases), Path(a.out)
     for name in a.names:

@@ -13,23 +13,19 @@ stay as they are (case.json gains ``"kept": [...]``).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from framework.benchmark import copy_case  # noqa: E402
+from framework.benchmark import copy_case, variant_parser  # noqa: E402
 from framework.io import load_character  # noqa: E402
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", required=True, help="folder of benchmark cases (examples/benchmark.py)")
-    ap.add_argument("--out", required=True, help="folder for the cut cases")
+    ap = variant_parser(__doc__, "folder for the cut cases", "cases to copy (their targets must have these controllers)")
     ap.add_argument("--keep", nargs="+", required=True, help="the rig controllers to keep")
     ap.add_argument("--suffix", required=True, help="the cut cases' names are <case>_<suffix>")
-    ap.add_argument("names", nargs="+", help="cases to copy (their targets must have these controllers)")
     a = ap.parse_args(argv)
     cases, out = Path(a.cases), Path(a.out)
     for name in a.names:

@@ -105,6 +105,19 @@ def write_case(root: Path, source: Character, target: Character, truth: dict[str
     return root
 
 
+def variant_parser(doc: str, out_help: str, names_help: str):
+    """The command line of a script that copies benchmark cases as variants (``examples/add_fangs.py``,
+    ``cut_rigs.py``, ``add_body.py``): its description (``doc``'s first paragraph), ``--cases``,
+    ``--out`` and the case names; the script adds its own options."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--cases", required=True, help="folder of benchmark cases (examples/benchmark.py)")
+    ap.add_argument("--out", required=True, help=out_help)
+    ap.add_argument("names", nargs="+", help=names_help)
+    return ap
+
+
 def copy_case(case: Path, dst: Path, target: Character, **info) -> Path:
     """The case folder ``case`` copied to ``dst`` (replaced) with ``target`` as its target and
     ``info`` added to its case.json; source and truth as they are (a variant of a case, e.g.
