@@ -1,11 +1,12 @@
 """``blendforge batch DIR --output OUT [overrides]``: every character in a folder, one sweep.
 
 The characters are DIR's character folders (``neutral.obj``, an ICT ``FaceXModel`` folder, or a
-folder with one character file) and its character files (.glb/.gltf/.vrm/.npz, and .fbx/.blend read
-through Blender). They run as one Hydra multirun of ``run.py`` (``-m target.path=A,B,...
-output_dir=OUT``), so everything a multirun does holds: ``OUT/<character>/`` per character, ``OUT/sweep_summary.md`` with one row each (a character that
-fails says why there; the others finish), ``hydra/launcher=joblib`` or ``hydra/launcher=ray`` to run
-them side by side, any other override as for ``run.py``.
+folder with one character file) and its character files (.glb/.gltf/.vrm/.npz/.pmx, and .fbx/.blend
+read through Blender). They run as one Hydra multirun of ``run.py`` (``-m target.path=A,B,...
+output_dir=OUT``), so everything a multirun does holds: ``OUT/<character>/`` per character,
+``OUT/sweep_summary.md`` with one row each (a character that fails says why there; the others
+finish), ``hydra/launcher=joblib`` or ``hydra/launcher=ray`` to run them side by side, any other
+override as for ``run.py``.
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ def find_characters(folder) -> list[Path]:
             found.append(p)
     if not found:
         raise InputError(folder, "holds no characters: expected character folders (neutral.obj ...) "
-                                 "or .glb/.gltf/.vrm/.npz/.fbx/.blend files")
+                                 "or .glb/.gltf/.vrm/.npz/.pmx/.fbx/.blend files")
     return found
 
 
@@ -57,7 +58,7 @@ def batch_command(characters: list[Path], output: Path, overrides: list[str]) ->
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="blendforge batch", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folder", help="a folder of character folders and .glb/.gltf/.vrm/.npz/.fbx/.blend files")
+    ap.add_argument("folder", help="a folder of character folders and .glb/.gltf/.vrm/.npz/.pmx/.fbx/.blend files")
     ap.add_argument("--output", "-o", required=True, help="where the run folders and sweep_summary.md go")
     ap.add_argument("overrides", nargs="*", help="as for run.py: backend=wrap tracking=none hydra/launcher=joblib ...")
     a = ap.parse_intermixed_args(argv)

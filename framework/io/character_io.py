@@ -29,7 +29,7 @@ from .gltf import read_gltf, write_glb
 from .obj import read_obj, write_obj
 
 CHARACTER_FORMATS = ("character folder (neutral.obj ...)", "ICT FaceKit FaceXModel/ folder",
-                     ".glb/.gltf/.vrm", ".npz", ".fbx/.blend (through Blender)")
+                     ".glb/.gltf/.vrm", ".npz", ".pmx (MikuMikuDance)", ".fbx/.blend (through Blender)")
 
 
 def split_named_shapes(neutral: np.ndarray, named_deltas: dict[str, np.ndarray], where: str):
@@ -298,14 +298,14 @@ def read_npz_character(path) -> Character:
 
 
 #: the files a character can be, beside the folders
-CHARACTER_FILES = (".glb", ".gltf", ".vrm", ".npz") + BLENDER_SUFFIXES
+CHARACTER_FILES = (".glb", ".gltf", ".vrm", ".npz", ".pmx") + BLENDER_SUFFIXES
 
 
 def folder_file(path: Path) -> Path | None:
     """The one character file in folder ``path`` (not a character folder itself), or None: a single
-    .glb/.gltf/.vrm/.npz, else a single .fbx/.blend (a .glb exported beside its .blend is the one meant)."""
+    .glb/.gltf/.vrm/.npz/.pmx, else a single .fbx/.blend (a .glb exported beside its .blend is the one meant)."""
     files = sorted(f for f in path.iterdir() if f.is_file() and not f.name.startswith("."))
-    for kinds in ((".glb", ".gltf", ".vrm", ".npz"), BLENDER_SUFFIXES):
+    for kinds in ((".glb", ".gltf", ".vrm", ".npz", ".pmx"), BLENDER_SUFFIXES):
         inner = [f for f in files if f.suffix.lower() in kinds]
         if inner:
             return inner[0] if len(inner) == 1 else None
@@ -316,7 +316,7 @@ def load_character(path, head: str | None = None) -> Character:
     """Read a character from any supported place (see :data:`CHARACTER_FORMATS`).
 
     Args:
-        path: a character folder, a FaceXModel folder, a .glb/.gltf/.vrm, an .npz, or an .fbx/.blend
+        path: a character folder, a FaceXModel folder, a .glb/.gltf/.vrm, an .npz, a .pmx, or an .fbx/.blend
             (read through Blender: :mod:`framework.io.blender_file`).
 
     Raises:
@@ -335,7 +335,7 @@ def load_character(path, head: str | None = None) -> Character:
             return load_character(inner, head=head)
         raise InputError(path, "is not a character folder: expected neutral.obj (with optional "
                                "blendshapes/, rig/, animation.npz, landmarks.json), an ICT FaceKit "
-                               "generic_neutral_mesh.obj, or a single .glb/.gltf/.vrm/.npz/.fbx/.blend inside")
+                               "generic_neutral_mesh.obj, or a single .glb/.gltf/.vrm/.npz/.pmx/.fbx/.blend inside")
     suffix = path.suffix.lower()
     if suffix in (".glb", ".gltf", ".vrm"):
         return read_gltf_character(path, head=head)
@@ -343,6 +343,10 @@ def load_character(path, head: str | None = None) -> Character:
         return read_npz_character(path)
     if suffix in BLENDER_SUFFIXES:
         return read_blender_character(path, head=head)
+    if suffix == ".pmx":
+        from .pmx import read_pmx_character
+
+        return read_pmx_character(path)
     if suffix == ".obj":
         obj = read_obj(path)
         return Character(name=path.stem, neutral=obj.vertices, polygons=obj.polygons, groups=obj.groups,

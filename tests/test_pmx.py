@@ -1,0 +1,73 @@
+"""MikuMikuDance models (.pmx): the whole mesh in the file's vertex order, mirrored from MMD's
+left-handed space, its vertex and group morphs as shapes; bone, UV and material morphs left out and
+said; damaged files refused in one line."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from framework.errors import InputError
+from framework.io import load_character
+from pmx_file import write_pmx
+
+MIRROR = np.array([1.0, 1.0, -1.0], np.float32)
+
+
+def _demo_pmx(path, t, **kw):
+    """The demo target in MMD's space with two of its rig controllers as まばたき and あ, an ARKit
+    eyeBlink_L, and a group morph 笑い = 0.5 まばたき + 1 あ."""
+    ctrl = list(t.rig)
+    morphs = {"まばたき": (t.rig[ctrl[0]] - t.neutral) * MIRROR, "あ": (t.rig[ctrl[1]] - t.neutral) * MIRROR,
+              "eyeBlink_L": np.full_like(t.neutral, 0.25) * MIRROR}
+    write_pmx(path, t.neutral * MIRROR, t.triangles, morphs, {"笑い": [("まばたき", 0.5), ("あ", 1.0)]}, **kw)
+    return ctrl
+
+
+@pytest.mark.parametrize("utf8,sizes", [(False, (2, 1, 1, 2, 2, 1)), (True, (4, 2, 4, 4, 4, 4))])
+def test_a_pmx_reads_as_its_mesh_with_its_vertex_and_group_morphs(demo, tmp_path, utf8, sizes):
+    _, t, _ = demo
+    ctrl = _demo_pmx(tmp_path / "miku.pmx", t, utf8=utf8, sizes=sizes)
+    with pytest.warns(UserWarning, match=r"3 morphs move no vertex of the mesh and are left out: uv \(a UV morph\); "
+                                         r"照れ \(a material morph\); 目玉 \(a bone morph \(it turns bones\)\)"):
+        ch = load_character(tmp_path / "miku.pmx")
+    assert ch.name == "miku" and ch.n_vertices == t.n_vertices
+    np.testing.assert_allclose(ch.neutral, t.neutral, atol=1e-6)                  # mirrored back, order kept
+    np.testing.assert_array_equal(ch.triangles, t.triangles)
+    assert sorted(ch.rig) == sorted(["まばたき", "あ", "笑い"]) and list(ch.blendshapes) == ["eyeBlinkLeft"]
+    np.testing.assert_allclose(ch.rig["まばたき"], t.rig[ctrl[0]], atol=1e-5)
+    np.testing.assert_allclose(ch.rig["笑い"] - ch.neutral,
+                               0.5 * (t.rig[ctrl[0]] - t.neutral) + (t.rig[ctrl[1]] - t.neutral), atol=1e-5)
+    np.testing.assert_allclose(ch.blendshapes["eyeBlinkLeft"] - ch.neutral, 0.25, atol=1e-6)
+
+
+def test_a_damaged_or_older_mmd_file_is_one_line_naming_it(demo, tmp_path):
+    _, t, _ = demo
+    _demo_pmx(tmp_path / "good.pmx", t)
+    data = (tmp_path / "good.pmx").read_bytes()
+    cases = {"empty.pmx": (b"", "the file is empty"),
+             "old.pmx": (b"Pmd" + data[3:], r"an older PMD model: open it in PMX Editor and save it as \.pmx"),
+             "cut.pmx": (data[: len(data) // 2], r"the file ends early .* truncated or not PMX"),
+             "v3.pmx": (data[:4] + np.float32(3.0).tobytes() + data[8:], "PMX version 3; only 2.0 and 2.1"),
+             "index.pmx": (data[:11] + bytes([3]) + data[12:], r"its vertex index size is 3 bytes"),
+             "text.pmx": (b"Not a model at all", "does not start with 'PMX '")}
+    for name, (raw, msg) in cases.items():
+        (tmp_path / name).write_bytes(raw)
+        with pytest.raises(InputError, match=msg):
+            load_character(tmp_path / name)
+
+
+@pytest.mark.slow
+def test_the_cli_makes_the_shapes_of_a_pmx_model(demo, tmp_path):
+    _, t, _ = demo
+    _demo_pmx(tmp_path / "miku.pmx", t)
+    out = tmp_path / "run"
+    p = subprocess.run([sys.executable, str(REPO / "run.py"), f"target.path={tmp_path / 'miku.pmx'}",
+                        f"output_dir={out}", "backend=deformation_transfer", "tracking=none"],
+                       cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert f"-> miku ({t.n_vertices} vertices)" in p.stdout
+    assert len(list((out / "blendshapes").glob("*.obj"))) == 51 and (out / "miku.glb").exists()
