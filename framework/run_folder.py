@@ -93,7 +93,8 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
     With other meshes of a glTF target moved (``moved``, a :class:`framework.parts.PartsResult`):
     ``parts/<mesh>/<arkitName>.obj`` per moved mesh (its own vertex order), the GLB is a copy of
     the input file with the shapes added to the head and to each moved mesh (materials, skins and
-    untouched meshes kept), and the USD has one mesh per part."""
+    untouched meshes kept), and the USD has one mesh per part. A .pmx target also gets
+    ``<target>.pmx``, the input model with a vertex morph per shape (:func:`framework.io.pmx.write_pmx_with_morphs`)."""
     from .io.usd import write_usd
 
     (folder / "blendshapes").mkdir()
@@ -125,6 +126,12 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
     else:
         write_character_glb(glb, target, shapes)
     offsets = {n: s - target.neutral for n, s in shapes.items()}
+    pmx = None
+    if str(target.source).lower().endswith(".pmx") and Path(target.source).exists():
+        from .io.pmx import write_pmx_with_morphs
+
+        pmx = folder / f"{target.name}.pmx"
+        write_pmx_with_morphs(target.source, pmx, offsets)
     extra = [(_safe(k), meshes[k].neutral, meshes[k].triangles, mesh_offsets[k]) for k in moved_meshes]
     write_usd(folder / f"{target.name}.usdc", target.neutral, target.polygons, offsets,
               meters_per_unit=UNITS_IN_METRES.get(target.units), parts=extra)
@@ -134,6 +141,9 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
                            "live_link_column": n[0].upper() + n[1:], "mirror": arkit.MIRROR[n]}
                           for k, n in enumerate(shapes)],
                "missing": [n for n in arkit.ARKIT_NAMES if n not in shapes]}
+    if pmx is not None:
+        mapping["pmx"] = (f"{pmx.name}: the input model with a vertex morph per shape, named as ARKit names it "
+                          f"(after the model's own morphs; a name it had already is kept as it was)")
     if moved_meshes:
         mapping["shapes"] = [{k: v for k, v in e.items() if k != "glb_morph_target"} for e in mapping["shapes"]]
         mapping["glb_morph_targets"] = "by name (extras.targetNames): the file's own targets come first"

@@ -11,7 +11,7 @@ import pytest
 
 from conftest import REPO
 from framework.errors import InputError
-from framework.io import load_character
+from framework.io import load_character, read_obj
 from pmx_file import write_pmx
 
 MIRROR = np.array([1.0, 1.0, -1.0], np.float32)
@@ -71,3 +71,16 @@ def test_the_cli_makes_the_shapes_of_a_pmx_model(demo, tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     assert f"-> miku ({t.n_vertices} vertices)" in p.stdout
     assert len(list((out / "blendshapes").glob("*.obj"))) == 51 and (out / "miku.glb").exists()
+    # miku.pmx: the input model, every byte of it, with the shapes appended as vertex morphs but for
+    # eyeBlinkLeft, which it has already (as eyeBlink_L) and keeps
+    with pytest.warns(UserWarning):
+        back = load_character(out / "miku.pmx")
+    made = {f.stem: read_obj(f, vertices_only=True).vertices for f in (out / "blendshapes").glob("*.obj")}
+    assert set(made) - {"eyeBlinkLeft"} <= set(back.blendshapes) and "eyeBlinkLeft" in back.blendshapes
+    for n, x in made.items():
+        if n != "eyeBlinkLeft":
+            np.testing.assert_allclose(back.blendshapes[n], x, atol=2e-5)
+    np.testing.assert_allclose(back.blendshapes["eyeBlinkLeft"] - back.neutral, 0.25, atol=1e-6)  # its own, kept
+    assert sorted(back.rig) == sorted(["まばたき", "あ", "笑い"])
+    src, new = (tmp_path / "miku.pmx").read_bytes(), (out / "miku.pmx").read_bytes()
+    assert new.endswith(src[-12:]) and new[:200] == src[:200] and len(new) > len(src)

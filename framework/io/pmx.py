@@ -66,7 +66,9 @@ def read_pmx(path) -> dict:
         dict: ``name``, ``vertices`` (V, 3) float32 (mirrored to face +Z), ``triangles`` (T, 3)
         int32, ``uv`` (V, 2), ``morphs`` {name: (V, 3) float32 offsets} (vertex morphs and group
         morphs of them), ``skipped`` {name: why} for the morphs that move no vertex here,
-        ``materials`` [(name, triangle count)].
+        ``materials`` [(name, triangle count)], ``names`` every morph's name in order, ``layout``
+        (the text encoding, the vertex index size, the byte offsets of the morph count and of the
+        end of the morphs: what :func:`write_pmx_with_morphs` needs).
 
     Raises:
         InputError: not a PMX file, a version other than 2.x, or damaged.
@@ -157,6 +159,7 @@ def read_pmx(path) -> dict:
                 c.take(bsize)
                 if c.u8():
                     c.take(24)
+    morph_start = c.pos
     vertex_morphs: dict[str, np.ndarray] = {}
     groups: dict[str, list[tuple[int, float]]] = {}
     names: list[str] = []
@@ -191,6 +194,7 @@ def read_pmx(path) -> dict:
             skipped[mname] = kinds[kind]
         else:
             raise InputError(path, f"morph '{mname}' is of type {kind} (0-10): damaged")
+    morph_end = c.pos
     morphs: dict[str, np.ndarray] = {}
     for mname in names:
         if mname in vertex_morphs:
@@ -212,7 +216,8 @@ def read_pmx(path) -> dict:
     mirror = np.array([1.0, 1.0, -1.0], np.float32)
     return {"name": name, "vertices": V * mirror, "triangles": T, "uv": UV,
             "morphs": {n: d * mirror for n, d in morphs.items() if np.any(d)},
-            "skipped": skipped, "materials": materials}
+            "skipped": skipped, "materials": materials, "names": names,
+            "layout": {"encoding": codec, "vertex_index": vsize, "morph_start": morph_start, "morph_end": morph_end}}
 
 
 def read_pmx_character(path):
@@ -235,3 +240,47 @@ def read_pmx_character(path):
     lm = read_landmarks(lm_file, len(V)) if lm_file.exists() else None
     return Character(name=path.stem, neutral=V, polygons=m["triangles"], blendshapes=bs, rig=rig, landmarks=lm,
                      texcoords=m["uv"], face_texcoords=m["triangles"], source=str(path)).validate()
+
+
+def write_pmx_with_morphs(source, path, offsets: dict[str, np.ndarray]) -> list[str]:
+    """A copy of the .pmx ``source`` with ``offsets`` {name: (V, 3), in the reader's +Z-facing
+    space} appended as vertex morphs (in the "other" panel, only the vertices that move), every
+    byte of the file otherwise as it was: its morphs keep their indices, so its display frames
+    and group morphs still point where they did. A name the file already has is left as the file
+    has it, under that name or another that means the same ARKit shape (``eyeBlink_L``). Returns
+    the names added."""
+    import os
+
+    source, path = Path(source), Path(path)
+    m = read_pmx(source)
+    lay, nv = m["layout"], len(m["vertices"])
+    data = source.read_bytes()
+    codec, vsize = lay["encoding"], lay["vertex_index"]
+
+    def text(s: str) -> bytes:
+        b = s.encode(codec)
+        return struct.pack("<i", len(b)) + b
+
+    from ..arkit import normalize_name
+
+    mirror = np.array([1.0, 1.0, -1.0], np.float32)
+    have = set(m["names"]) | {normalize_name(n) for n in m["names"]}          # eyeBlink_L is eyeBlinkLeft
+    added, records = [], []
+    for name, d in offsets.items():
+        if name in have or normalize_name(name) in have - {None}:
+            continue
+        d = np.asarray(d, np.float32) * mirror
+        if d.shape != (nv, 3):
+            raise ValueError(f"morph {name}: offsets {d.shape} for {nv} vertices")
+        ids = np.nonzero(np.abs(d).max(1) > 0)[0]
+        rows = np.zeros(len(ids), [("i", "<" + _INDEX[vsize][1]), ("d", "<f4", 3)])
+        rows["i"], rows["d"] = ids, d[ids]
+        records.append(text(name) + text(name) + bytes([4, 1]) + struct.pack("<i", len(ids)) + rows.tobytes())
+        added.append(name)
+    start, end = lay["morph_start"], lay["morph_end"]
+    count = struct.unpack("<i", data[start:start + 4])[0]
+    out = data[:start] + struct.pack("<i", count + len(records)) + data[start + 4:end] + b"".join(records) + data[end:]
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(out)
+    os.replace(tmp, path)
+    return added
