@@ -89,7 +89,8 @@ def malformed_corpus(good, root, demo_target):
     cases["truncated_glb"] = (glb / "truncated.glb", glb / "truncated.glb")
     g = pygltflib.GLTF2.load_binary(str(glb / "whole.glb"))
     g.extensionsUsed = g.extensionsRequired = ["KHR_draco_mesh_compression"]
-    g.save_binary(str(glb / "draco.glb"))
+    g.meshes[0].primitives[0].extensions = {"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}}
+    g.save_binary(str(glb / "draco.glb"))                      # its "Draco stream" is the plain positions
     cases["draco_glb"] = (glb / "draco.glb", glb / "draco.glb")
     g = pygltflib.GLTF2.load_binary(str(glb / "whole.glb"))
     g.accessors[g.meshes[0].primitives[0].attributes.POSITION].bufferView = None  # read as zeros

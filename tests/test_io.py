@@ -249,9 +249,9 @@ def test_a_character_creator_glbs_numbered_arkit_morphs_are_its_shapes_and_its_o
 
 
 @pytest.mark.parametrize("extension, says", [
-    ("KHR_draco_mesh_compression", "compressed \\(KHR_draco_mesh_compression\\).*Compression off"),
+    ("KHR_draco_mesh_compression", "compressed \\(KHR_draco_mesh_compression\\).*Compression off; or pip install DracoPy"),
     ("EXT_meshopt_compression", "compressed \\(EXT_meshopt_compression\\).*without mesh compression$")])
-def test_a_glb_that_requires_mesh_compression_is_refused_with_what_to_do(tmp_path, extension, says):
+def test_a_glb_that_requires_mesh_compression_is_refused_with_what_to_do(tmp_path, monkeypatch, extension, says):
     """A file that requires a compression extension has no plain copy of its vertices: read as they
     lie, its accessors would give zeros or compressed bytes as positions. One that only uses it
     keeps the plain data beside (the extension's fallback) and reads as without it."""
@@ -265,8 +265,55 @@ def test_a_glb_that_requires_mesh_compression_is_refused_with_what_to_do(tmp_pat
     np.testing.assert_array_equal(load_character(tmp_path / "used.glb").neutral, ch.neutral)
     g.extensionsRequired = [extension]
     g.save_binary(str(tmp_path / "required.glb"))
+    monkeypatch.setattr("framework.io.gltf._dracopy", lambda: None)     # Draco: where DracoPy is missing
     with pytest.raises(InputError, match=says):
         load_character(tmp_path / "required.glb")
+
+
+def _draco_glb(path, ch, shapes, garbage: bool = False):
+    """``ch`` as a GLB whose primitive requires KHR_draco_mesh_compression: positions and triangles in
+    a Draco stream (sequential, order kept, 20-bit positions), its accessors without data, its morph
+    targets plain; ``garbage``: the stream's bytes are not Draco."""
+    import DracoPy
+    import pygltflib
+
+    write_character_glb(path, ch, shapes)
+    g = pygltflib.GLTF2.load_binary(str(path))
+    prim = g.meshes[0].primitives[0]
+    stream = b"not a draco stream at all" if garbage else \
+        DracoPy.encode(ch.neutral, ch.triangles, quantization_bits=20, preserve_order=True)
+    blob = bytearray(g.binary_blob())
+    blob += b"\0" * (-len(blob) % 4)
+    g.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(stream)))
+    blob += stream
+    blob += b"\0" * (-len(blob) % 4)
+    g.buffers[0].byteLength = len(blob)
+    g.set_binary_blob(bytes(blob))
+    for a in (prim.attributes.POSITION, prim.indices):
+        g.accessors[a].bufferView, g.accessors[a].byteOffset = None, None       # no plain copy
+    prim.extensions = {"KHR_draco_mesh_compression": {"bufferView": len(g.bufferViews) - 1,
+                                                      "attributes": {"POSITION": 0}}}
+    g.extensionsUsed = g.extensionsRequired = ["KHR_draco_mesh_compression"]
+    g.save_binary(str(path))
+
+
+def test_a_draco_compressed_glb_is_decoded_in_its_vertex_order(tmp_path, demo):
+    """KHR_draco_mesh_compression (required, no plain copy) is decoded by DracoPy: positions within
+    the stream's quantization, the triangles and vertex order kept, the morph targets (plain, as the
+    extension keeps them) on the decoded vertices; a stream that is not Draco is one line."""
+    _, t, _ = demo
+    shapes = dict(list(t.rig.items())[:3])
+    _draco_glb(tmp_path / "draco.glb", t, shapes)
+    with pytest.warns(UserWarning):
+        got = load_character(tmp_path / "draco.glb")
+    step = float(np.ptp(t.neutral, 0).max()) / 2 ** 20
+    assert got.n_vertices == t.n_vertices and np.abs(got.neutral - t.neutral).max() < 2 * step
+    np.testing.assert_array_equal(got.triangles, t.triangles)
+    for n, s in shapes.items():
+        np.testing.assert_allclose(got.rig[n] - got.neutral, s - t.neutral, atol=1e-6)
+    _draco_glb(tmp_path / "bad.glb", t, shapes, garbage=True)
+    with pytest.raises(InputError, match="bad.glb: primitive 0: its Draco-compressed data cannot be decoded"):
+        load_character(tmp_path / "bad.glb")
 
 
 def test_a_neutral_at_one_point_or_on_a_line_is_refused():

@@ -19,6 +19,50 @@ _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "M
 #: uncompressed copy to read (where it only uses one, the accessors hold the plain data too)
 COMPRESSED = frozenset({"KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_meshopt_compression"})
 
+#: Draco-compressed primitives are decoded where the DracoPy module is there (a dependency)
+DRACO = "KHR_draco_mesh_compression"
+
+
+def _dracopy():
+    try:
+        import DracoPy
+    except ImportError:
+        return None
+    return DracoPy
+
+
+def _draco_primitive(gltf, rd, prim, path: Path, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
+    """(positions (V, 3), triangle corners (3T,), TEXCOORD_0 (V, 2) or None) of a primitive whose
+    KHR_draco_mesh_compression data the file requires, decoded by DracoPy; None for a plain one. Its
+    morph targets stay plain accessors, in the decoded vertex order (Draco's sequential coding, which
+    encoders use for meshes with morph targets, keeps it)."""
+    ext = (prim.extensions or {}).get(DRACO)
+    if ext is None or DRACO not in (gltf.extensionsRequired or []):
+        return None
+    try:
+        bv = gltf.bufferViews[ext["bufferView"]]
+        start = bv.byteOffset or 0
+        raw = rd.buffer(bv.buffer)[start:start + bv.byteLength]
+        m = _dracopy().decode(bytes(raw))
+    except InputError:
+        raise
+    except Exception as e:                          # DracoPy raises its own kinds on damaged data
+        raise InputError(path, f"{where}its Draco-compressed data cannot be decoded ({type(e).__name__}: {e})") from None
+    ids = ext.get("attributes") or {}
+
+    def attribute(name: str, width: int):
+        a = m.get_attribute_by_unique_id(int(ids[name])) if name in ids else None
+        if a is None:
+            return None
+        d = np.asarray(a["data"])
+        return d.reshape(-1, width).astype(np.float32) if d.size and d.dtype.kind == "f" else None
+
+    P = attribute("POSITION", 3)
+    if P is None:
+        P = np.asarray(m.points, np.float32).reshape(-1, 3)
+    uv = attribute("TEXCOORD_0", 2)
+    return P, np.asarray(m.faces, np.int64).ravel(), uv if uv is not None and len(uv) == len(P) else None
+
 
 @dataclass
 class GltfMesh:
@@ -224,9 +268,11 @@ def read_gltf(path, head: str | None = None) -> GltfMesh:
     if gltf is None or not gltf.meshes:
         raise InputError(path, "the file holds no mesh")
     required = [e for e in gltf.extensionsRequired or [] if e in COMPRESSED]
+    if DRACO in required and _dracopy() is not None:
+        required.remove(DRACO)                          # decoded by DracoPy (:func:`_draco_primitive`)
     if required:
-        hint = " (Blender's glTF import reads Draco: export it with Compression off)" \
-            if "KHR_draco_mesh_compression" in required else ""
+        hint = " (Blender's glTF import reads Draco: export it with Compression off; or pip install DracoPy)" \
+            if DRACO in required else ""
         raise InputError(path, f"its meshes are compressed ({', '.join(required)}), which blendforge does "
                                f"not decode; save it again without mesh compression{hint}")
     try:
@@ -390,14 +436,18 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
                                    f"strips (5) and fans (6) are read")
         if prim.attributes.POSITION is None:
             raise InputError(path, f"{where}primitive {pi} has no POSITION")
-        P = rd.accessor(prim.attributes.POSITION, "VEC3").astype(np.float32)
-        if prim.indices is not None:
-            I = rd.accessor(prim.indices, "SCALAR")
-            if I.dtype.kind not in "iu":
-                raise InputError(path, f"{where}primitive {pi}: indices are {I.dtype}, not integers")
-            idx = I[:, 0].astype(np.int64)
+        draco = _draco_primitive(gltf, rd, prim, path, f"{where}primitive {pi}: ")
+        if draco is not None:
+            P, idx, draco_uv = draco
+            mode = 4                                    # Draco holds triangles
         else:
+            P = rd.accessor(prim.attributes.POSITION, "VEC3").astype(np.float32)
             idx = np.arange(len(P))
+            if prim.indices is not None:
+                I = rd.accessor(prim.indices, "SCALAR")
+                if I.dtype.kind not in "iu":
+                    raise InputError(path, f"{where}primitive {pi}: indices are {I.dtype}, not integers")
+                idx = I[:, 0].astype(np.int64)
         if mode == 4 and len(idx) % 3:
             raise InputError(path, f"{where}primitive {pi} has {len(idx)} indices, not a multiple of 3")
         if len(idx) and (idx.max() >= len(P) or idx.min() < 0):
@@ -421,7 +471,9 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
                 D[k] = T
         verts.append(P)
         uv = None
-        if getattr(prim.attributes, "TEXCOORD_0", None) is not None:
+        if draco is not None:
+            uv = draco_uv
+        elif getattr(prim.attributes, "TEXCOORD_0", None) is not None:
             uv = rd.accessor(prim.attributes.TEXCOORD_0, "VEC2").astype(np.float32)
             uv = uv if len(uv) == len(P) and np.isfinite(uv).all() else None
         uvs.append(uv)
