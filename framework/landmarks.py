@@ -397,7 +397,7 @@ def detect_landmarks_any_facing(character, **kwargs):
     # saw the cuts (a cut demo target's landmarks moved, its shapes by up to 4% of the largest motion)
     bare, seam = weld(bare)
     if seam is not None and moving is not None:
-        moving = seam.take(moving[:, None].astype(np.float64) * np.ones(3))[:, 0] > 0
+        moving = seam.take(np.repeat(moving[:, None], 3, 1))[:, 0]
     kwargs.setdefault("moving", moving)
     first = None
     for R in FACINGS:

@@ -297,15 +297,16 @@ def read_npz_character(path) -> Character:
                      animation=anim, landmarks=lm, units=units, source=str(path)).validate()
 
 
-#: the files a character can be, beside the folders
-CHARACTER_FILES = (".glb", ".gltf", ".vrm", ".npz", ".pmx") + BLENDER_SUFFIXES
+#: the files blendforge reads itself; with those read through Blender, the files a character can be
+OWN_FILES = (".glb", ".gltf", ".vrm", ".npz", ".pmx")
+CHARACTER_FILES = OWN_FILES + BLENDER_SUFFIXES
 
 
 def folder_file(path: Path) -> Path | None:
     """The one character file in folder ``path`` (not a character folder itself), or None: a single
     .glb/.gltf/.vrm/.npz/.pmx, else a single .fbx/.blend (a .glb exported beside its .blend is the one meant)."""
     files = sorted(f for f in path.iterdir() if f.is_file() and not f.name.startswith("."))
-    for kinds in ((".glb", ".gltf", ".vrm", ".npz", ".pmx"), BLENDER_SUFFIXES):
+    for kinds in (OWN_FILES, BLENDER_SUFFIXES):
         inner = [f for f in files if f.suffix.lower() in kinds]
         if inner:
             return inner[0] if len(inner) == 1 else None

@@ -60,8 +60,7 @@ def _draco_primitive(gltf, rd, prim, path: Path, where: str) -> tuple[np.ndarray
     P = attribute("POSITION", 3)
     if P is None:
         P = np.asarray(m.points, np.float32).reshape(-1, 3)
-    uv = attribute("TEXCOORD_0", 2)
-    return P, np.asarray(m.faces, np.int64).ravel(), uv if uv is not None and len(uv) == len(P) else None
+    return P, np.asarray(m.faces, np.int64).ravel(), attribute("TEXCOORD_0", 2)
 
 
 @dataclass
@@ -475,7 +474,7 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
             uv = draco_uv
         elif getattr(prim.attributes, "TEXCOORD_0", None) is not None:
             uv = rd.accessor(prim.attributes.TEXCOORD_0, "VEC2").astype(np.float32)
-            uv = uv if len(uv) == len(P) and np.isfinite(uv).all() else None
+        uv = uv if uv is not None and len(uv) == len(P) and np.isfinite(uv).all() else None
         uvs.append(uv)
         mats.append(prim.material if isinstance(prim.material, int) else None)
         tris.append(idx.reshape(-1, 3) + offset)
