@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ import numpy as np
 
 from . import arkit
 from .character import Character
+from .errors import BlendforgeError
 from .io import atomic_folder, write_character_glb, write_obj
 from .orientation import as_read, turn_points, turn_shapes
 
@@ -132,6 +134,7 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
 
         pmx = folder / f"{target.name}.pmx"
         write_pmx_with_morphs(target.source, pmx, offsets)
+    own = _blender_file(folder, target, offsets, mesh_offsets)
     extra = [(_safe(k), meshes[k].neutral, meshes[k].triangles, mesh_offsets[k]) for k in moved_meshes]
     write_usd(folder / f"{target.name}.usdc", target.neutral, target.polygons, offsets,
               meters_per_unit=UNITS_IN_METRES.get(target.units), parts=extra)
@@ -144,12 +147,45 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
     if pmx is not None:
         mapping["pmx"] = (f"{pmx.name}: the input model with a vertex morph per shape, named as ARKit names it "
                           f"(after the model's own morphs; a name it had already is kept as it was)")
+    if own is not None:
+        mapping["blender_file"] = own
     if moved_meshes:
         mapping["shapes"] = [{k: v for k, v in e.items() if k != "glb_morph_target"} for e in mapping["shapes"]]
         mapping["glb_morph_targets"] = "by name (extras.targetNames): the file's own targets come first"
         mapping["parts"] = [{"mesh": k, "vertices": int(len(meshes[k].neutral)), "obj": f"parts/{_safe(k)}/",
                              "usd": f"/Root/{_safe(k)}"} for k in moved_meshes]
     (folder / "arkit_mapping.json").write_text(json.dumps(mapping, indent=1))
+
+
+def _blender_file(folder: Path, target: Character, offsets: dict[str, np.ndarray],
+                  mesh_offsets: dict[str, dict[str, np.ndarray]]) -> str | None:
+    """An .fbx / .blend target's file saved again as ``<target>.fbx`` / ``.blend`` with the shapes as
+    shape keys of the head object (and of each moved part); a shape the file had already (an ARKit
+    name among its keys) is left as the artist made it. What was written, or why not, for
+    arkit_mapping.json; None for other targets. Blender failing here costs the file, not the run."""
+    src = (target.file_mesh or {}).get("blender_file")
+    if not src or not Path(src).exists():
+        return None
+    from .io.blender_file import write_with_shape_keys
+
+    own = {n: d for n, d in offsets.items() if n not in target.blendshapes}
+    parts = {m.name: m for m in target.meshes or []}
+    edits = {target.file_mesh["name"]: own}
+    for k, shapes in mesh_offsets.items():
+        edits[k] = {n: d for n, d in shapes.items() if n not in parts[k].blendshapes}
+    edits = {k: v for k, v in edits.items() if v}
+    out = folder / f"{target.name}{Path(src).suffix.lower()}"
+    try:
+        if edits:
+            write_with_shape_keys(src, out, edits)
+    except BlendforgeError as e:
+        warnings.warn(f"{out.name} not written: {e}", stacklevel=2)
+        return f"not written: {e}"
+    if not edits:
+        return f"not written: {Path(src).name} has every shape already"
+    kept = sorted(set(offsets) - set(own))
+    return (f"{out.name}: {Path(src).name} with a shape key per shape, named as ARKit names it, on "
+            f"{', '.join(edits)}" + (f" (the shapes it had, {', '.join(kept)}, left as they were)" if kept else ""))
 
 
 def _safe(name: str) -> str:

@@ -188,6 +188,60 @@ def test_an_fbx_blender_cannot_read_is_one_line_naming_it(tmp_path, monkeypatch)
     assert not list((tmp_path / "cache").rglob("*.glb"))   # nothing half-written is kept
 
 
+def test_shape_keys_written_back_into_an_fbx_and_a_blend_read_as_given(tmp_path, demo, monkeypatch):
+    """write_with_shape_keys: the file read back has the new keys (world offsets turned into each
+    object's own space: the head is scaled 0.01 and lifted), a replaced controller, the others as
+    they were, on the head and on a part; a mesh object the file lacks is one line."""
+    from framework.errors import BlendforgeError
+    from framework.io import load_character
+    from framework.io.blender_file import write_with_shape_keys
+
+    _bpy_python()
+    _, t, _ = demo
+    monkeypatch.setenv("BLENDFORGE_CACHE", str(tmp_path / "cache"))
+    fbx, blend, rig = _fbx_and_blend(tmp_path, t)
+    first, second = list(rig)
+    ch = load_character(fbx)
+    rng = np.random.default_rng(0)
+    d, e = rng.normal(size=ch.neutral.shape) * 1e-3, rng.normal(size=(4, 3)) * 1e-3
+    for src in (fbx, blend):
+        out = tmp_path / f"back{src.suffix}"
+        r = write_with_shape_keys(src, out, {"Body_Head": {"jawOpen": d, first: 2 * d}, "Eye_L": {"eyeLookInLeft": e}})
+        assert r == {"objects": {"Body_Head": 2, "Eye_L": 1}}
+        b = load_character(out)
+        assert b.n_vertices == ch.n_vertices and sorted(b.blendshapes) == ["eyeBlinkLeft", "jawOpen"]
+        np.testing.assert_allclose(b.neutral, ch.neutral, atol=1e-6)
+        np.testing.assert_allclose(b.blendshapes["jawOpen"] - b.neutral, d, atol=1e-6)
+        np.testing.assert_allclose(b.rig[first] - b.neutral, 2 * d, atol=1e-6)     # replaced, not added
+        np.testing.assert_allclose(b.rig[second], ch.rig[second], atol=1e-6)        # the others as they were
+        np.testing.assert_allclose(b.blendshapes["eyeBlinkLeft"], ch.blendshapes["eyeBlinkLeft"], atol=1e-6)
+        eye = b.meshes[0]
+        assert eye.name == "Eye_L" and list(eye.blendshapes) == ["eyeLookInLeft"]
+        np.testing.assert_allclose(eye.blendshapes["eyeLookInLeft"] - eye.neutral, e, atol=1e-6)
+    with pytest.raises(BlendforgeError, match=r"hero.fbx: Blender could not add the shape keys: no mesh object Nose in it"):
+        write_with_shape_keys(fbx, tmp_path / "x.fbx", {"Nose": {"jawOpen": e}})
+
+
+def test_a_run_whose_blender_file_cannot_be_written_says_why_and_keeps_its_other_outputs(tmp_path, demo, monkeypatch):
+    """No Blender at write time (the read came from the cache): a warning and the reason in
+    arkit_mapping.json, the OBJs and the GLB written as ever."""
+    from framework.run_folder import write_outputs
+
+    _, t, _ = demo
+    src = tmp_path / "hero.fbx"
+    src.write_bytes(b"Kaydara FBX Binary  \0")
+    target = t.replace(name="hero", file_mesh={**t.file_mesh, "name": "Body_Head", "blender_file": str(src)})
+    monkeypatch.setenv("BLENDFORGE_BLENDER_PYTHON", str(tmp_path / "no-such-python"))
+    shapes = {"jawOpen": t.neutral + 0.001}
+    (tmp_path / "run").mkdir()
+    with pytest.warns(UserWarning, match=r"hero.fbx not written: could not start Blender's Python"):
+        write_outputs(tmp_path / "run", target, shapes)
+    mapping = json.loads((tmp_path / "run" / "arkit_mapping.json").read_text())
+    assert mapping["blender_file"].startswith("not written: could not start Blender's Python")
+    assert (tmp_path / "run" / "hero.glb").exists() and (tmp_path / "run" / "blendshapes" / "jawOpen.obj").exists()
+    assert not (tmp_path / "run" / "hero.fbx").exists()
+
+
 @pytest.mark.slow
 def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
     """``run.py target.path=hero.fbx``: the 51 shapes in the FBX's vertex order, its eye a part, hero.glb."""
@@ -196,7 +250,7 @@ def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
     import pygltflib
 
     _, t, _ = demo
-    fbx, _, _ = _fbx_and_blend(tmp_path, t)
+    fbx, _, rig = _fbx_and_blend(tmp_path, t)
     out = tmp_path / "run"
     p = subprocess.run([sys.executable, str(REPO / "run.py"), f"target.path={fbx}", f"output_dir={out}",
                         "backend=deformation_transfer", "tracking=none"], cwd=REPO, capture_output=True, text=True,
@@ -211,3 +265,19 @@ def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
     names = g.meshes[0].extras["targetNames"]
     assert len(names) == 51 and "jawOpen" in names
     assert g.accessors[g.meshes[0].primitives[0].attributes.POSITION].count == t.n_vertices
+    # hero.fbx: the input with the 50 shapes it lacked as shape keys, equal to the OBJs; its own
+    # eyeBlink_L (which deformation_transfer makes anew in the OBJ) and its controllers as they were
+    from framework.io import load_character
+
+    mapping = json.loads((out / "arkit_mapping.json").read_text())
+    assert mapping["blender_file"].startswith("hero.fbx: hero.fbx with a shape key per shape") \
+        and "eyeBlinkLeft, left as they were" in mapping["blender_file"]
+    back = load_character(out / "hero.fbx")
+    assert back.n_vertices == t.n_vertices and len(back.blendshapes) == 51 and sorted(back.rig) == sorted(rig)
+    for f in files:
+        if f.stem == "eyeBlinkLeft":
+            continue
+        np.testing.assert_allclose(back.blendshapes[f.stem], read_obj(f, vertices_only=True).vertices, atol=1e-5)
+    np.testing.assert_allclose(back.blendshapes["eyeBlinkLeft"] - back.neutral, 0.0025, atol=1e-6)
+    for n, s in rig.items():
+        np.testing.assert_allclose(back.rig[n], s * 0.01 + [0, 1.5, 0], atol=1e-5)

@@ -6,15 +6,20 @@ any other (:func:`~framework.io.character_io.read_gltf_character`: shape keys wi
 blendshapes, the others rig controllers, the other meshes the head's parts). The GLB is kept in
 the cache folder (``$BLENDFORGE_CACHE``, else ``~/.cache/blendforge``), named by the file's content,
 so a second run on the same file does not start Blender again; the run's ``<target>.glb`` is made
-from it.
+from it. The run also writes the file back with its ARKit shapes as shape keys
+(:func:`write_with_shape_keys`, ``framework/blender/add_shape_keys.py``): ``<target>.fbx`` or
+``<target>.blend``, the artist's own file to carry on with.
 """
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import subprocess
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import BlendforgeError, InputError
 
@@ -93,4 +98,38 @@ def read_blender_character(path, head: str | None = None):
         raise InputError(path, e.problem) from None
     lm_file = path.with_name("landmarks.json")
     lm = read_landmarks(lm_file, ch.n_vertices) if lm_file.exists() else None
-    return ch.replace(name=path.stem, landmarks=lm).validate()
+    return ch.replace(name=path.stem, landmarks=lm,
+                      file_mesh={**ch.file_mesh, "blender_file": str(path.resolve())}).validate()
+
+
+def write_with_shape_keys(source, output, offsets: dict[str, dict[str, np.ndarray]],
+                          timeout: float = 600.0) -> dict:
+    """``source`` (the .fbx / .blend a character was read from) saved as ``output`` (same kind) with
+    ``offsets`` {mesh object: {shape name: (V, 3) offsets}} as shape keys; the offsets are in the
+    frame :func:`export_glb` writes (world space, Y-up), each object's vertices in its own order.
+    Returns {"objects": {name: keys written}}.
+
+    Raises:
+        BlendforgeError: no Blender, or Blender failed (why, in one line).
+    """
+    from ..blender import HERE, ScriptFailed, run_script
+
+    source, output = Path(source), Path(output)
+    index, arrays = [], {}
+    for obj, shapes in offsets.items():
+        for name, d in shapes.items():
+            arrays[f"d{len(index)}"] = np.asarray(d, np.float64)
+            index.append([obj, name])
+    with tempfile.TemporaryDirectory(prefix="blendforge-keys-") as tmp:
+        npz = Path(tmp) / "shapes.npz"
+        np.savez(npz, index=np.array(json.dumps(index)), **arrays)
+        try:
+            return run_script(HERE / "add_shape_keys.py", ["--input", str(source), "--shapes", str(npz),
+                                                           "--output", str(output.resolve())],
+                              "blendforge-keys", timeout)
+        except ScriptFailed as e:
+            raise BlendforgeError(f"{source}: Blender could not add the shape keys: {e.why}") from None
+        except subprocess.TimeoutExpired:
+            raise BlendforgeError(f"{source}: Blender took over {timeout:.0f} s to add the shape keys") from None
+        except OSError as e:
+            raise BlendforgeError(f"could not start Blender's Python ({e.strerror or e}: {e.filename})") from None
