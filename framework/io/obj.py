@@ -142,8 +142,33 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
 
 
 def _fmt_vertices(V: np.ndarray, tag: str) -> str:
-    fmt = " ".join(["%.7g"] * V.shape[1])
-    return "".join(f"{tag} {fmt % tuple(r)}\n" for r in V.tolist())
+    if not len(V):
+        return ""
+    row = f"{tag} " + " ".join(["%.7g"] * V.shape[1]) + "\n"
+    return (row * len(V)) % tuple(V.ravel().tolist())       # one C-level format for the whole block
+
+
+def _fmt_faces(P: np.ndarray, FT: np.ndarray | None) -> str:
+    """``f`` lines for polygons P (F, K) (-1 pads), with ``v/vt`` corners where FT is given."""
+    if not len(P):
+        return ""
+    full = (P >= 0).all(1)
+    if not full.all():                                 # mixed polygon sizes: rows by their own count
+        return "".join(_fmt_faces(P[a:b, :k], None if FT is None else FT[a:b, :k])
+                       for a, b, k in _runs((P >= 0).sum(1)))
+    K = P.shape[1]
+    if FT is None:
+        return (("f" + " %d" * K + "\n") * len(P)) % tuple((P + 1).ravel().tolist())
+    corners = np.stack([P + 1, np.asarray(FT) + 1], -1)    # (F, K, 2): v/vt
+    return (("f" + " %d/%d" * K + "\n") * len(P)) % tuple(corners.ravel().tolist())
+
+
+def _runs(counts: np.ndarray):
+    """(start, end, value) of the runs of equal values in ``counts``."""
+    edges = np.flatnonzero(np.diff(counts)) + 1
+    starts = np.r_[0, edges]
+    ends = np.r_[edges, len(counts)]
+    return [(int(a), int(b), int(counts[a])) for a, b in zip(starts, ends)]
 
 
 def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: str = "", groups=()) -> str:
@@ -152,19 +177,16 @@ def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: 
     lines = [f"# {h}\n" for h in header.splitlines()] if header else []
     lines.append(_fmt_vertices(np.asarray(vertices), "v"))
     P = np.asarray(polygons)
-    starts = {int(f): n for n, f in groups or ()}
+    FT = None
     if texcoords is not None and face_texcoords is not None:
         lines.append(_fmt_vertices(np.asarray(texcoords), "vt"))
         FT = np.asarray(face_texcoords)
-        for k, (p, t) in enumerate(zip(P.tolist(), FT.tolist())):
-            if k in starts:
-                lines.append(f"o {starts[k]}\n")
-            lines.append("f " + " ".join(f"{a + 1}/{b + 1}" for a, b in zip(p, t) if a >= 0) + "\n")
-    else:
-        for k, p in enumerate(P.tolist()):
-            if k in starts:
-                lines.append(f"o {starts[k]}\n")
-            lines.append("f " + " ".join(str(a + 1) for a in p if a >= 0) + "\n")
+    cuts = sorted({int(f) for _, f in groups or ()} | {0, len(P)})
+    names = {int(f): n for n, f in groups or ()}
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        if a in names:
+            lines.append(f"o {names[a]}\n")
+        lines.append(_fmt_faces(P[a:b], None if FT is None else FT[a:b]))
     return "".join(lines)
 
 
