@@ -16,7 +16,7 @@ def _text(s: str, utf8: bool) -> bytes:
 def write_pmx(path, vertices, triangles, vertex_morphs: dict, group_morphs: dict | None = None,
               utf8: bool = False, sizes: tuple[int, int, int, int, int, int] = (2, 1, 1, 2, 2, 1)) -> None:
     """``vertices`` (V, 3) and ``vertex_morphs`` {name: (V, 3) offsets} in MMD's own (left-handed)
-    space; ``group_morphs`` {name: [(morph name, weight)]}; ``sizes``: the index sizes (vertex,
+    space (or [(name, offsets)], where a name may come twice); ``group_morphs`` {name: [(morph name, weight)]}; ``sizes``: the index sizes (vertex,
     texture, material, bone, morph, rigid body). Adds a bone morph, a UV morph and a material morph."""
     vs, ts, ms, bs, mos, rs = sizes
     fmt = {1: "b", 2: "h", 4: "i"}
@@ -69,9 +69,10 @@ def write_pmx(path, vertices, triangles, vertex_morphs: dict, group_morphs: dict
         if flags & 0x0020:
             out.append(ix(bs, 0) + struct.pack("<if", 40, 0.1) + struct.pack("<i", 2)
                        + ix(bs, 0) + bytes([1]) + struct.pack("<6f", *range(6)) + ix(bs, 1) + bytes([0]))
-    names = list(vertex_morphs) + list(group_morphs or {}) + ["目玉", "uv", "照れ"]
+    pairs = list(vertex_morphs.items()) if isinstance(vertex_morphs, dict) else list(vertex_morphs)
+    names = [n for n, _ in pairs] + list(group_morphs or {}) + ["目玉", "uv", "照れ"]
     out.append(struct.pack("<i", len(names)))
-    for name, d in vertex_morphs.items():
+    for name, d in pairs:
         d = np.asarray(d, np.float32)
         ids = np.nonzero(np.abs(d).max(1) > 0)[0]
         out.append(_text(name, utf8) + _text("", utf8) + bytes([1, 1]) + struct.pack("<i", len(ids)))

@@ -44,6 +44,27 @@ def test_a_pmx_reads_as_its_mesh_with_its_vertex_and_group_morphs(demo, tmp_path
     np.testing.assert_allclose(ch.blendshapes["eyeBlinkLeft"] - ch.neutral, 0.25, atol=1e-6)
 
 
+def test_a_morph_name_given_twice_reads_as_its_first_morph_and_says_so(demo, tmp_path):
+    """Two vertex morphs named あ (models merged in PMX Editor do this): the first is the one, as MMD's
+    lookup by name finds it; a group morph sums the morphs it points at by index."""
+    import warnings
+
+    _, t, _ = demo
+    ctrl = list(t.rig)
+    a1, a2 = (t.rig[ctrl[0]] - t.neutral) * MIRROR, (t.rig[ctrl[1]] - t.neutral) * MIRROR
+    write_pmx(tmp_path / "twice.pmx", t.neutral * MIRROR, t.triangles, [("あ", a1), ("い", a2 * 0.5), ("あ", a2)],
+              {"笑い": [("い", 2.0)]})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ch = load_character(tmp_path / "twice.pmx")
+    said = [str(w.message) for w in caught if "given to more than one morph" in str(w.message)]
+    assert len(said) == 1 and said[0].endswith("1 morph names are given to more than one morph; the first of "
+                                               "each is used, as MMD does: あ")
+    assert sorted(ch.rig) == ["あ", "い", "笑い"]
+    np.testing.assert_allclose(ch.rig["あ"], t.rig[ctrl[0]], atol=1e-5)            # the first あ, not the last
+    np.testing.assert_allclose(ch.rig["笑い"], t.rig[ctrl[1]], atol=1e-5)
+
+
 def test_a_damaged_or_older_mmd_file_is_one_line_naming_it(demo, tmp_path):
     _, t, _ = demo
     _demo_pmx(tmp_path / "good.pmx", t)

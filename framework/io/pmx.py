@@ -160,8 +160,8 @@ def read_pmx(path) -> dict:
                 if c.u8():
                     c.take(24)
     morph_start = c.pos
-    vertex_morphs: dict[str, np.ndarray] = {}
-    groups: dict[str, list[tuple[int, float]]] = {}
+    vertex_morphs: dict[int, np.ndarray] = {}          # by morph index: a group names its parts so
+    groups: dict[int, list[tuple[int, float]]] = {}
     names: list[str] = []
     skipped: dict[str, str] = {}
     element = {2: bsize + 28, 3: vsize + 16, 4: vsize + 16, 5: vsize + 16, 6: vsize + 16, 7: vsize + 16,
@@ -182,11 +182,11 @@ def read_pmx(path) -> dict:
                 raise InputError(path, f"morph '{mname}' moves vertex {int(ids.max())} of {nv}: damaged")
             d = np.zeros((nv, 3), np.float32)
             np.add.at(d, ids, rows["d"].astype(np.float32))
-            vertex_morphs[mname] = d
+            vertex_morphs[k] = d
         elif kind in (0, 9):
             rows = c.array([("i", _INDEX[morph_size][0]), ("w", "<f4")], n)
             if kind == 0:
-                groups[mname] = [(int(i), float(w)) for i, w in zip(rows["i"], rows["w"])]
+                groups[k] = [(int(i), float(w)) for i, w in zip(rows["i"], rows["w"])]
             else:
                 skipped[mname] = kinds[9]
         elif kind in element:
@@ -196,19 +196,25 @@ def read_pmx(path) -> dict:
             raise InputError(path, f"morph '{mname}' is of type {kind} (0-10): damaged")
     morph_end = c.pos
     morphs: dict[str, np.ndarray] = {}
-    for mname in names:
-        if mname in vertex_morphs:
-            morphs.setdefault(mname, vertex_morphs[mname])
-        elif mname in groups:
+    first = {}
+    for k, mname in enumerate(names):
+        first.setdefault(mname, k)
+    twice = sorted(n for n in first if names.count(n) > 1)
+    for k, mname in enumerate(names):
+        if first[mname] != k:
+            continue                                # a name given twice: the first is the one (as MMD looks it up)
+        if k in vertex_morphs:
+            morphs[mname] = vertex_morphs[k]
+        elif k in groups:
             d, bad = np.zeros((nv, 3), np.float32), []
-            for i, w in groups[mname]:
+            for i, w in groups[k]:
                 part = names[i] if 0 <= i < len(names) else None
-                if part in vertex_morphs:
-                    d += np.float32(w) * vertex_morphs[part]
+                if i in vertex_morphs:
+                    d += np.float32(w) * vertex_morphs[i]
                 elif part is not None:
                     bad.append(part)
             if np.any(d):
-                morphs.setdefault(mname, d)
+                morphs[mname] = d
                 if bad:
                     skipped[f"{mname} (in part)"] = f"a group morph whose {', '.join(bad)} move no vertex here"
             else:
@@ -216,7 +222,7 @@ def read_pmx(path) -> dict:
     mirror = np.array([1.0, 1.0, -1.0], np.float32)
     return {"name": name, "vertices": V * mirror, "triangles": T, "uv": UV,
             "morphs": {n: d * mirror for n, d in morphs.items() if np.any(d)},
-            "skipped": skipped, "materials": materials, "names": names,
+            "skipped": skipped, "materials": materials, "names": names, "twice": twice,
             "layout": {"encoding": codec, "vertex_index": vsize, "morph_start": morph_start, "morph_end": morph_end}}
 
 
@@ -234,6 +240,9 @@ def read_pmx_character(path):
         some = sorted(m["skipped"].items())
         warnings.warn(f"{path}: {len(some)} morphs move no vertex of the mesh and are left out: "
                       + "; ".join(f"{n} ({why})" for n, why in some[:8]) + (" ..." if len(some) > 8 else ""))
+    if m["twice"]:
+        warnings.warn(f"{path}: {len(m['twice'])} morph names are given to more than one morph; the first "
+                      f"of each is used, as MMD does: " + ", ".join(m["twice"][:8]) + (" ..." if len(m["twice"]) > 8 else ""))
     V = m["vertices"]
     bs, rig = split_named_shapes(V, m["morphs"], str(path))
     lm_file = path.with_name("landmarks.json")
