@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import json
+import shutil
 import warnings
 from pathlib import Path
 from typing import Any
@@ -92,10 +93,11 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
     """``blendshapes/<arkitName>.obj``, ``<target>.glb``, ``<target>.usdc`` and
     ``arkit_mapping.json``, all in the target's vertex order.
 
-    With other meshes of a glTF target moved (``moved``, a :class:`framework.parts.PartsResult`):
-    ``parts/<mesh>/<arkitName>.obj`` per moved mesh (its own vertex order), the GLB is a copy of
-    the input file with the shapes added to the head and to each moved mesh (materials, skins and
-    untouched meshes kept), and the USD has one mesh per part. A .pmx target also gets
+    A glTF target's GLB is a copy of the input file with the shapes added to the head (materials,
+    skins, nodes, the other meshes and the artist's own targets kept). With other meshes moved
+    (``moved``, a :class:`framework.parts.PartsResult`): ``parts/<mesh>/<arkitName>.obj`` per moved
+    mesh (its own vertex order), the shapes added to each in the GLB too, and the USD has one mesh
+    per part. A .pmx target also gets
     ``<target>.pmx``, the input model with a vertex morph per shape (:func:`framework.io.pmx.write_pmx_with_morphs`)."""
     from .io.usd import write_usd
 
@@ -114,7 +116,7 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
         for n, x in mshapes.items():
             write_obj(d / f"{n}.obj", x, m.triangles, header=f"blendforge: ARKit blendshape {n} of {target.name}'s {mname}")
     glb = folder / f"{target.name}.glb"
-    if moved_meshes and target.file_mesh and target.source:
+    if _from_gltf(target):
         from .io.gltf import write_gltf_with_shapes
 
         fm = target.file_mesh
@@ -124,8 +126,11 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
             m = meshes[mname]
             edits[m.index] = mesh_offsets[mname]
             mats[m.index], sizes[m.index] = m.matrix, m.primitive_sizes
-        write_gltf_with_shapes(target.source, glb, edits, mats, sizes)
+        clips = write_gltf_with_shapes(target.source, glb, edits, mats, sizes)
+        if str(target.source).lower().endswith(".vrm"):   # the same file, named for VRM apps
+            shutil.copyfile(glb, folder / f"{target.name}.vrm")
     else:
+        clips = []
         write_character_glb(glb, target, shapes)
     offsets = {n: s - target.neutral for n, s in shapes.items()}
     pmx = None
@@ -149,12 +154,25 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
                           f"(after the model's own morphs; a name it had already is kept as it was)")
     if own is not None:
         mapping["blender_file"] = own
-    if moved_meshes:
+    if str(target.source).lower().endswith(".vrm") and _from_gltf(target):
+        mapping["vrm"] = (f"{target.name}.vrm: the VRM with the shapes as morph targets and {len(clips)} expressions "
+                          f"(blend shape clips) named as perfect sync names them (EyeBlinkLeft ...), each binding its "
+                          f"shape on every mesh it moves; an expression the file had already is kept")
+        mapping["vrm_expressions"] = clips
+    if _from_gltf(target):
         mapping["shapes"] = [{k: v for k, v in e.items() if k != "glb_morph_target"} for e in mapping["shapes"]]
         mapping["glb_morph_targets"] = "by name (extras.targetNames): the file's own targets come first"
+    if moved_meshes:
         mapping["parts"] = [{"mesh": k, "vertices": int(len(meshes[k].neutral)), "obj": f"parts/{_safe(k)}/",
                              "usd": f"/Root/{_safe(k)}"} for k in moved_meshes]
     (folder / "arkit_mapping.json").write_text(json.dumps(mapping, indent=1))
+
+
+def _from_gltf(target: Character) -> bool:
+    """Whether ``<target>.glb`` is a copy of the glTF the target was read from (an .fbx/.blend's
+    too, through its exported GLB): its materials, skins, nodes, other meshes and own targets kept."""
+    src = str(target.source or "")
+    return bool(target.file_mesh) and src.lower().endswith((".glb", ".gltf", ".vrm")) and Path(src).exists()
 
 
 def _blender_file(folder: Path, target: Character, offsets: dict[str, np.ndarray],

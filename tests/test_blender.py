@@ -262,8 +262,9 @@ def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
     moved = read_obj(out / "blendshapes" / "jawOpen.obj", vertices_only=True).vertices
     assert moved.shape == t.neutral.shape and np.abs(moved - (t.neutral * 0.01 + [0, 1.5, 0])).max() > 1e-4
     g = pygltflib.GLTF2.load_binary(str(out / "hero.glb"))
-    names = g.meshes[0].extras["targetNames"]
-    assert len(names) == 51 and "jawOpen" in names
+    names = g.meshes[0].extras["targetNames"]    # the file's own three first; eyeBlinkLeft in eyeBlink_L's place
+    assert names[:3] == sorted(rig) + ["eyeBlink_L"]
+    assert sorted(names[3:]) == sorted(f.stem for f in files if f.stem != "eyeBlinkLeft")
     assert g.accessors[g.meshes[0].primitives[0].attributes.POSITION].count == t.n_vertices
     # hero.fbx: the input with the 50 shapes it lacked as shape keys, equal to the OBJs; its own
     # eyeBlink_L (which deformation_transfer makes anew in the OBJ) and its controllers as they were

@@ -434,3 +434,26 @@ def test_a_folder_of_one_character_file_names_it_fbx_and_blend_after_the_files_b
     assert folder_file(folder("none", "readme.md", ".hidden.glb")) is None
     (tmp_path / "chars" / "loose.blend").write_bytes(b"x")
     assert [p.name for p in find_characters(tmp_path / "chars")] == ["exported", "fbx", "loose.blend"]
+
+
+def test_vrm_expressions_bind_a_shape_on_every_mesh_it_moves():
+    """A shape written to the face and to the teeth: its VRM 0.x clip binds both meshes; a VRM 1.0
+    expression binds every node that shows each mesh; a plain glTF gets none."""
+    import pygltflib as g
+
+    from framework.io.gltf import add_vrm_expressions
+
+    placed = {0: {"jawOpen": 5, "eyeBlinkLeft": 6}, 2: {"jawOpen": 3}}
+    v0 = g.GLTF2(extensions={"VRM": {"specVersion": "0.0"}})
+    assert add_vrm_expressions(v0, placed) == ["EyeBlinkLeft", "JawOpen"]        # in ARKit's order
+    groups = {gr["name"]: gr for gr in v0.extensions["VRM"]["blendShapeMaster"]["blendShapeGroups"]}
+    assert groups["JawOpen"]["binds"] == [{"mesh": 0, "index": 5, "weight": 100}, {"mesh": 2, "index": 3, "weight": 100}]
+    assert groups["EyeBlinkLeft"]["binds"] == [{"mesh": 0, "index": 6, "weight": 100}]
+    v1 = g.GLTF2(nodes=[g.Node(mesh=0), g.Node(mesh=2), g.Node(mesh=2), g.Node()],
+                 extensions={"VRMC_vrm": {"specVersion": "1.0", "expressions": {"preset": {"eyeblinkleft": {}}}}})
+    assert add_vrm_expressions(v1, placed) == ["JawOpen"]                          # the file's own kept
+    binds = v1.extensions["VRMC_vrm"]["expressions"]["custom"]["JawOpen"]["morphTargetBinds"]
+    assert binds == [{"node": 0, "index": 5, "weight": 1.0}, {"node": 1, "index": 3, "weight": 1.0},
+                     {"node": 2, "index": 3, "weight": 1.0}]
+    plain = g.GLTF2()
+    assert add_vrm_expressions(plain, placed) == [] and not plain.extensions

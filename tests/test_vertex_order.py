@@ -137,3 +137,93 @@ def test_glb_with_two_primitives_and_sparse_targets_keeps_its_order(demo, tmp_pa
     np.testing.assert_array_equal(o.triangles, src.triangles)
     jaw = read_obj(out / "blendshapes" / "jawOpen.obj")
     assert jaw.vertices.shape == src.vertices.shape
+
+
+@pytest.mark.slow
+def test_a_one_mesh_glb_targets_glb_is_the_input_with_the_shapes_added(demo, tmp_path):
+    """A GLB avatar of one mesh (nothing else to move): <target>.glb is the input file, its material,
+    node (name, translation) and own targets kept, with the 51 ARKit targets after them, each
+    equal to its OBJ; it used to be a new GLB of the bare head."""
+    import json
+
+    import pygltflib as g
+
+    from framework.io import load_character
+    from framework.io.gltf import write_glb
+
+    _, t, _ = demo
+    rig = dict(list(t.rig.items())[:3])
+    p = tmp_path / "hero.glb"
+    write_glb(p, t.neutral, t.triangles, {n: s - t.neutral for n, s in rig.items()}, name="hero")
+    gl = g.GLTF2.load_binary(str(p))
+    gl.materials = [g.Material(name="Skin", pbrMetallicRoughness=g.PbrMetallicRoughness(baseColorFactor=[0.9, 0.7, 0.6, 1]))]
+    gl.meshes[0].primitives[0].material = 0
+    gl.nodes[0].name, gl.nodes[0].translation = "Body", [0.0, 1.5, 0.0]
+    gl.save_binary(str(p))
+    (tmp_path / "landmarks.json").write_text(json.dumps([int(x) for x in t.landmarks]))
+    out = tmp_path / "out"
+    run_cli(f"target.path={p}", f"output_dir={out}", "backend=deformation_transfer", "tracking=none")
+    o = g.GLTF2.load_binary(str(out / "hero.glb"))
+    assert [m.name for m in o.materials] == ["Skin"] and o.meshes[0].primitives[0].material == 0
+    assert o.nodes[0].name == "Body" and o.nodes[0].translation == [0.0, 1.5, 0.0]
+    names = o.meshes[0].extras["targetNames"]
+    files = sorted((out / "blendshapes").glob("*.obj"))
+    assert names[:3] == list(rig) and sorted(names[3:]) == sorted(f.stem for f in files) and len(files) == 51
+    back = load_character(out / "hero.glb")
+    np.testing.assert_allclose(back.neutral, t.neutral + [0, 1.5, 0], atol=1e-6 * t.diagonal)
+    for n, s in rig.items():
+        np.testing.assert_allclose(back.rig[n], s + [0, 1.5, 0], atol=1e-6 * t.diagonal)
+    for f in files:
+        np.testing.assert_allclose(back.blendshapes[f.stem], read_obj(f, vertices_only=True).vertices, atol=1e-6 * t.diagonal)
+    mapping = json.loads((out / "arkit_mapping.json").read_text())
+    assert "glb_morph_target" not in mapping["shapes"][0] and "come first" in mapping["glb_morph_targets"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", ["0.x", "1.0"])
+def test_a_vrm_target_gets_its_vrm_back_with_a_perfect_sync_expression_per_shape(demo, tmp_path, version):
+    """A .vrm target: <target>.vrm (and .glb, the same file) has an expression per ARKit shape,
+    named as perfect sync names them (EyeBlinkLeft), binding the shape's own morph target; the
+    file's expressions, one of them already a perfect sync one, stay as they were."""
+    import json
+
+    import pygltflib as g
+
+    from framework.arkit import ARKIT_NAMES
+    from framework.io.gltf import write_glb
+
+    _, t, _ = demo
+    rig = dict(list(t.rig.items())[:2])
+    p = tmp_path / "hero.vrm"
+    write_glb(p, t.neutral, t.triangles, {n: s - t.neutral for n, s in rig.items()}, name="Face")
+    gl = g.GLTF2.load_binary(str(p))
+    if version == "0.x":
+        own = [{"name": "Blink", "presetName": "blink", "binds": [{"mesh": 0, "index": 0, "weight": 100}]},
+               {"name": "mouthSmileLeft", "presetName": "unknown", "binds": [{"mesh": 0, "index": 1, "weight": 50}]}]
+        gl.extensions = {"VRM": {"specVersion": "0.0", "blendShapeMaster": {"blendShapeGroups": own}}}
+    else:
+        own = {"preset": {"blink": {"morphTargetBinds": [{"node": 0, "index": 0, "weight": 1.0}]}},
+               "custom": {"MouthSmileLeft": {"morphTargetBinds": [{"node": 0, "index": 1, "weight": 0.5}]}}}
+        gl.extensions = {"VRMC_vrm": {"specVersion": "1.0", "expressions": own}}
+    gl.extensionsUsed = list(gl.extensions)
+    gl.save_binary(str(p))
+    (tmp_path / "landmarks.json").write_text(json.dumps([int(x) for x in t.landmarks]))
+    out = tmp_path / "out"
+    run_cli(f"target.path={p}", f"output_dir={out}", "backend=deformation_transfer", "tracking=none")
+    assert (out / "hero.vrm").read_bytes() == (out / "hero.glb").read_bytes()
+    o = g.GLTF2.load_binary(str(out / "hero.vrm"))
+    names = o.meshes[0].extras["targetNames"]
+    made = [n for n in ARKIT_NAMES if (out / "blendshapes" / f"{n}.obj").exists()]
+    want = [n[0].upper() + n[1:] for n in made if n != "mouthSmileLeft"]
+    if version == "0.x":
+        groups = o.extensions["VRM"]["blendShapeMaster"]["blendShapeGroups"]
+        assert groups[:2] == own and [gr["name"] for gr in groups[2:]] == want
+        clip = {gr["name"]: gr for gr in groups}["JawOpen"]
+        assert clip["binds"] == [{"mesh": 0, "index": names.index("jawOpen"), "weight": 100}] and not clip["isBinary"]
+    else:
+        ex = o.extensions["VRMC_vrm"]["expressions"]
+        assert ex["preset"] == own["preset"] and ex["custom"]["MouthSmileLeft"] == own["custom"]["MouthSmileLeft"]
+        assert sorted(ex["custom"]) == sorted(want + ["MouthSmileLeft"])
+        assert ex["custom"]["JawOpen"]["morphTargetBinds"] == [{"node": 0, "index": names.index("jawOpen"), "weight": 1.0}]
+    mapping = json.loads((out / "arkit_mapping.json").read_text())
+    assert mapping["vrm_expressions"] == want and mapping["vrm"].startswith("hero.vrm: ")

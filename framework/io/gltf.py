@@ -597,7 +597,7 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
 
 
 def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndarray]],
-                           matrices: dict[int, np.ndarray], primitive_sizes: dict[int, list[int]]) -> None:
+                           matrices: dict[int, np.ndarray], primitive_sizes: dict[int, list[int]]) -> list[str]:
     """A copy of the glTF/GLB ``source_path`` as a GLB at ``path`` with morph targets added to
     some of its meshes; everything else (materials, textures, skins, nodes, the other meshes,
     the artist's own targets) kept, so that the file replaces the input.
@@ -610,7 +610,8 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
 
     A target the mesh already has under the same name is replaced in place (its index, and so
     the file's weight animations, kept); the others are appended, and weight animations of the
-    mesh get zero keys for them.
+    mesh get zero keys for them. A VRM also gets an expression per shape
+    (:func:`add_vrm_expressions`, "perfect sync"); their names are returned.
     """
     import warnings
 
@@ -643,6 +644,7 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
         return len(gltf.accessors) - 1
 
     rd = _Reader(gltf, Path(source_path))  # the file's own weight animations, for padding
+    placed: dict[int, dict[str, int]] = {}  # mesh -> {shape: its target index}
     for mi, shapes in edits.items():
         mesh = gltf.meshes[mi]
         L = np.asarray(matrices[mi], np.float64)[:3, :3]
@@ -666,6 +668,7 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                 k = len(new_names)
                 new_names.append(name)
                 slot[name] = k
+            placed.setdefault(mi, {})[name] = k
             for pi, prim in enumerate(mesh.primitives):
                 acc = add(local[bounds[pi]:bounds[pi + 1]])
                 prim.targets = list(prim.targets or [])
@@ -690,7 +693,52 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                         n_keys = len(w) // max(n_old, 1) if n_old else gltf.accessors[s.input].count
                         w = np.concatenate([w.reshape(n_keys, -1), np.zeros((n_keys, grown), np.float32)], 1)
                         s.output = add(w.reshape(-1), g.SCALAR, target=None, minmax=False)
+    expressions = add_vrm_expressions(gltf, placed)
     gltf.buffers[0].byteLength = len(blob)
     gltf.buffers[0].uri = None
     gltf.set_binary_blob(bytes(blob))
     _save_glb(gltf, path)
+    return expressions
+
+
+def perfect_sync_name(arkit_name: str) -> str:
+    """The VRM expression (blend shape clip) name of an ARKit shape, as VRM "perfect sync" apps
+    (VMagicMirror, VSeeFace, vear) look it up: the ARKit name with its first letter upper case."""
+    return arkit_name[0].upper() + arkit_name[1:]
+
+
+def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]]) -> list[str]:
+    """In a VRM (0.x ``VRM`` or 1.0 ``VRMC_vrm`` extension), one expression per ARKit shape that
+    binds its morph target on every mesh it was written to (``placed``: mesh index -> {name:
+    target index}), named by :func:`perfect_sync_name` ("perfect sync"), so that VRM apps drive
+    the shapes from an iPhone's ARKit weights. An expression of that name the file has already
+    (any case) is left as the artist made it. Returns the names added (none for plain glTF)."""
+    from .. import arkit
+
+    ext = gltf.extensions or {}
+    names = [n for n in arkit.ARKIT_NAMES if any(n in p for p in placed.values())]
+    added = []
+    if isinstance(ext.get("VRM"), dict):                       # VRM 0.x: blendShapeMaster groups
+        master = ext["VRM"].setdefault("blendShapeMaster", {})
+        groups = master.setdefault("blendShapeGroups", [])
+        have = {str(gr.get("name", "")).lower() for gr in groups if isinstance(gr, dict)}
+        for n in names:
+            clip = perfect_sync_name(n)
+            if clip.lower() in have:
+                continue
+            groups.append({"name": clip, "presetName": "unknown", "isBinary": False, "materialValues": [],
+                           "binds": [{"mesh": mi, "index": p[n], "weight": 100} for mi, p in placed.items() if n in p]})
+            added.append(clip)
+    elif isinstance(ext.get("VRMC_vrm"), dict):               # VRM 1.0: custom expressions, bound by node
+        custom = ext["VRMC_vrm"].setdefault("expressions", {}).setdefault("custom", {})
+        have = {k.lower() for k in custom} | {k.lower() for k in ext["VRMC_vrm"]["expressions"].get("preset", {})}
+        nodes = {mi: [i for i, nd in enumerate(gltf.nodes or []) if nd.mesh == mi] for mi in placed}
+        for n in names:
+            clip = perfect_sync_name(n)
+            if clip.lower() in have:
+                continue
+            binds = [{"node": ni, "index": p[n], "weight": 1.0} for mi, p in placed.items() if n in p for ni in nodes[mi]]
+            custom[clip] = {"morphTargetBinds": binds, "isBinary": False, "overrideBlink": "none",
+                            "overrideLookAt": "none", "overrideMouth": "none"}
+            added.append(clip)
+    return added
