@@ -455,5 +455,8 @@ def test_vrm_expressions_bind_a_shape_on_every_mesh_it_moves():
     binds = v1.extensions["VRMC_vrm"]["expressions"]["custom"]["JawOpen"]["morphTargetBinds"]
     assert binds == [{"node": 0, "index": 5, "weight": 1.0}, {"node": 1, "index": 3, "weight": 1.0},
                      {"node": 2, "index": 3, "weight": 1.0}]
+    still = g.GLTF2(extensions={"VRM": {}})                   # written, moving no mesh: a clip binding nothing
+    assert add_vrm_expressions(still, {}, ["cheekPuff"]) == ["CheekPuff"]
+    assert still.extensions["VRM"]["blendShapeMaster"]["blendShapeGroups"][0]["binds"] == []
     plain = g.GLTF2()
     assert add_vrm_expressions(plain, placed) == [] and not plain.extensions

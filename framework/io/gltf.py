@@ -668,7 +668,8 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                 k = len(new_names)
                 new_names.append(name)
                 slot[name] = k
-            placed.setdefault(mi, {})[name] = k
+            if np.abs(local).max() > 0:        # a VRM expression binds the meshes the shape moves
+                placed.setdefault(mi, {})[name] = k
             for pi, prim in enumerate(mesh.primitives):
                 acc = add(local[bounds[pi]:bounds[pi + 1]])
                 prim.targets = list(prim.targets or [])
@@ -693,7 +694,7 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                         n_keys = len(w) // max(n_old, 1) if n_old else gltf.accessors[s.input].count
                         w = np.concatenate([w.reshape(n_keys, -1), np.zeros((n_keys, grown), np.float32)], 1)
                         s.output = add(w.reshape(-1), g.SCALAR, target=None, minmax=False)
-    expressions = add_vrm_expressions(gltf, placed)
+    expressions = add_vrm_expressions(gltf, placed, [n for shapes in edits.values() for n in shapes])
     gltf.buffers[0].byteLength = len(blob)
     gltf.buffers[0].uri = None
     gltf.set_binary_blob(bytes(blob))
@@ -707,16 +708,17 @@ def perfect_sync_name(arkit_name: str) -> str:
     return arkit_name[0].upper() + arkit_name[1:]
 
 
-def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]]) -> list[str]:
+def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]], names=None) -> list[str]:
     """In a VRM (0.x ``VRM`` or 1.0 ``VRMC_vrm`` extension), one expression per ARKit shape that
-    binds its morph target on every mesh it was written to (``placed``: mesh index -> {name:
-    target index}), named by :func:`perfect_sync_name` ("perfect sync"), so that VRM apps drive
+    binds its morph target on every mesh it moves (``placed``: mesh index -> {name: target index};
+    ``names``: the shapes written, default those placed), named by :func:`perfect_sync_name` ("perfect sync"), so that VRM apps drive
     the shapes from an iPhone's ARKit weights. An expression of that name the file has already
     (any case) is left as the artist made it. Returns the names added (none for plain glTF)."""
     from .. import arkit
 
     ext = gltf.extensions or {}
-    names = [n for n in arkit.ARKIT_NAMES if any(n in p for p in placed.values())]
+    written = set(names) if names is not None else {n for p in placed.values() for n in p}
+    names = [n for n in arkit.ARKIT_NAMES if n in written]
     added = []
     if isinstance(ext.get("VRM"), dict):                       # VRM 0.x: blendShapeMaster groups
         master = ext["VRM"].setdefault("blendShapeMaster", {})
