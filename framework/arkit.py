@@ -43,6 +43,13 @@ def mirror_name(name: str) -> str:
 
 #: name -> its left/right mirror (names without a side map to themselves).
 MIRROR: dict[str, str] = {n: mirror_name(n) for n in ARKIT_NAMES}
+
+
+def capitalized(name: str) -> str:
+    """An ARKit name with its first letter upper case (``EyeBlinkLeft``): Apple's
+    ``ARFaceAnchor.BlendShapeLocation`` spelling, as Live Link Face's CSV columns and VRM "perfect
+    sync" expressions (VMagicMirror, VSeeFace, vear) name the shapes."""
+    return name[:1].upper() + name[1:]
 #: the (left, right) pairs, 20 of them (jawLeft/jawRight and mouthLeft/mouthRight included).
 MIRROR_PAIRS: tuple[tuple[str, str], ...] = tuple(
     (n, MIRROR[n]) for n in ARKIT_NAMES if n.endswith("Left") and MIRROR[n] != n

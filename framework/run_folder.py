@@ -116,7 +116,9 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
         for n, x in mshapes.items():
             write_obj(d / f"{n}.obj", x, m.triangles, header=f"blendforge: ARKit blendshape {n} of {target.name}'s {mname}")
     glb = folder / f"{target.name}.glb"
-    if _from_gltf(target):
+    copied = _from_gltf(target)
+    vrm = copied and str(target.source).lower().endswith(".vrm")
+    if copied:
         from .io.gltf import write_gltf_with_shapes
 
         fm = target.file_mesh
@@ -127,7 +129,7 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
             edits[m.index] = mesh_offsets[mname]
             mats[m.index], sizes[m.index] = m.matrix, m.primitive_sizes
         clips = write_gltf_with_shapes(target.source, glb, edits, mats, sizes)
-        if str(target.source).lower().endswith(".vrm"):   # the same file, named for VRM apps
+        if vrm:                                           # the same file, named for VRM apps
             shutil.copyfile(glb, folder / f"{target.name}.vrm")
     else:
         clips = []
@@ -146,7 +148,7 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
     mapping = {"target": target.name, "vertices": target.n_vertices, "units": target.units,
                "shapes": [{"arkit": n, "glb_morph_target": k, "obj": f"blendshapes/{n}.obj",
                            "usd_blend_shape": f"/Root/Head/{n}",
-                           "live_link_column": n[0].upper() + n[1:], "mirror": arkit.MIRROR[n]}
+                           "live_link_column": arkit.capitalized(n), "mirror": arkit.MIRROR[n]}
                           for k, n in enumerate(shapes)],
                "missing": [n for n in arkit.ARKIT_NAMES if n not in shapes]}
     if pmx is not None:
@@ -154,12 +156,12 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
                           f"(after the model's own morphs; a name it had already is kept as it was)")
     if own is not None:
         mapping["blender_file"] = own
-    if str(target.source).lower().endswith(".vrm") and _from_gltf(target):
+    if vrm:
         mapping["vrm"] = (f"{target.name}.vrm: the VRM with the shapes as morph targets and {len(clips)} expressions "
                           f"(blend shape clips) named as perfect sync names them (EyeBlinkLeft ...), each binding its "
                           f"shape on every mesh it moves; an expression the file had already is kept")
         mapping["vrm_expressions"] = clips
-    if _from_gltf(target):
+    if copied:
         mapping["shapes"] = [{k: v for k, v in e.items() if k != "glb_morph_target"} for e in mapping["shapes"]]
         mapping["glb_morph_targets"] = "by name (extras.targetNames): the file's own targets come first"
     if moved_meshes:

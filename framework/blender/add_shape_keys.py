@@ -19,9 +19,7 @@ import bpy
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from export_meshes import load  # noqa: E402  (the same reading as the export's, so the same objects)
-
-TO_YUP = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64)
+from export_meshes import TO_YUP, load  # noqa: E402  (the export's reading, so the same objects and frame)
 
 
 def add_keys(obj, shapes: dict) -> list:

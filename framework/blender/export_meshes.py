@@ -20,6 +20,10 @@ import bpy
 import numpy as np
 
 
+#: Blender's Z-up world to glTF's Y-up: (x, y, z) -> (x, z, -y)
+TO_YUP = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64)
+
+
 def load(path: str) -> None:
     if path.lower().endswith(".blend"):
         bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
@@ -36,10 +40,9 @@ def mesh_arrays(obj):
     me.vertices.foreach_get("co", co)
     M = np.array(obj.matrix_world, np.float64)
     L, t = M[:3, :3], M[:3, 3]
-    to_yup = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64)
 
     def world(points):
-        return points.reshape(-1, 3) @ (to_yup @ L).T + to_yup @ t
+        return points.reshape(-1, 3) @ (TO_YUP @ L).T + TO_YUP @ t
 
     me.calc_loop_triangles()
     tri = np.empty(len(me.loop_triangles) * 3, np.int64)
@@ -60,7 +63,7 @@ def mesh_arrays(obj):
             if kb.name == ref:
                 continue
             rel = kb.relative_key.name if kb.relative_key is not None else ref
-            d = (base[kb.name] - base[rel]).reshape(-1, 3) @ (to_yup @ L).T
+            d = (base[kb.name] - base[rel]).reshape(-1, 3) @ (TO_YUP @ L).T
             targets.append((kb.name, d))
         co = base[ref]
     return world(co), tri, targets

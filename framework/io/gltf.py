@@ -702,22 +702,17 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
     return expressions
 
 
-def perfect_sync_name(arkit_name: str) -> str:
-    """The VRM expression (blend shape clip) name of an ARKit shape, as VRM "perfect sync" apps
-    (VMagicMirror, VSeeFace, vear) look it up: the ARKit name with its first letter upper case."""
-    return arkit_name[0].upper() + arkit_name[1:]
-
-
-def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]], names=None) -> list[str]:
-    """In a VRM (0.x ``VRM`` or 1.0 ``VRMC_vrm`` extension), one expression per ARKit shape that
-    binds its morph target on every mesh it moves (``placed``: mesh index -> {name: target index};
-    ``names``: the shapes written, default those placed), named by :func:`perfect_sync_name` ("perfect sync"), so that VRM apps drive
-    the shapes from an iPhone's ARKit weights. An expression of that name the file has already
-    (any case) is left as the artist made it. Returns the names added (none for plain glTF)."""
+def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]], written=None) -> list[str]:
+    """In a VRM (0.x ``VRM`` or 1.0 ``VRMC_vrm`` extension), one expression per ARKit shape
+    ``written`` (default: those placed) that binds its morph target on every mesh it moves
+    (``placed``: mesh index -> {name: target index}), named as "perfect sync" names them
+    (:func:`framework.arkit.capitalized`: ``EyeBlinkLeft``), so that VRM apps drive the shapes from
+    an iPhone's ARKit weights. An expression of that name the file has already (any case) is left
+    as the artist made it. Returns the names added (none for plain glTF)."""
     from .. import arkit
 
     ext = gltf.extensions or {}
-    written = set(names) if names is not None else {n for p in placed.values() for n in p}
+    written = set(written) if written is not None else {n for p in placed.values() for n in p}
     names = [n for n in arkit.ARKIT_NAMES if n in written]
     added = []
     if isinstance(ext.get("VRM"), dict):                       # VRM 0.x: blendShapeMaster groups
@@ -725,7 +720,7 @@ def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]], names=None) -> 
         groups = master.setdefault("blendShapeGroups", [])
         have = {str(gr.get("name", "")).lower() for gr in groups if isinstance(gr, dict)}
         for n in names:
-            clip = perfect_sync_name(n)
+            clip = arkit.capitalized(n)
             if clip.lower() in have:
                 continue
             groups.append({"name": clip, "presetName": "unknown", "isBinary": False, "materialValues": [],
@@ -736,7 +731,7 @@ def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]], names=None) -> 
         have = {k.lower() for k in custom} | {k.lower() for k in ext["VRMC_vrm"]["expressions"].get("preset", {})}
         nodes = {mi: [i for i, nd in enumerate(gltf.nodes or []) if nd.mesh == mi] for mi in placed}
         for n in names:
-            clip = perfect_sync_name(n)
+            clip = arkit.capitalized(n)
             if clip.lower() in have:
                 continue
             binds = [{"node": ni, "index": p[n], "weight": 1.0} for mi, p in placed.items() if n in p for ni in nodes[mi]]
