@@ -59,7 +59,8 @@ class Character:
         meshes: the other meshes of its file (a glTF avatar's teeth, eyes, hair ...), each a
             :class:`framework.parts.Mesh` with its own vertices; the character is its skin mesh.
         file_mesh: where the character sits in its glTF file (``index``, ``name``, ``matrix``,
-            ``primitive_sizes``), so that an output can put shapes back into a copy of the file.
+            ``primitive_sizes``, ``target_names`` as the file spells them; ``blender_file``: the
+            .fbx/.blend it came from), so that an output can put shapes back into a copy of the file.
         groups: (name, first polygon) of an OBJ's objects (``o`` / ``g``), kept in outputs and
             naming the parts.
         appearance: its materials and base-colour textures

@@ -180,15 +180,18 @@ def _from_gltf(target: Character) -> bool:
 def _blender_file(folder: Path, target: Character, offsets: dict[str, np.ndarray],
                   mesh_offsets: dict[str, dict[str, np.ndarray]]) -> str | None:
     """An .fbx / .blend target's file saved again as ``<target>.fbx`` / ``.blend`` with the shapes as
-    shape keys of the head object (and of each moved part); a shape the file had already (an ARKit
-    name among its keys) is left as the artist made it. What was written, or why not, for
-    arkit_mapping.json; None for other targets. Blender failing here costs the file, not the run."""
+    shape keys of the head object (and of each moved part). A key of exactly that name is replaced
+    (a rerun updates it); a shape the file has under another spelling (``eyeBlink_L``) is left as
+    the artist made it and not added (two keys meaning one shape would make the file ambiguous), as
+    are a part's own ARKit keys. What was written, or why not, for arkit_mapping.json; None for
+    other targets. Blender failing here costs the file, not the run."""
     src = (target.file_mesh or {}).get("blender_file")
     if not src or not Path(src).exists():
         return None
     from .io.blender_file import write_with_shape_keys
 
-    own = {n: d for n, d in offsets.items() if n not in target.blendshapes}
+    spelled = set(target.file_mesh.get("target_names", []))
+    own = {n: d for n, d in offsets.items() if n not in target.blendshapes or n in spelled}
     parts = {m.name: m for m in target.meshes or []}
     edits = {target.file_mesh["name"]: own}
     for k, shapes in mesh_offsets.items():
@@ -205,7 +208,8 @@ def _blender_file(folder: Path, target: Character, offsets: dict[str, np.ndarray
         return f"not written: {Path(src).name} has every shape already"
     kept = sorted(set(offsets) - set(own))
     return (f"{out.name}: {Path(src).name} with a shape key per shape, named as ARKit names it, on "
-            f"{', '.join(edits)}" + (f" (the shapes it had, {', '.join(kept)}, left as they were)" if kept else ""))
+            f"{', '.join(edits)}" + (f" (the shapes it had under other names, {', '.join(kept)}, left as they were)"
+                                     if kept else ""))
 
 
 def _safe(name: str) -> str:

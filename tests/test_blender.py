@@ -242,6 +242,26 @@ def test_a_run_whose_blender_file_cannot_be_written_says_why_and_keeps_its_other
     assert not (tmp_path / "run" / "hero.fbx").exists()
 
 
+def test_which_shapes_go_back_into_the_blender_file(tmp_path, demo, monkeypatch):
+    """A key named exactly as a shape is sent (replaced: a rerun updates it); a shape the file has
+    under another spelling (eyeBlink_L) is not (the artist's stays, alone); the others are added."""
+    import framework.io.blender_file as bf
+    from framework.run_folder import _blender_file
+
+    _, t, _ = demo
+    src = tmp_path / "hero.blend"
+    src.write_bytes(b"BLENDER")
+    sent = {}
+    monkeypatch.setattr(bf, "write_with_shape_keys", lambda s, o, edits: sent.update(edits) or {})
+    target = t.replace(name="hero", blendshapes={"jawOpen": t.neutral, "eyeBlinkLeft": t.neutral},
+                       file_mesh={**t.file_mesh, "name": "Head", "blender_file": str(src),
+                                  "target_names": ["jawOpen", "eyeBlink_L", "ctrl_00"]})
+    d = np.zeros_like(t.neutral)
+    said = _blender_file(tmp_path, target, {"jawOpen": d, "eyeBlinkLeft": d, "mouthClose": d}, {})
+    assert sorted(sent) == ["Head"] and sorted(sent["Head"]) == ["jawOpen", "mouthClose"]
+    assert said.startswith("hero.blend: hero.blend with a shape key per shape") and "eyeBlinkLeft, left" in said
+
+
 @pytest.mark.slow
 def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
     """``run.py target.path=hero.fbx``: the 51 shapes in the FBX's vertex order, its eye a part, hero.glb."""
@@ -272,7 +292,7 @@ def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
 
     mapping = json.loads((out / "arkit_mapping.json").read_text())
     assert mapping["blender_file"].startswith("hero.fbx: hero.fbx with a shape key per shape") \
-        and "eyeBlinkLeft, left as they were" in mapping["blender_file"]
+        and "under other names, eyeBlinkLeft, left as they were" in mapping["blender_file"]
     back = load_character(out / "hero.fbx")
     assert back.n_vertices == t.n_vertices and len(back.blendshapes) == 51 and sorted(back.rig) == sorted(rig)
     for f in files:

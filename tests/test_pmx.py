@@ -65,6 +65,29 @@ def test_a_morph_name_given_twice_reads_as_its_first_morph_and_says_so(demo, tmp
     np.testing.assert_allclose(ch.rig["笑い"], t.rig[ctrl[1]], atol=1e-5)
 
 
+def test_written_back_a_vertex_morph_of_the_same_name_is_replaced_in_place_and_the_rest_appended(demo, tmp_path):
+    """write_pmx_with_morphs: jawOpen, which the model has as a vertex morph, is rewritten at its own
+    index (so the group morph pointing at it follows, and a rerun updates it); mouthClose is
+    appended; 笑い, a group morph there, is left as it is; the bytes before the morphs are the file's."""
+    from framework.io.pmx import read_pmx, write_pmx_with_morphs
+
+    _, t, _ = demo
+    ctrl = list(t.rig)
+    d0, d1 = (t.rig[ctrl[0]] - t.neutral) * MIRROR, (t.rig[ctrl[1]] - t.neutral) * MIRROR
+    src, out = tmp_path / "in.pmx", tmp_path / "out.pmx"
+    write_pmx(src, t.neutral * MIRROR, t.triangles, {"jawOpen": d0, "あ": d1}, {"笑い": [("jawOpen", 1.0)]})
+    new = {"jawOpen": 2.0 * d1 * MIRROR, "mouthClose": 0.5 * d0 * MIRROR, "笑い": d0 * MIRROR}
+    assert write_pmx_with_morphs(src, out, new) == ["jawOpen", "mouthClose"]
+    a, b = read_pmx(src), read_pmx(out)
+    assert b["names"] == a["names"] + ["mouthClose"]
+    np.testing.assert_allclose(b["morphs"]["jawOpen"], new["jawOpen"], atol=1e-6)
+    np.testing.assert_allclose(b["morphs"]["笑い"], new["jawOpen"], atol=1e-6)          # the group follows
+    np.testing.assert_allclose(b["morphs"]["mouthClose"], new["mouthClose"], atol=1e-6)
+    np.testing.assert_allclose(b["morphs"]["あ"], a["morphs"]["あ"], atol=0)
+    start = a["layout"]["morph_start"]
+    assert out.read_bytes()[:start] == src.read_bytes()[:start]
+
+
 def test_a_damaged_or_older_mmd_file_is_one_line_naming_it(demo, tmp_path):
     _, t, _ = demo
     _demo_pmx(tmp_path / "good.pmx", t)
@@ -92,16 +115,20 @@ def test_the_cli_makes_the_shapes_of_a_pmx_model(demo, tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     assert f"-> miku ({t.n_vertices} vertices)" in p.stdout
     assert len(list((out / "blendshapes").glob("*.obj"))) == 51 and (out / "miku.glb").exists()
-    # miku.pmx: the input model, every byte of it, with the shapes appended as vertex morphs but for
-    # eyeBlinkLeft, which it has already (as eyeBlink_L) and keeps
-    with pytest.warns(UserWarning):
-        back = load_character(out / "miku.pmx")
+    # miku.pmx: the input model, every byte of it, with the shapes appended as vertex morphs under
+    # their ARKit names, but for eyeBlinkLeft, which it has already (as eyeBlink_L) and keeps
+    from framework.io.pmx import read_pmx
+
+    m = read_pmx(out / "miku.pmx")
     made = {f.stem: read_obj(f, vertices_only=True).vertices for f in (out / "blendshapes").glob("*.obj")}
-    assert set(made) - {"eyeBlinkLeft"} <= set(back.blendshapes) and "eyeBlinkLeft" in back.blendshapes
+    assert m["names"][:7] == ["まばたき", "あ", "eyeBlink_L", "笑い", "目玉", "uv", "照れ"]
+    assert sorted(m["names"][7:]) == sorted(set(made) - {"eyeBlinkLeft"}) and len(made) == 51
     for n, x in made.items():
         if n != "eyeBlinkLeft":
-            np.testing.assert_allclose(back.blendshapes[n], x, atol=2e-5)
-    np.testing.assert_allclose(back.blendshapes["eyeBlinkLeft"] - back.neutral, 0.25, atol=1e-6)  # its own, kept
+            np.testing.assert_allclose(m["morphs"][n] + m["vertices"], x, atol=2e-5)
+    np.testing.assert_allclose(m["morphs"]["eyeBlink_L"], 0.25, atol=1e-6)                # its own, kept
+    with pytest.warns(UserWarning):
+        back = load_character(out / "miku.pmx")
     assert sorted(back.rig) == sorted(["まばたき", "あ", "笑い"])
     src, new = (tmp_path / "miku.pmx").read_bytes(), (out / "miku.pmx").read_bytes()
     assert new.endswith(src[-12:]) and new[:200] == src[:200] and len(new) > len(src)

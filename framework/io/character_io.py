@@ -230,7 +230,8 @@ def read_gltf_character(path, head: str | None = None, where=None) -> Character:
                      texcoords=g.uv, face_texcoords=None if g.uv is None else g.triangles,
                      appearance=look,
                      file_mesh={"name": g.name, "index": g.index, "matrix": g.matrix,
-                                "primitive_sizes": g.primitive_sizes}).validate()
+                                "primitive_sizes": g.primitive_sizes,
+                                "target_names": list(g.target_names)}).validate()
 
 
 def read_npz_character(path) -> Character:

@@ -68,7 +68,8 @@ def read_pmx(path) -> dict:
         morphs of them), ``skipped`` {name: why} for the morphs that move no vertex here,
         ``materials`` [(name, triangle count)], ``names`` every morph's name in order, ``layout``
         (the text encoding, the vertex index size, the byte offsets of the morph count and of the
-        end of the morphs: what :func:`write_pmx_with_morphs` needs).
+        end of the morphs, and each morph's (start, end, type): what :func:`write_pmx_with_morphs`
+        needs).
 
     Raises:
         InputError: not a PMX file, a version other than 2.x, or damaged.
@@ -168,7 +169,9 @@ def read_pmx(path) -> dict:
                8: msize + 1 + 112, 10: rsize + 25}
     kinds = {2: "a bone morph (it turns bones)", 3: "a UV morph", 4: "a UV morph", 5: "a UV morph",
              6: "a UV morph", 7: "a UV morph", 8: "a material morph", 9: "a flip morph", 10: "an impulse morph"}
+    records: list[tuple[int, int, int]] = []             # each morph's (start, end, type) in the file
     for k in range(c.count("morph")):
+        at = c.pos
         mname = text() or f"morph{k}"
         text()
         c.u8()                                  # the panel it shows in
@@ -194,6 +197,7 @@ def read_pmx(path) -> dict:
             skipped[mname] = kinds[kind]
         else:
             raise InputError(path, f"morph '{mname}' is of type {kind} (0-10): damaged")
+        records.append((at, c.pos, kind))
     morph_end = c.pos
     morphs: dict[str, np.ndarray] = {}
     first = {}
@@ -223,7 +227,8 @@ def read_pmx(path) -> dict:
     return {"name": name, "vertices": V * mirror, "triangles": T, "uv": UV,
             "morphs": {n: d * mirror for n, d in morphs.items() if np.any(d)},
             "skipped": skipped, "materials": materials, "names": names, "twice": twice,
-            "layout": {"encoding": codec, "vertex_index": vsize, "morph_start": morph_start, "morph_end": morph_end}}
+            "layout": {"encoding": codec, "vertex_index": vsize, "morph_start": morph_start, "morph_end": morph_end,
+                       "morph_records": records}}
 
 
 def read_pmx_character(path):
@@ -253,11 +258,13 @@ def read_pmx_character(path):
 
 def write_pmx_with_morphs(source, path, offsets: dict[str, np.ndarray]) -> list[str]:
     """A copy of the .pmx ``source`` with ``offsets`` {name: (V, 3), in the reader's +Z-facing
-    space} appended as vertex morphs (in the "other" panel, only the vertices that move), every
-    byte of the file otherwise as it was: its morphs keep their indices, so its display frames
-    and group morphs still point where they did. A name the file already has is left as the file
-    has it, under that name or another that means the same ARKit shape (``eyeBlink_L``). Returns
-    the names added."""
+    space} as vertex morphs (in the "other" panel, only the vertices that move), every byte of the
+    file otherwise as it was: its morphs keep their indices, so its display frames and group morphs
+    still point where they did. A vertex morph the file has under exactly that name is replaced in
+    place (a rerun updates it); the others are appended, but for a shape the file has under another
+    spelling (``eyeBlink_L``): that one is left as the artist made it, and none is added (two morphs
+    meaning one ARKit shape would make the file ambiguous). Morphs of other names, and a morph of
+    that name of another type (a group), are left as they were. Returns the names written."""
     import os
 
     source, path = Path(source), Path(path)
@@ -273,23 +280,40 @@ def write_pmx_with_morphs(source, path, offsets: dict[str, np.ndarray]) -> list[
     from ..arkit import normalize_name
 
     mirror = np.array([1.0, 1.0, -1.0], np.float32)
-    have = set(m["names"]) | {normalize_name(n) for n in m["names"]}          # eyeBlink_L is eyeBlinkLeft
-    added, records = [], []
+    first = {}
+    for k, n in enumerate(m["names"]):
+        first.setdefault(n, k)                              # MMD's lookup by name finds the first
+    spelled = {normalize_name(n) for n in m["names"] if normalize_name(n) != n} - {None}
+    written, replaced, appended = [], {}, []
     for name, d in offsets.items():
-        if name in have or normalize_name(name) in have - {None}:
-            continue
+        k = first.get(name)
+        if k is None and name in spelled:
+            continue                                        # the model's eyeBlink_L: its own, and one is enough
+        if k is not None and lay["morph_records"][k][2] != 1:
+            continue                                        # a group (or bone ...) morph of that name
         d = np.asarray(d, np.float32) * mirror
         if d.shape != (nv, 3):
             raise ValueError(f"morph {name}: offsets {d.shape} for {nv} vertices")
         ids = np.nonzero(np.abs(d).max(1) > 0)[0]
         rows = np.zeros(len(ids), [("i", "<" + _INDEX[vsize][1]), ("d", "<f4", 3)])
         rows["i"], rows["d"] = ids, d[ids]
-        records.append(text(name) + text(name) + bytes([4, 1]) + struct.pack("<i", len(ids)) + rows.tobytes())
-        added.append(name)
+        record = text(name) + text(name) + bytes([4, 1]) + struct.pack("<i", len(ids)) + rows.tobytes()
+        if k is None:
+            appended.append(record)
+        else:
+            replaced[k] = record
+        written.append(name)
     start, end = lay["morph_start"], lay["morph_end"]
     count = struct.unpack("<i", data[start:start + 4])[0]
-    out = data[:start] + struct.pack("<i", count + len(records)) + data[start + 4:end] + b"".join(records) + data[end:]
+    body, pos = [], start + 4
+    for k, (a, b, _) in enumerate(lay["morph_records"]):
+        if k in replaced:
+            body += [data[pos:a], replaced[k]]
+            pos = b
+    body.append(data[pos:end])
+    out = (data[:start] + struct.pack("<i", count + len(appended)) + b"".join(body) + b"".join(appended)
+           + data[end:])
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_bytes(out)
     os.replace(tmp, path)
-    return added
+    return written
