@@ -153,7 +153,8 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
                "missing": [n for n in arkit.ARKIT_NAMES if n not in shapes]}
     if pmx is not None:
         mapping["pmx"] = (f"{pmx.name}: the input model with a vertex morph per shape, named as ARKit names it "
-                          f"(after the model's own morphs; a name it had already is kept as it was)")
+                          f"(after the model's own morphs; one it had under that very name is rewritten in place, "
+                          f"one it had under another spelling, such as eyeBlink_L, is kept as it was)")
     if own is not None:
         mapping["blender_file"] = own
     if vrm:

@@ -127,6 +127,8 @@ def test_the_cli_makes_the_shapes_of_a_pmx_model(demo, tmp_path):
         if n != "eyeBlinkLeft":
             np.testing.assert_allclose(m["morphs"][n] + m["vertices"], x, atol=2e-5)
     np.testing.assert_allclose(m["morphs"]["eyeBlink_L"], 0.25, atol=1e-6)                # its own, kept
+    said = __import__("json").loads((out / "arkit_mapping.json").read_text())["pmx"]
+    assert said.startswith("miku.pmx: the input model") and "eyeBlink_L, is kept as it was" in said
     with pytest.warns(UserWarning):
         back = load_character(out / "miku.pmx")
     assert sorted(back.rig) == sorted(["まばたき", "あ", "笑い"])
