@@ -40,6 +40,17 @@ def test_obj_mixed_polygons_and_negative_indices(tmp_path):
     np.testing.assert_array_equal(m.polygons, [[0, 1, 2, 3], [1, 4, 2, -1]])
 
 
+def test_obj_writes_each_polygons_corners_wherever_the_padding_sits():
+    """Mixed polygon sizes, one pad (-1) inside a row: every corner that is not a pad is written, in
+    order, with its UV, as a line-at-a-time writer did."""
+    from framework.io.obj import format_obj
+
+    V, T = np.zeros((5, 3)), np.zeros((5, 2))
+    P = np.array([[0, -1, 1, 2], [0, 1, 2, 3], [4, 3, 2, -1]])
+    text = format_obj(V, P, T, P, groups=[("a", 0), ("b", 2)]).splitlines()[5 + 5:]
+    assert text == ["o a", "f 1/1 2/2 3/3", "f 1/1 2/2 3/3 4/4", "o b", "f 5/5 4/4 3/3"]
+
+
 @pytest.mark.parametrize("text,message", [
     ("", "no vertices"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "face 0 references vertex 9 but the file has 3 vertices"),

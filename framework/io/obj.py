@@ -152,10 +152,13 @@ def _fmt_faces(P: np.ndarray, FT: np.ndarray | None) -> str:
     """``f`` lines for polygons P (F, K) (-1 pads), with ``v/vt`` corners where FT is given."""
     if not len(P):
         return ""
-    full = (P >= 0).all(1)
-    if not full.all():                                 # mixed polygon sizes: rows by their own count
+    valid = P >= 0
+    if not valid.all():        # mixed polygon sizes: each row's corners first, in order, then runs of one size
+        order = np.argsort(~valid, axis=1, kind="stable")
+        P = np.take_along_axis(P, order, 1)
+        FT = None if FT is None else np.take_along_axis(np.asarray(FT), order, 1)
         return "".join(_fmt_faces(P[a:b, :k], None if FT is None else FT[a:b, :k])
-                       for a, b, k in _runs((P >= 0).sum(1)))
+                       for a, b, k in _runs(valid.sum(1)))
     K = P.shape[1]
     if FT is None:
         return (("f" + " %d" * K + "\n") * len(P)) % tuple((P + 1).ravel().tolist())
