@@ -15,19 +15,17 @@ import shutil
 import sys
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
 from framework.benchmark import load_case, variant_parser  # noqa: E402
+from framework.io.pmx import MIRROR  # noqa: E402
 from pmx_file import write_pmx  # noqa: E402
 
 
 def main(argv=None) -> int:
     ap = variant_parser(__doc__, "folder for the .pmx models", "cases to write")
     a = ap.parse_args(argv)
-    mirror = np.array([1.0, 1.0, -1.0], np.float32)
     for name in a.names:
         try:
             _, t, _ = load_case(a.cases, name)
@@ -35,8 +33,8 @@ def main(argv=None) -> int:
             ap.error(str(e))
         dst = Path(a.out) / name
         dst.mkdir(parents=True, exist_ok=True)
-        write_pmx(dst / "model.pmx", t.neutral * mirror, t.triangles,
-                  {n: (s - t.neutral) * mirror for n, s in t.rig.items()}, sizes=(4, 1, 1, 2, 2, 1))
+        write_pmx(dst / "model.pmx", t.neutral * MIRROR, t.triangles,
+                  {n: (s - t.neutral) * MIRROR for n, s in t.rig.items()}, sizes=(4, 1, 1, 2, 2, 1))
         lm = Path(a.cases) / name / "target" / "landmarks.json"
         if lm.exists():
             shutil.copy(lm, dst / "landmarks.json")

@@ -50,6 +50,8 @@ def capitalized(name: str) -> str:
     ``ARFaceAnchor.BlendShapeLocation`` spelling, as Live Link Face's CSV columns and VRM "perfect
     sync" expressions (VMagicMirror, VSeeFace, vear) name the shapes."""
     return name[:1].upper() + name[1:]
+
+
 #: the (left, right) pairs, 20 of them (jawLeft/jawRight and mouthLeft/mouthRight included).
 MIRROR_PAIRS: tuple[tuple[str, str], ...] = tuple(
     (n, MIRROR[n]) for n in ARKIT_NAMES if n.endswith("Left") and MIRROR[n] != n

@@ -97,8 +97,9 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
     skins, nodes, the other meshes and the artist's own targets kept). With other meshes moved
     (``moved``, a :class:`framework.parts.PartsResult`): ``parts/<mesh>/<arkitName>.obj`` per moved
     mesh (its own vertex order), the shapes added to each in the GLB too, and the USD has one mesh
-    per part. A .pmx target also gets
-    ``<target>.pmx``, the input model with a vertex morph per shape (:func:`framework.io.pmx.write_pmx_with_morphs`)."""
+    per part. A target read from its own kind of file also gets that file back with the shapes in
+    it: ``<target>.vrm`` (perfect-sync expressions), ``<target>.pmx``
+    (:func:`framework.io.pmx.write_pmx_with_morphs`), ``<target>.fbx`` / ``.blend`` (:func:`_blender_file`)."""
     from .io.usd import write_usd
 
     (folder / "blendshapes").mkdir()
@@ -191,22 +192,21 @@ def _blender_file(folder: Path, target: Character, offsets: dict[str, np.ndarray
         return None
     from .io.blender_file import write_with_shape_keys
 
-    spelled = set(target.file_mesh.get("target_names", []))
-    own = {n: d for n, d in offsets.items() if n not in target.blendshapes or n in spelled}
+    exact = set(target.file_mesh.get("target_names", []))     # the file's own spellings
+    own = {n: d for n, d in offsets.items() if n not in target.blendshapes or n in exact}
     parts = {m.name: m for m in target.meshes or []}
     edits = {target.file_mesh["name"]: own}
     for k, shapes in mesh_offsets.items():
         edits[k] = {n: d for n, d in shapes.items() if n not in parts[k].blendshapes}
     edits = {k: v for k, v in edits.items() if v}
+    if not edits:
+        return f"not written: {Path(src).name} has every shape already"
     out = folder / f"{target.name}{Path(src).suffix.lower()}"
     try:
-        if edits:
-            write_with_shape_keys(src, out, edits)
+        write_with_shape_keys(src, out, edits)
     except BlendforgeError as e:
         warnings.warn(f"{out.name} not written: {e}", stacklevel=2)
         return f"not written: {e}"
-    if not edits:
-        return f"not written: {Path(src).name} has every shape already"
     kept = sorted(set(offsets) - set(own))
     return (f"{out.name}: {Path(src).name} with a shape key per shape, named as ARKit names it, on "
             f"{', '.join(edits)}" + (f" (the shapes it had under other names, {', '.join(kept)}, left as they were)"

@@ -4,10 +4,10 @@ run's ARKit shapes to its mesh objects as shape keys, save it again as .fbx or .
 
     python-with-bpy add_shape_keys.py --input FILE.fbx|FILE.blend --shapes SHAPES.npz --output FILE.fbx|FILE.blend
 
-SHAPES.npz holds ``index`` (JSON: a [mesh object, shape name] pair per array) and ``d0``, ``d1``, ...:
-the (V, 3) offsets of that object's vertices in the frame export_meshes.py wrote (world space, Y-up), in Blender's vertex order. Each
-becomes a shape key relative to the object's reference key, turned back into the object's own
-space; a key of that name is replaced. Everything else in the file (armature, materials, other
+SHAPES.npz holds ``index`` (JSON: a [mesh object, shape name] pair per array) and ``d0``, ``d1``,
+...: the (V, 3) offsets of that object's vertices, in Blender's vertex order and in the frame
+export_meshes.py wrote (world space, Y-up). Each becomes a shape key relative to the object's
+reference key, turned back into the object's own space; a key of that name is replaced. Everything else in the file (armature, materials, other
 shape keys, animation) is left as Blender read it. Prints ``blendforge-keys: {json}``.
 """
 import argparse

@@ -45,6 +45,11 @@ def _cache_folder() -> Path:
     return default_dir() / "blender"
 
 
+def _cannot_start(e: OSError) -> str:
+    """Why Blender's Python did not start (``BLENDFORGE_BLENDER_PYTHON`` names no program ...)."""
+    return f"could not start Blender's Python ({e.strerror or e}: {e.filename})"
+
+
 def export_glb(path, timeout: float = 600.0) -> Path:
     """The GLB of ``path`` (.fbx / .blend) that export_meshes.py writes, from the cache when there.
 
@@ -76,8 +81,8 @@ def export_glb(path, timeout: float = 600.0) -> Path:
                                f"or export the head from your 3D tool as .glb with its shape keys") from None
     except subprocess.TimeoutExpired:
         raise InputError(path, f"Blender took over {timeout:.0f} s to read it") from None
-    except OSError as e:                            # BLENDFORGE_BLENDER_PYTHON names no program
-        raise InputError(path, f"could not start Blender's Python ({e.strerror or e}: {e.filename})") from None
+    except OSError as e:
+        raise InputError(path, _cannot_start(e)) from None
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
@@ -132,4 +137,4 @@ def write_with_shape_keys(source, output, offsets: dict[str, dict[str, np.ndarra
         except subprocess.TimeoutExpired:
             raise BlendforgeError(f"{source}: Blender took over {timeout:.0f} s to add the shape keys") from None
         except OSError as e:
-            raise BlendforgeError(f"could not start Blender's Python ({e.strerror or e}: {e.filename})") from None
+            raise BlendforgeError(_cannot_start(e)) from None

@@ -713,29 +713,31 @@ def add_vrm_expressions(gltf, placed: dict[int, dict[str, int]], written=None) -
 
     ext = gltf.extensions or {}
     written = set(written) if written is not None else {n for p in placed.values() for n in p}
-    names = [n for n in arkit.ARKIT_NAMES if n in written]
-    added = []
-    if isinstance(ext.get("VRM"), dict):                       # VRM 0.x: blendShapeMaster groups
-        master = ext["VRM"].setdefault("blendShapeMaster", {})
-        groups = master.setdefault("blendShapeGroups", [])
-        have = {str(gr.get("name", "")).lower() for gr in groups if isinstance(gr, dict)}
-        for n in names:
-            clip = arkit.capitalized(n)
-            if clip.lower() in have:
-                continue
+    if isinstance(ext.get("VRM"), dict):                       # VRM 0.x: blendShapeMaster groups, by mesh
+        groups = ext["VRM"].setdefault("blendShapeMaster", {}).setdefault("blendShapeGroups", [])
+        have = {str(gr.get("name", "")) for gr in groups if isinstance(gr, dict)}
+
+        def put(clip: str, n: str) -> None:
             groups.append({"name": clip, "presetName": "unknown", "isBinary": False, "materialValues": [],
                            "binds": [{"mesh": mi, "index": p[n], "weight": 100} for mi, p in placed.items() if n in p]})
-            added.append(clip)
-    elif isinstance(ext.get("VRMC_vrm"), dict):               # VRM 1.0: custom expressions, bound by node
-        custom = ext["VRMC_vrm"].setdefault("expressions", {}).setdefault("custom", {})
-        have = {k.lower() for k in custom} | {k.lower() for k in ext["VRMC_vrm"]["expressions"].get("preset", {})}
+    elif isinstance(ext.get("VRMC_vrm"), dict):               # VRM 1.0: custom expressions, by node
+        expressions = ext["VRMC_vrm"].setdefault("expressions", {})
+        custom = expressions.setdefault("custom", {})
+        have = set(custom) | set(expressions.get("preset", {}))
         nodes = {mi: [i for i, nd in enumerate(gltf.nodes or []) if nd.mesh == mi] for mi in placed}
-        for n in names:
-            clip = arkit.capitalized(n)
-            if clip.lower() in have:
-                continue
-            binds = [{"node": ni, "index": p[n], "weight": 1.0} for mi, p in placed.items() if n in p for ni in nodes[mi]]
-            custom[clip] = {"morphTargetBinds": binds, "isBinary": False, "overrideBlink": "none",
-                            "overrideLookAt": "none", "overrideMouth": "none"}
+
+        def put(clip: str, n: str) -> None:
+            custom[clip] = {"morphTargetBinds": [{"node": ni, "index": p[n], "weight": 1.0}
+                                                 for mi, p in placed.items() if n in p for ni in nodes[mi]],
+                            "isBinary": False, "overrideBlink": "none", "overrideLookAt": "none",
+                            "overrideMouth": "none"}
+    else:
+        return []
+    have = {h.lower() for h in have}
+    added = []
+    for n in arkit.ARKIT_NAMES:
+        clip = arkit.capitalized(n)
+        if n in written and clip.lower() not in have:
+            put(clip, n)
             added.append(clip)
     return added

@@ -54,6 +54,9 @@ class _Cursor:
         return n
 
 
+#: MMD's left-handed space <-> the reader's right-handed one, facing +Z: z mirrored (its own inverse)
+MIRROR = np.array([1.0, 1.0, -1.0], np.float32)
+
 #: (signed, unsigned) dtypes of an index by its size in bytes; vertex indices of 1 and 2 bytes
 #: are unsigned, every other index is signed (-1: none)
 _INDEX = {1: ("i1", "u1"), 2: ("i2", "u2"), 4: ("i4", "i4")}
@@ -66,7 +69,9 @@ def read_pmx(path) -> dict:
         dict: ``name``, ``vertices`` (V, 3) float32 (mirrored to face +Z), ``triangles`` (T, 3)
         int32, ``uv`` (V, 2), ``morphs`` {name: (V, 3) float32 offsets} (vertex morphs and group
         morphs of them), ``skipped`` {name: why} for the morphs that move no vertex here,
-        ``materials`` [(name, triangle count)], ``names`` every morph's name in order, ``layout``
+        ``materials`` [(name, triangle count)], ``names`` every morph's name in order, ``first``
+        {name: the index of the first morph so named, the one MMD finds}, ``twice`` the names given to
+        more than one morph, ``layout``
         (the text encoding, the vertex index size, the byte offsets of the morph count and of the
         end of the morphs, and each morph's (start, end, type): what :func:`write_pmx_with_morphs`
         needs).
@@ -223,10 +228,9 @@ def read_pmx(path) -> dict:
                     skipped[f"{mname} (in part)"] = f"a group morph whose {', '.join(bad)} move no vertex here"
             else:
                 skipped[mname] = "a group morph of morphs that move no vertex here"
-    mirror = np.array([1.0, 1.0, -1.0], np.float32)
-    return {"name": name, "vertices": V * mirror, "triangles": T, "uv": UV,
-            "morphs": {n: d * mirror for n, d in morphs.items() if np.any(d)},
-            "skipped": skipped, "materials": materials, "names": names, "twice": twice,
+    return {"name": name, "vertices": V * MIRROR, "triangles": T, "uv": UV,
+            "morphs": {n: d * MIRROR for n, d in morphs.items() if np.any(d)},
+            "skipped": skipped, "materials": materials, "names": names, "first": first, "twice": twice,
             "layout": {"encoding": codec, "vertex_index": vsize, "morph_start": morph_start, "morph_end": morph_end,
                        "morph_records": records}}
 
@@ -279,19 +283,15 @@ def write_pmx_with_morphs(source, path, offsets: dict[str, np.ndarray]) -> list[
 
     from ..arkit import normalize_name
 
-    mirror = np.array([1.0, 1.0, -1.0], np.float32)
-    first = {}
-    for k, n in enumerate(m["names"]):
-        first.setdefault(n, k)                              # MMD's lookup by name finds the first
-    spelled = {normalize_name(n) for n in m["names"] if normalize_name(n) != n} - {None}
+    spelled = {a for a in map(normalize_name, m["names"]) if a is not None} - set(m["names"])
     written, replaced, appended = [], {}, []
     for name, d in offsets.items():
-        k = first.get(name)
+        k = m["first"].get(name)
         if k is None and name in spelled:
             continue                                        # the model's eyeBlink_L: its own, and one is enough
         if k is not None and lay["morph_records"][k][2] != 1:
             continue                                        # a group (or bone ...) morph of that name
-        d = np.asarray(d, np.float32) * mirror
+        d = np.asarray(d, np.float32) * MIRROR
         if d.shape != (nv, 3):
             raise ValueError(f"morph {name}: offsets {d.shape} for {nv} vertices")
         ids = np.nonzero(np.abs(d).max(1) > 0)[0]
