@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from framework.benchmark import copy_case, load_case, on_a_body, variant_parser  # noqa: E402
+from framework.benchmark import copy_case, named_cases, on_a_body, variant_parser  # noqa: E402
 from framework.io import write_obj  # noqa: E402
 
 
@@ -26,11 +26,7 @@ def main(argv=None) -> int:
     ap = variant_parser(__doc__, "folder for the cases on a body", "cases to copy")
     ap.add_argument("--keep-landmarks", action="store_true", help="keep the target's landmarks.json")
     a = ap.parse_args(argv)
-    for name in a.names:
-        try:
-            _, target, truth = load_case(a.cases, name)
-        except FileNotFoundError as e:
-            ap.error(str(e))
+    for name, _, target, truth in named_cases(ap, a.cases, a.names):
         figure, body = on_a_body(target if a.keep_landmarks else target.replace(landmarks=None))
         dst = copy_case(Path(a.cases) / name, Path(a.out) / f"{name}_body", figure, body_vertices=len(body))
         for f in (dst / "truth").glob("*.obj"):

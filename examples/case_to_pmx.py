@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
-from framework.benchmark import load_case, variant_parser  # noqa: E402
+from framework.benchmark import named_cases, variant_parser  # noqa: E402
 from framework.io.pmx import MIRROR  # noqa: E402
 from pmx_file import write_pmx  # noqa: E402
 
@@ -26,11 +26,7 @@ from pmx_file import write_pmx  # noqa: E402
 def main(argv=None) -> int:
     ap = variant_parser(__doc__, "folder for the .pmx models", "cases to write")
     a = ap.parse_args(argv)
-    for name in a.names:
-        try:
-            _, t, _ = load_case(a.cases, name)
-        except FileNotFoundError as e:
-            ap.error(str(e))
+    for name, _, t, _ in named_cases(ap, a.cases, a.names):
         dst = Path(a.out) / name
         dst.mkdir(parents=True, exist_ok=True)
         write_pmx(dst / "model.pmx", t.neutral * MIRROR, t.triangles,

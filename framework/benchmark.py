@@ -185,6 +185,18 @@ def load_case(cases, name: str) -> tuple[Character, Character, dict[str, np.ndar
     return load_character(root / "source"), target, load_shapes(root / "truth", target)
 
 
+def named_cases(ap, cases, names):
+    """(name, source, target, truth) of each case in ``names`` under ``cases``, one at a time, for
+    the command line ``ap`` of a script (:func:`variant_parser`): a case that is not there ends it
+    with ``ap.error``, saying how to build it."""
+    for name in names:
+        try:
+            case = load_case(cases, name)
+        except FileNotFoundError as e:
+            ap.error(str(e))
+        yield (name, *case)
+
+
 #: the edge length (cm) the benchmark's source is remeshed to
 SOURCE_EDGE = 0.95
 
