@@ -302,3 +302,37 @@ def test_the_cli_makes_the_shapes_of_an_fbx_head(tmp_path, demo):
     np.testing.assert_allclose(back.blendshapes["eyeBlinkLeft"] - back.neutral, 0.0025, atol=1e-6)
     for n, s in rig.items():
         np.testing.assert_allclose(back.rig[n], s * 0.01 + [0, 1.5, 0], atol=1e-5)
+
+
+def test_blenders_gltf_importer_reads_our_empty_sparse_and_dense_morph_targets(tmp_path, demo):
+    """The GLB writer stores a target that moves nothing without data and one that moves a few
+    vertices as a sparse accessor: Blender's own glTF importer gives each the shape key it means."""
+    from framework.io.gltf import write_glb
+
+    _, t, gt = demo
+    V = t.neutral
+    few = np.zeros_like(V)
+    few[:30] = gt["jawOpen"][:30] - V[:30] + 0.01
+    targets = {"jawOpen": gt["jawOpen"] - V, "still": np.zeros_like(V), "few": few}
+    write_glb(tmp_path / "t.glb", V, t.triangles, targets)
+    np.save(tmp_path / "want.npy", np.stack(list(targets.values())))
+    out = _bpy("""
+import sys, bpy, numpy as np
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=sys.argv[1])
+o = [o for o in bpy.data.objects if o.type == "MESH"][0]
+keys = o.data.shape_keys.key_blocks
+n = len(o.data.vertices)
+def co(k):
+    a = np.zeros(3 * n); k.data.foreach_get("co", a); return a.reshape(n, 3)
+want = np.load(sys.argv[2])
+want = np.stack([want[..., 0], -want[..., 2], want[..., 1]], -1)   # glTF's Y up is Blender's Z up
+print("KEYS", [k.name for k in keys][1:], n)
+for k, w in zip(keys[1:], want):
+    print("ERR", k.name, float(np.abs(co(k) - co(keys[0]) - w).max()), float(np.abs(w).max()))
+""", str(tmp_path / "t.glb"), str(tmp_path / "want.npy"))
+    assert f"KEYS ['jawOpen', 'still', 'few'] {len(V)}" in out
+    errs = {ln.split()[1]: (float(ln.split()[2]), float(ln.split()[3])) for ln in out.splitlines() if ln.startswith("ERR")}
+    assert errs["still"] == (0.0, 0.0)
+    for name in ("jawOpen", "few"):
+        assert errs[name][1] > 0.01 and errs[name][0] < 1e-5 * errs[name][1] + 1e-6, errs

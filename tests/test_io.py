@@ -86,6 +86,68 @@ def test_glb_roundtrip_positions_names_and_animation(tmp_path):
     assert back.animation.shape == (5, 6, 3)
 
 
+@pytest.mark.parametrize("n_vertices", [3000, 70000])
+def test_morph_targets_are_stored_without_loss_and_only_as_large_as_they_move(tmp_path, n_vertices):
+    """A target that moves nothing has no data, one that moves a few vertices is sparse (16-bit ids
+    up to 65,536 vertices, 32-bit past that), the others dense; all read back bit for bit."""
+    import pygltflib
+
+    rng = np.random.default_rng(1)
+    V = rng.normal(size=(n_vertices, 3)).astype(np.float32)
+    T = np.arange(3 * (n_vertices // 3), dtype=np.int32).reshape(-1, 3)
+    few = np.zeros_like(V)
+    ids = np.sort(rng.choice(n_vertices, 40, replace=False))
+    few[ids] = rng.normal(size=(40, 3))
+    few[ids[0], 1:] = 0.0                   # a vertex that moves along x alone still moves
+    half = np.zeros_like(V)
+    half[: 7 * n_vertices // 8] = 0.01      # 7/8 moving: dense is smaller than ids and values
+    targets = {"still": np.zeros_like(V), "few": few, "half": half, "all": rng.normal(size=V.shape).astype(np.float32)}
+    write_glb(tmp_path / "a.glb", V, T, targets)
+    g = read_gltf(tmp_path / "a.glb")
+    assert g.target_names == list(targets)
+    np.testing.assert_array_equal(g.target_deltas, np.stack(list(targets.values())))
+    gl = pygltflib.GLTF2.load_binary(str(tmp_path / "a.glb"))
+    acc = [gl.accessors[t["POSITION"] if isinstance(t, dict) else t.POSITION] for t in gl.meshes[0].primitives[0].targets]
+    assert acc[0].bufferView is None and acc[0].sparse is None and acc[0].min == acc[0].max == [0, 0, 0]
+    assert acc[1].bufferView is None and acc[1].sparse.count == 40
+    assert acc[1].sparse.indices.componentType == (5123 if n_vertices <= 65536 else 5125)
+    np.testing.assert_allclose(acc[1].min, few.min(0))
+    assert acc[2].sparse is None and acc[3].sparse is None and acc[2].bufferView is not None
+    # the whole file: the neutral, the indices and two dense targets, the sparse one's 40 rows, no more
+    dense = 12 * n_vertices
+    assert (tmp_path / "a.glb").stat().st_size < dense * 3 + 12 * len(T) + 40 * 16 + 4096
+
+
+def test_usd_blend_shapes_keep_only_the_points_they_move_and_usdskel_applies_them_so(tmp_path):
+    """A shape that moves few points is written with its pointIndices (one that moves none with one
+    zero offset: an empty list would read as "all points"); UsdSkel's own blend-shape evaluation and
+    our reader give back the offsets as written, and a dense shape stays dense."""
+    from pxr import Usd, UsdSkel, Vt
+
+    from framework.io.usd import read_usd_blendshapes, write_usd
+
+    rng = np.random.default_rng(2)
+    V = rng.normal(size=(60, 3)).astype(np.float32)
+    P = np.arange(60).reshape(-1, 3)
+    few = np.zeros_like(V)
+    few[[4, 9, 33]] = rng.normal(size=(3, 3))
+    shapes = {"jawOpen": rng.normal(size=V.shape).astype(np.float32), "eyeBlinkLeft": few,
+              "cheekPuff": np.zeros_like(V)}
+    write_usd(tmp_path / "t.usda", V, P, shapes)
+    stage = Usd.Stage.Open(str(tmp_path / "t.usda"))
+    ids = {n: UsdSkel.BlendShape(stage.GetPrimAtPath(f"/Root/Head/{n}")).GetPointIndicesAttr().Get() for n in shapes}
+    assert ids["jawOpen"] is None and list(ids["eyeBlinkLeft"]) == [4, 9, 33] and list(ids["cheekPuff"]) == [0]
+    _, back = read_usd_blendshapes(tmp_path / "t.usda")
+    for n in shapes:
+        np.testing.assert_array_equal(back[n], shapes[n])
+    q = UsdSkel.BlendShapeQuery(UsdSkel.BindingAPI(stage.GetPrimAtPath("/Root/Head")))
+    w = np.array([0.25, 1.0, 0.7], np.float32)
+    points = Vt.Vec3fArray.FromNumpy(V)
+    sub, bs, ss = q.ComputeSubShapeWeights(Vt.FloatArray.FromNumpy(w))
+    assert q.ComputeDeformedPoints(sub, bs, ss, q.ComputeBlendShapePointIndices(), q.ComputeSubShapePointOffsets(), points)
+    np.testing.assert_allclose(np.array(points), V + sum(k * shapes[n] for k, n in zip(w, shapes)), atol=1e-6)
+
+
 def _gltf_by_hand(tmp_path, sparse=True, node_translation=(0, 0, 0), prim_extras=False, two_prims=False):
     """A .gltf written without blendforge's writer: sparse target, node transform, 2 primitives."""
     import base64

@@ -517,6 +517,34 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     return out
 
 
+def morph_accessor(offsets: np.ndarray, put):
+    """The accessor of a morph target's offsets (V, 3), stored as small as glTF allows, losslessly:
+    a target that moves nothing has no data (an accessor without a buffer view is zeros); one that
+    moves few vertices (a face's shape on a whole body's mesh, a blink on the teeth) is sparse, the
+    moving vertices' ids and offsets only, where that is smaller; others are dense.
+
+    ``put(data: bytes, target) -> int`` appends a buffer view holding ``data`` and returns its index.
+    The accessor carries the min / max that glTF asks of POSITION, over all V values.
+    """
+    import pygltflib as g
+
+    d = np.ascontiguousarray(offsets, np.float32).reshape(-1, 3)
+    acc = g.Accessor(componentType=g.FLOAT, count=len(d), type=g.VEC3, byteOffset=None,
+                     min=d.min(0).astype(float).tolist() if len(d) else [0.0] * 3,
+                     max=d.max(0).astype(float).tolist() if len(d) else [0.0] * 3)
+    moving = np.flatnonzero((d != 0).any(1))
+    small = len(d) <= 65536
+    if len(moving) * ((2 if small else 4) + 12) >= d.nbytes:
+        acc.bufferView, acc.byteOffset = put(d.tobytes(), g.ARRAY_BUFFER), 0
+    elif len(moving):
+        ids = moving.astype(np.uint16 if small else np.uint32)
+        acc.sparse = g.Sparse(count=len(ids),
+                              indices=g.AccessorSparseIndices(bufferView=put(ids.tobytes(), None),
+                                                      componentType=g.UNSIGNED_SHORT if small else g.UNSIGNED_INT),
+                              values=g.AccessorSparseValues(bufferView=put(d[moving].tobytes(), None)))
+    return acc
+
+
 def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None = None,
               weights: np.ndarray | None = None, fps: float = 30.0, name: str = "head",
               times: np.ndarray | None = None, meshes=()) -> None:
@@ -543,12 +571,14 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
     blobs: list[bytes] = []
     views, accessors = [], []
 
-    def add(arr: np.ndarray, ctype: int, atype: str, target=None, minmax=False) -> int:
-        data = np.ascontiguousarray(arr).tobytes()
+    def put(data: bytes, target=None) -> int:
         offset = sum(len(b) for b in blobs)
         blobs.append(data + b"\0" * ((-len(data)) % 4))
         views.append(g.BufferView(buffer=0, byteOffset=offset, byteLength=len(data), target=target))
-        acc = g.Accessor(bufferView=len(views) - 1, componentType=ctype,
+        return len(views) - 1
+
+    def add(arr: np.ndarray, ctype: int, atype: str, target=None, minmax=False) -> int:
+        acc = g.Accessor(bufferView=put(np.ascontiguousarray(arr).tobytes(), target), componentType=ctype,
                          count=int(arr.shape[0]), type=atype)
         if minmax:
             a2 = arr.reshape(arr.shape[0], -1)
@@ -568,7 +598,8 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
             d = np.ascontiguousarray(mtargets[n], dtype=np.float32)
             if d.shape != mV.shape:
                 raise ValueError(f"morph target '{n}' of '{mname}' has shape {d.shape}, the neutral {mV.shape}")
-            tgts.append({"POSITION": add(d, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, minmax=True)})
+            accessors.append(morph_accessor(d, put))
+            tgts.append({"POSITION": len(accessors) - 1})
         prim = g.Primitive(attributes=g.Attributes(POSITION=pos), indices=ind, mode=g.TRIANGLES,
                            targets=tgts or None)
         gmeshes.append(g.Mesh(name=mname, primitives=[prim], weights=[0.0] * len(mnames) if mnames else None,
@@ -630,17 +661,22 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                 im.uri = f"data:{mime};base64," + base64.b64encode(f.read_bytes()).decode()
     blob = bytearray(gltf.binary_blob() or b"")
 
-    def add(arr: np.ndarray, atype=g.VEC3, target=g.ARRAY_BUFFER, minmax=True) -> int:
-        """A float32 accessor on the blob's end (morph offsets: VEC3 with the min/max glTF asks)."""
-        data = np.ascontiguousarray(arr, np.float32)
+    def put(data: bytes, target=None) -> int:
+        """A buffer view of ``data`` on the blob's end."""
         blob.extend(b"\0" * ((-len(blob)) % 4))
-        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes, target=target))
-        blob.extend(data.tobytes())
-        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=g.FLOAT, count=len(data), type=atype)
-        if minmax:
-            a2 = data.reshape(len(data), -1)
-            acc.min, acc.max = a2.min(0).astype(float).tolist(), a2.max(0).astype(float).tolist()
-        gltf.accessors.append(acc)
+        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
+        blob.extend(data)
+        return len(gltf.bufferViews) - 1
+
+    def add(arr: np.ndarray, atype=g.SCALAR) -> int:
+        """A float32 accessor on the blob's end (a weight animation's keys)."""
+        data = np.ascontiguousarray(arr, np.float32)
+        gltf.accessors.append(g.Accessor(bufferView=put(data.tobytes()), componentType=g.FLOAT,
+                                         count=len(data), type=atype))
+        return len(gltf.accessors) - 1
+
+    def add_offsets(arr: np.ndarray) -> int:
+        gltf.accessors.append(morph_accessor(arr, put))
         return len(gltf.accessors) - 1
 
     rd = _Reader(gltf, Path(source_path))  # the file's own weight animations, for padding
@@ -671,7 +707,7 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
             if np.abs(local).max() > 0:        # a VRM expression binds the meshes the shape moves
                 placed.setdefault(mi, {})[name] = k
             for pi, prim in enumerate(mesh.primitives):
-                acc = add(local[bounds[pi]:bounds[pi + 1]])
+                acc = add_offsets(local[bounds[pi]:bounds[pi + 1]])
                 prim.targets = list(prim.targets or [])
                 entry = {"POSITION": acc}
                 if k < len(prim.targets):
@@ -693,7 +729,7 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                         w = rd.accessor(s.output).astype(np.float32).reshape(-1)
                         n_keys = len(w) // max(n_old, 1) if n_old else gltf.accessors[s.input].count
                         w = np.concatenate([w.reshape(n_keys, -1), np.zeros((n_keys, grown), np.float32)], 1)
-                        s.output = add(w.reshape(-1), g.SCALAR, target=None, minmax=False)
+                        s.output = add(w.reshape(-1))
     expressions = add_vrm_expressions(gltf, placed, [n for shapes in edits.values() for n in shapes])
     gltf.buffers[0].byteLength = len(blob)
     gltf.buffers[0].uri = None

@@ -3,7 +3,7 @@
 Layout (what Apple's and Pixar's tools read): ``/Root`` (SkelRoot) holds ``Skel`` (a Skeleton
 with no joints and an animation of blend-shape weights, zero by default) and ``Head`` (the Mesh,
 polygons as given) whose children ``Head/<arkitName>`` are UsdSkel.BlendShape prims with
-point offsets.
+point offsets (only the points a shape moves, with their ``pointIndices``, where that is smaller).
 """
 from __future__ import annotations
 
@@ -57,7 +57,15 @@ def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis:
         paths = []
         for n in own:
             bs = UsdSkel.BlendShape.Define(stage, f"/Root/{prim}/{n}")
-            bs.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(T[n], np.float32)))
+            d = np.ascontiguousarray(T[n], np.float32)
+            # a shape that moves few points (a face's on a whole body, a blink on the teeth) keeps
+            # only those, as UsdSkel's pointIndices allow: lossless, and 4 + 12 bytes a point
+            moving = np.flatnonzero((d != 0).any(1))
+            if 16 * len(moving) < 12 * len(d):
+                moving = moving if len(moving) else np.zeros(1, np.int64)  # an empty list reads as none given
+                bs.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moving.astype(np.int32)))
+                d = np.ascontiguousarray(d[moving])
+            bs.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(d))
             paths.append(bs.GetPrim().GetPath())
         binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
         binding.CreateBlendShapesAttr(own)
@@ -83,6 +91,14 @@ def read_usd_blendshapes(path, prim: str = "Head") -> tuple[np.ndarray, dict[str
     binding = UsdSkel.BindingAPI(mesh.GetPrim())
     names = list(binding.GetBlendShapesAttr().Get())
     targets = binding.GetBlendShapeTargetsRel().GetTargets()
-    out = {n: np.array(UsdSkel.BlendShape(stage.GetPrimAtPath(t)).GetOffsetsAttr().Get(), np.float32)
-           for n, t in zip(names, targets)}
+    out = {}
+    for n, t in zip(names, targets):
+        bs = UsdSkel.BlendShape(stage.GetPrimAtPath(t))
+        d = np.array(bs.GetOffsetsAttr().Get(), np.float32).reshape(-1, 3)
+        ids = bs.GetPointIndicesAttr().Get()
+        if ids is not None and len(ids):
+            full = np.zeros_like(V)
+            full[np.asarray(ids, np.int64)] = d
+            d = full
+        out[n] = d
     return V, out
