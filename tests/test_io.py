@@ -40,6 +40,31 @@ def test_obj_mixed_polygons_and_negative_indices(tmp_path):
     np.testing.assert_array_equal(m.polygons, [[0, 1, 2, 3], [1, 4, 2, -1]])
 
 
+@pytest.mark.parametrize("vlines", [
+    "v 1 2 3\r\nv 4.5 -6e-3 .7\r\nv 1E+2 -0 +1.\r\n",            # CRLF, exponents, signs
+    "v\t1\t2\t3\nv 1  2   3  \nv 1 2 3 # a comment\n",              # tabs, runs of spaces, a comment
+    "v 1 2 3 1\nv 4 5 6 1\nv 7 8 9 1\n",                            # a w coordinate
+    "v 1 2 3 0.5 0.5 0.5\nv 4 5 6 1 1 1\nv 7 8 9 0 0 0\n",          # vertex colours
+    "v 1 2\nv 1 2 3 4\nv 1 2 3\n",                                  # ragged: an error either way
+    "v 1 2 x\nv 1 2 3\nv 1 2 3\n",
+    "v inf 0 0\nv 1 2 3\nv 1 2 3\n",
+])
+def test_a_shape_files_vertices_read_as_the_whole_file_reads_them(tmp_path, vlines):
+    """Shape files are read for their vertices alone, in one C-level parse; what it gives (or the
+    error it raises) is the whole-file reader's, bit for bit."""
+    p = tmp_path / "s.obj"
+    p.write_bytes(("mtllib a.mtl\n" + vlines + "vn 0 0 1\nf 1 2 3\nmtllib b.mtl\n").encode())
+    try:
+        whole = read_obj(p)
+    except InputError as e:
+        with pytest.raises(InputError, match=str(e).split(": ", 1)[1][:30]):
+            read_obj(p, vertices_only=True)
+        return
+    alone = read_obj(p, vertices_only=True)
+    assert alone.vertices.dtype == np.float32 and alone.mtllib == whole.mtllib == "b.mtl"
+    np.testing.assert_array_equal(alone.vertices.view(np.uint32), whole.vertices.view(np.uint32))
+
+
 def test_obj_writes_each_polygons_corners_wherever_the_padding_sits():
     """Mixed polygon sizes, one pad (-1) inside a row: every corner that is not a pad is written, in
     order, with its UV, as a line-at-a-time writer did."""

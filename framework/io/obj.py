@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +43,24 @@ def _pad(rows: list[list[int]]) -> np.ndarray:
     return out
 
 
+_V_LINE = re.compile(r"^v (.*)$", re.M)
+_MTLLIB = re.compile(r"^mtllib (.*)$", re.M)
+
+
+def _vertices_fast(text: str) -> np.ndarray | None:
+    """The ``v`` lines' first three numbers, parsed in C (numpy's loadtxt, which also checks that
+    every line holds as many), or None where that fails: the line-at-a-time reader then says what
+    is wrong."""
+    rows = _V_LINE.findall(text)
+    if not rows:
+        return None
+    try:
+        V = np.loadtxt(rows, dtype=np.float64, ndmin=2)
+    except ValueError:
+        return None
+    return V[:, :3].astype(np.float32) if V.shape == (len(rows), V.shape[1]) and V.shape[1] >= 3 else None
+
+
 def read_obj(path, vertices_only: bool = False) -> ObjMesh:
     """Read an OBJ file.
 
@@ -60,6 +79,13 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
         text = path.read_text(errors="replace")
     except OSError as e:
         raise InputError(path, f"cannot read: {e.strerror or e}") from None
+    if "\t" in text:      # OBJ separates by any white space: "v\t0\t1\t2" is a vertex
+        text = text.replace("\t", " ")
+    if vertices_only:      # a blendshape file: its vertices only, without a Python loop over its lines
+        V = _vertices_fast(text)
+        if V is not None and np.isfinite(V).all():
+            libs = _MTLLIB.findall(text)
+            return ObjMesh(V, np.zeros((0, 3), np.int32), mtllib=libs[-1].strip() if libs else None)
     vs: list[str] = []
     vts: list[str] = []
     faces: list[list[int]] = []
