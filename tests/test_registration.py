@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from conftest import ICT_NPZ, REPO, needs_shared
 from framework.geometry.registration import (barycentric, closest_points, similarity_transform,
@@ -73,6 +74,30 @@ def test_the_registration_oracle_knows_a_synthetic_cases_true_correspondence(tmp
     registered, true = (float(c.split("/")[0]) for c in cells[2:4])
     assert 0.1 < err < 3.0 and true < 0.9 * registered
     assert slid < 0.9 * err   # its 50-frame performance slides the source closer to its true places
+
+
+def test_unmapped_motion_splits_the_truths_motion_and_the_error_by_where_the_source_reaches(demo):
+    """examples/unmapped_motion.py on the demo pair: the three groups cover the target once; a run
+    equal to the truth errs nowhere; a run that leaves the face neutral has relative error 1, and
+    would have none were its vertices without a counterpart right only if they carry all the motion;
+    a run right on the mapped vertices alone is right once those are."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("unmapped_motion", REPO / "examples" / "unmapped_motion.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    s, t, gt = demo
+    g = mod.groups(s, t)
+    assert sum(m.astype(int) for m in g.values()).tolist() == [1] * t.n_vertices
+    assert g["mapped"].mean() > 0.8 and (~g["mapped"]).any()
+    r = mod.measure(s, t, gt, gt)
+    assert r["rel_mean"] == 0.0 and sum(r["truth_motion"].values()) == pytest.approx(1.0)
+    r = mod.measure(s, t, gt, {n: t.neutral for n in gt})
+    assert r["rel_mean"] == pytest.approx(1.0) and r["run_error"] == pytest.approx(r["truth_motion"])
+    assert 0 < r["unmapped_right"] < 1 and r["unmapped_right"] <= r["left_right"] <= 1
+    half = {n: np.where(g["mapped"][:, None], v, t.neutral) for n, v in gt.items()}
+    r = mod.measure(s, t, gt, half)
+    assert r["unmapped_right"] == 0.0 and 0 < r["rel_mean"] < 1 and r["run_error"]["mapped"] == 0.0
 
 
 def _sheet_with_bumps(n: int = 31, seed: int = 0):
