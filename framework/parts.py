@@ -742,11 +742,18 @@ def penetration(head: Head, full: dict[str, np.ndarray], mesh_shapes: dict[str, 
             return d
 
         d0 = depth(P0, skin_n[near])
+        # the shapes that leave the part where it is are measured in one call (a static piece: all
+        # of them), the point-wise answers being the same, without building its tree once a shape
+        at = head.skin_ids[near]
+        Q = {n: full[n][at].astype(np.float64) for n in names}
+        Pp = {n: np.asarray((full[n] if p.mesh is None else mesh_shapes.get(p.mesh, {}).get(n, base.neutral))[p.ids],
+                            np.float64) for n in names}
+        still = [n for n in names if np.array_equal(Pp[n], P0)]
+        d = dict(zip(still, np.split(depth(P0, np.concatenate([Q[n] for n in still])), len(still)))) if still else {}
+        d.update({n: depth(Pp[n], Q[n]) for n in names if n not in d})
         res = {}
         for n in names:
-            Pp = (full[n] if p.mesh is None else mesh_shapes.get(p.mesh, {}).get(n, base.neutral))[p.ids]
-            Q = full[n][head.skin_ids][near].astype(np.float64)
-            extra = np.maximum(depth(np.asarray(Pp, np.float64), Q) - d0, 0.0).max()
+            extra = np.maximum(d[n] - d0, 0.0).max()
             if extra > 1e-4 * head.frame.size:
                 res[n] = float(extra / head.frame.size)
         if res:
