@@ -317,3 +317,31 @@ def test_a_textured_avatar_renders_its_eyes_with_the_skin(avatar):
     assert img[r, c, 0] > img[r, c, 2], img[r, c]                # the skin between: skin colour
     untextured = P.find_parts(load_character(avatar[0]))
     assert untextured.skin.appearance is None
+
+
+def test_penetration_is_how_far_the_skin_passes_into_a_part_beyond_the_neutral(avatar):
+    """The skin point nearest the left eyeball pushed into it by a known depth reads as that depth
+    (in eye distances) where the eye stays, and where the eye itself moves onto the skin the same
+    depth comes from the eye's move; a shape that moves neither is left out."""
+    ch = load_character(avatar[0])
+    head = P.find_parts(ch)
+    eye = next(p for p in head.parts if p.name == "EyeLeft")
+    E = next(m for m in ch.meshes if m.name == "EyeLeft").neutral.astype(np.float64)
+    centre, s = E.mean(0), head.frame.size
+    radius = np.linalg.norm(E - centre, axis=1).mean()
+    skin = ch.neutral.astype(np.float64)
+    near = head.skin_ids[np.argmin(np.linalg.norm(skin[head.skin_ids] - centre, axis=1))]
+    out = skin[near] - centre
+    out /= np.linalg.norm(out)
+    gap = np.linalg.norm(skin[near] - centre) - radius          # the skin point lies this far outside
+    depth = 0.05 * s
+    pushed = skin.copy()
+    pushed[near] = centre + out * (radius - depth)
+    full = {"pushed": pushed.astype(np.float32), "still": ch.neutral, "eyeMoves": ch.neutral}
+    moved = E + out * (gap + depth)                             # the eye moves onto the point instead
+    got = P.penetration(head, full, {"EyeLeft": {"eyeMoves": moved.astype(np.float32)}})
+    assert gap > 0 and "still" not in got["EyeLeft"]
+    # the icosphere's faces lie a little inside its vertices' radius: the depth to its surface is a bit less
+    assert got["EyeLeft"]["pushed"] == pytest.approx(depth / s, rel=0.1)
+    assert got["EyeLeft"]["eyeMoves"] == pytest.approx(depth / s, rel=0.1)
+    assert eye.kind == "eye"
