@@ -484,11 +484,10 @@ def jaw_fit(X: np.ndarray, Y: np.ndarray, pivot: np.ndarray, stiffness: float = 
     vertices). A free fit (Kabsch) reads the rotation off a small, soft patch: on ICT's head
     through deformation transfer the lower teeth were 0.45 off in jaw*, 0.38 with the hinge."""
     from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
 
-    from .geometry.dr import _exp_rotation
-
-    def rotation(w):
-        return _exp_rotation(w[None])[0]
+    def rotation(w):      # Rodrigues, as geometry.dr's, without importing torch (3 s) for it
+        return Rotation.from_rotvec(w).as_matrix()
 
     X, Y, p0 = (np.asarray(a, np.float64) for a in (X, Y, pivot))
     lam = stiffness * np.sqrt(len(X))
