@@ -48,6 +48,7 @@ def test_obj_mixed_polygons_and_negative_indices(tmp_path):
     "v 1 2\nv 1 2 3 4\nv 1 2 3\n",                                  # ragged: an error either way
     "v 1 2 x\nv 1 2 3\nv 1 2 3\n",
     "v inf 0 0\nv 1 2 3\nv 1 2 3\n",
+    "v 1 2 3\nvt 0 0\nv 4 5 6\n# between\nv 7 8 9\n",               # vertex lines in three blocks
 ])
 def test_a_shape_files_vertices_read_as_the_whole_file_reads_them(tmp_path, vlines):
     """Shape files are read for their vertices alone, in one C-level parse; what it gives (or the
@@ -63,6 +64,8 @@ def test_a_shape_files_vertices_read_as_the_whole_file_reads_them(tmp_path, vlin
     alone = read_obj(p, vertices_only=True)
     assert alone.vertices.dtype == np.float32 and alone.mtllib == whole.mtllib == "b.mtl"
     np.testing.assert_array_equal(alone.vertices.view(np.uint32), whole.vertices.view(np.uint32))
+    p.write_bytes(vlines.encode().rstrip(b"\n"))             # the last vertex line ends the file
+    np.testing.assert_array_equal(read_obj(p, vertices_only=True).vertices, whole.vertices)
 
 
 def test_obj_writes_each_polygons_corners_wherever_the_padding_sits():

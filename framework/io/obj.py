@@ -44,14 +44,29 @@ def _pad(rows: list[list[int]]) -> np.ndarray:
 
 
 _V_LINE = re.compile(r"^v (.*)$", re.M)
+_NOT_V = re.compile(r"\n(?!v )")
 _MTLLIB = re.compile(r"^mtllib (.*)$", re.M)
+
+
+def _v_rows(text: str) -> list[str]:
+    """The text after ``v `` of every vertex line, in order: where they lie in one block (as
+    writers put them) that block's lines, found without scanning the rest; else every such line."""
+    n = text.count("\nv ") + text.startswith("v ")
+    if not n:
+        return []
+    start = 0 if text.startswith("v ") else text.index("\nv ") + 1
+    end = _NOT_V.search(text, start)
+    rows = text[start:end.start() if end else len(text)].split("\n")
+    if len(rows) != n or not rows[-1]:
+        return _V_LINE.findall(text)
+    return [r[2:] for r in rows]
 
 
 def _vertices_fast(text: str) -> np.ndarray | None:
     """The ``v`` lines' first three numbers, parsed in C (numpy's loadtxt, which also checks that
     every line holds as many), or None where that fails: the line-at-a-time reader then says what
     is wrong."""
-    rows = _V_LINE.findall(text)
+    rows = _v_rows(text)
     if not rows:
         return None
     try:
@@ -84,7 +99,7 @@ def read_obj(path, vertices_only: bool = False) -> ObjMesh:
     if vertices_only:      # a blendshape file: its vertices only, without a Python loop over its lines
         V = _vertices_fast(text)
         if V is not None and np.isfinite(V).all():
-            libs = _MTLLIB.findall(text)
+            libs = _MTLLIB.findall(text) if "mtllib" in text else []
             return ObjMesh(V, np.zeros((0, 3), np.int32), mtllib=libs[-1].strip() if libs else None)
     vs: list[str] = []
     vts: list[str] = []
