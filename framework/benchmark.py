@@ -30,7 +30,7 @@ import numpy as np
 
 from .character import Character
 from .dataset import sample_rig
-from .io import load_character, save_character_folder, write_obj
+from .io import load_character, save_character_folder, write_objs
 from .rigs import JITTER, RIG_RECIPES, realistic_rig, style_shapes
 from .synth import apply_warp, arkit_weights, hidden_rig, load_ict, remesh, stylization_warp
 
@@ -99,8 +99,7 @@ def write_case(root: Path, source: Character, target: Character, truth: dict[str
     save_character_folder(target, root / "target", blendshapes=False)
     tdir = root / "truth"
     tdir.mkdir(exist_ok=True)
-    for n, x in truth.items():
-        write_obj(tdir / f"{n}.obj", x, target.polygons)
+    write_objs({tdir / f"{n}.obj": (x, "") for n, x in truth.items()}, target.polygons)
     (root / "case.json").write_text(json.dumps(info, indent=1))
     return root
 

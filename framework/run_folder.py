@@ -29,7 +29,7 @@ import numpy as np
 from . import arkit
 from .character import Character
 from .errors import BlendforgeError
-from .io import atomic_folder, write_character_glb, write_obj
+from .io import atomic_folder, write_character_glb, write_objs
 from .orientation import as_read, turn_points, turn_shapes
 
 
@@ -67,9 +67,8 @@ def write_run_folder(out_dir: Path, cfg: dict[str, Any], source: Character, targ
             from .expressions import expressions_picture
 
             (tmp / "expressions").mkdir()
-            for n, x in expressions[1].items():
-                write_obj(tmp / "expressions" / f"{n}.obj", turn_points(x, back), target.polygons, target.texcoords,
-                          target.face_texcoords, header=f"blendforge: expression {n} of {target.name}")
+            write_objs({tmp / "expressions" / f"{n}.obj": (turn_points(x, back), f"blendforge: expression {n} of {target.name}")
+                        for n, x in expressions[1].items()}, target.polygons, target.texcoords, target.face_texcoords)
             expressions_picture(source, target, *expressions,
                                 title=f"{metrics['backend']}: expression transfer").save(tmp / "expressions.png")
             metrics["expressions"] = list(expressions[1])
@@ -103,10 +102,8 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
     from .io.usd import write_usd
 
     (folder / "blendshapes").mkdir()
-    for n, s in shapes.items():
-        write_obj(folder / "blendshapes" / f"{n}.obj", s, target.polygons, target.texcoords,
-                  target.face_texcoords, header=f"blendforge: ARKit blendshape {n} of {target.name}",
-                  groups=target.groups)
+    write_objs({folder / "blendshapes" / f"{n}.obj": (s, f"blendforge: ARKit blendshape {n} of {target.name}")
+                for n, s in shapes.items()}, target.polygons, target.texcoords, target.face_texcoords, target.groups)
     meshes = {m.name: m for m in target.meshes or []}
     moved_meshes = {k: v for k, v in (moved.mesh_shapes if moved is not None else {}).items() if k in meshes}
     mesh_offsets = {k: {n: x - meshes[k].neutral for n, x in v.items()} for k, v in moved_meshes.items()}
@@ -114,8 +111,8 @@ def write_outputs(folder: Path, target: Character, shapes: dict[str, np.ndarray]
         d = folder / "parts" / _safe(mname)
         d.mkdir(parents=True)
         m = meshes[mname]
-        for n, x in mshapes.items():
-            write_obj(d / f"{n}.obj", x, m.triangles, header=f"blendforge: ARKit blendshape {n} of {target.name}'s {mname}")
+        write_objs({d / f"{n}.obj": (x, f"blendforge: ARKit blendshape {n} of {target.name}'s {mname}")
+                    for n, x in mshapes.items()}, m.triangles)
     glb = folder / f"{target.name}.glb"
     copied = _from_gltf(target)
     vrm = copied and str(target.source).lower().endswith(".vrm")

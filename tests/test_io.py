@@ -79,6 +79,26 @@ def test_obj_writes_each_polygons_corners_wherever_the_padding_sits():
     assert text == ["o a", "f 1/1 2/2 3/3", "f 1/1 2/2 3/3 4/4", "o b", "f 5/5 4/4 3/3"]
 
 
+def test_shapes_of_one_topology_write_as_one_file_at_a_time_would(tmp_path):
+    """write_objs formats the faces, UVs and objects once for all the shapes: every file is the
+    bytes write_obj writes (mixed polygons with a pad inside a row, UVs, two objects, headers)."""
+    from framework.io import write_objs
+
+    rng = np.random.default_rng(3)
+    P = np.array([[0, 1, 2, 3], [0, -1, 2, 4], [4, 3, 2, -1]])
+    T, FT = rng.random((6, 2)), np.array([[0, 1, 2, 3], [0, -1, 2, 5], [5, 3, 2, -1]])
+    shapes = {n: rng.normal(size=(5, 3)) for n in ("jawOpen", "eyeBlinkLeft", "x")}
+    (tmp_path / "one").mkdir()
+    (tmp_path / "all").mkdir()
+    for n, V in shapes.items():
+        write_obj(tmp_path / "one" / f"{n}.obj", V, P, T, FT, header=f"shape {n}\nsecond line", groups=[("a", 0), ("b", 2)])
+    write_objs({tmp_path / "all" / f"{n}.obj": (V, f"shape {n}\nsecond line") for n, V in shapes.items()},
+               P, T, FT, [("a", 0), ("b", 2)])
+    for n in shapes:
+        assert (tmp_path / "all" / f"{n}.obj").read_bytes() == (tmp_path / "one" / f"{n}.obj").read_bytes()
+    assert not list((tmp_path / "all").glob("*.tmp"))
+
+
 @pytest.mark.parametrize("text,message", [
     ("", "no vertices"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "face 0 references vertex 9 but the file has 3 vertices"),

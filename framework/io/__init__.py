@@ -3,8 +3,8 @@ from .character_io import (atomic_folder, load_character, load_shapes, read_land
                            save_character_folder, save_character_npz, write_character_glb,
                            write_landmarks)
 from .gltf import read_gltf, write_glb
-from .obj import read_obj, write_obj
+from .obj import read_obj, write_obj, write_objs
 
 __all__ = ["atomic_folder", "load_character", "load_shapes", "read_landmarks",
            "save_character_folder", "save_character_npz", "write_character_glb",
-           "write_landmarks", "read_gltf", "write_glb", "read_obj", "write_obj"]
+           "write_landmarks", "read_gltf", "write_glb", "read_obj", "write_obj", "write_objs"]

@@ -26,7 +26,7 @@ from ..processes import pid_alive
 from ..appearance import Appearance, obj_appearance
 from .blender_file import BLENDER_SUFFIXES, read_blender_character
 from .gltf import read_gltf, write_glb
-from .obj import read_obj, write_obj
+from .obj import read_obj, write_obj, write_objs
 
 CHARACTER_FORMATS = ("character folder (neutral.obj ...)", "ICT FaceKit FaceXModel/ folder",
                      ".glb/.gltf/.vrm", ".npz", ".pmx (MikuMikuDance)", ".fbx/.blend (through Blender)")
@@ -455,8 +455,8 @@ def save_character_folder(ch: Character, path, blendshapes: bool = True) -> Path
         for sub, shapes in (("blendshapes", ch.blendshapes if blendshapes else {}), ("rig", ch.rig)):
             if shapes:
                 (tmp / sub).mkdir()
-                for n, s in shapes.items():
-                    write_obj(tmp / sub / f"{n}.obj", s, ch.polygons, ch.texcoords, ch.face_texcoords)
+                write_objs({tmp / sub / f"{n}.obj": (s, "") for n, s in shapes.items()}, ch.polygons,
+                           ch.texcoords, ch.face_texcoords)
         if ch.animation is not None:
             np.savez_compressed(tmp / "animation.npz", frames=ch.animation.astype(np.float32))
         if ch.landmarks is not None:

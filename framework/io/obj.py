@@ -215,11 +215,9 @@ def _runs(counts: np.ndarray):
     return [(int(a), int(b), int(counts[a])) for a, b in zip(starts, ends)]
 
 
-def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: str = "", groups=()) -> str:
-    """OBJ text for a mesh; polygons written as given (quads stay quads); ``groups`` (name,
-    first polygon) put an ``o`` line before each object's faces."""
-    lines = [f"# {h}\n" for h in header.splitlines()] if header else []
-    lines.append(_fmt_vertices(np.asarray(vertices), "v"))
+def _fmt_topology(polygons, texcoords=None, face_texcoords=None, groups=()) -> str:
+    """The text after the ``v`` lines: the UVs, then the ``o`` lines and faces."""
+    lines = []
     P = np.asarray(polygons)
     FT = None
     if texcoords is not None and face_texcoords is not None:
@@ -234,6 +232,23 @@ def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: 
     return "".join(lines)
 
 
+def _fmt_header(header: str) -> str:
+    return "".join(f"# {h}\n" for h in header.splitlines()) if header else ""
+
+
+def format_obj(vertices, polygons, texcoords=None, face_texcoords=None, header: str = "", groups=()) -> str:
+    """OBJ text for a mesh; polygons written as given (quads stay quads); ``groups`` (name,
+    first polygon) put an ``o`` line before each object's faces."""
+    return (_fmt_header(header) + _fmt_vertices(np.asarray(vertices), "v")
+            + _fmt_topology(polygons, texcoords, face_texcoords, groups))
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def write_obj(path, vertices, polygons, texcoords=None, face_texcoords=None, header: str = "",
               groups=()) -> None:
     """Write an OBJ file atomically (a temporary file, then a rename).
@@ -246,7 +261,19 @@ def write_obj(path, vertices, polygons, texcoords=None, face_texcoords=None, hea
         header: comment lines at the top.
         groups: (name, first polygon) of the objects, as :func:`read_obj` gives them.
     """
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(format_obj(vertices, polygons, texcoords, face_texcoords, header, groups))
-    os.replace(tmp, path)
+    _write_text(Path(path), format_obj(vertices, polygons, texcoords, face_texcoords, header, groups))
+
+
+def write_objs(files: dict, polygons, texcoords=None, face_texcoords=None, groups=()) -> None:
+    """Write several OBJ files of one topology (a character's shapes), each as :func:`write_obj`
+    would, the faces and UVs formatted once for all of them.
+
+    Args:
+        files: path -> (vertices (V, 3), header).
+        polygons, texcoords, face_texcoords, groups: as :func:`write_obj`'s, shared by every file.
+    """
+    tail = None
+    for path, (vertices, header) in files.items():
+        if tail is None:
+            tail = _fmt_topology(polygons, texcoords, face_texcoords, groups)
+        _write_text(Path(path), _fmt_header(header) + _fmt_vertices(np.asarray(vertices), "v") + tail)
