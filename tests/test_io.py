@@ -168,8 +168,9 @@ def test_morph_targets_are_stored_without_loss_and_only_as_large_as_they_move(tm
 
 def test_usd_blend_shapes_keep_only_the_points_they_move_and_usdskel_applies_them_so(tmp_path):
     """A shape that moves few points is written with its pointIndices (one that moves none with one
-    zero offset: an empty list would read as "all points"); UsdSkel's own blend-shape evaluation and
-    our reader give back the offsets as written, and a dense shape stays dense."""
+    zero offset: a reader testing the list's length would take an empty one as not given); UsdSkel's
+    own blend-shape evaluation and our reader give back the offsets as written, and a dense shape
+    stays dense."""
     from pxr import Usd, UsdSkel, Vt
 
     from framework.io.usd import read_usd_blendshapes, write_usd

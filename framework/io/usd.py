@@ -62,7 +62,10 @@ def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis:
             # only those, as UsdSkel's pointIndices allow: lossless, and 4 + 12 bytes a point
             moving = np.flatnonzero((d != 0).any(1))
             if 16 * len(moving) < 12 * len(d):
-                moving = moving if len(moving) else np.zeros(1, np.int64)  # an empty list reads as none given
+                # one that moves nothing: one zero offset, not empty lists (UsdSkel takes those too, but
+                # a reader that tests the length of pointIndices, as read_usd_blendshapes does, takes
+                # an empty one as not given and the empty offsets as the whole shape)
+                moving = moving if len(moving) else np.zeros(1, np.int64)
                 bs.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moving.astype(np.int32)))
                 d = np.ascontiguousarray(d[moving])
             bs.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(d))
