@@ -39,8 +39,7 @@ def groups(source, target) -> dict[str, np.ndarray]:
     """Target vertex masks: mapped, filled (no counterpart, within FILL), left (the others)."""
     reg = register_pair(source, target)
     m = reg.target_on_source
-    skin = reg.target_skin if reg.target_skin is not None else np.ones(target.n_vertices, bool)
-    filled = ~m.valid & (m.distance <= FILL * target.diagonal) & skin
+    filled = ~m.valid & (m.distance <= FILL * target.diagonal) & reg.target_skin
     return {"mapped": m.valid.copy(), "filled": filled, "left": ~m.valid & ~filled}
 
 

@@ -517,6 +517,20 @@ def _read_mesh(gltf, rd, mi: int, path: Path) -> GltfMesh:
     return out
 
 
+def _view_adder(blob: bytearray, views: list):
+    """``put(data, target=None) -> index``: a buffer view of ``data`` appended to ``blob`` (4-byte
+    aligned, as glTF asks of float data) and to ``views``, for the GLB writers."""
+    import pygltflib as g
+
+    def put(data: bytes, target=None) -> int:
+        blob.extend(b"\0" * ((-len(blob)) % 4))
+        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
+        blob.extend(data)
+        return len(views) - 1
+
+    return put
+
+
 def morph_accessor(offsets: np.ndarray, put):
     """The accessor of a morph target's offsets (V, 3), stored as small as glTF allows, losslessly:
     a target that moves nothing has no data (an accessor without a buffer view is zeros); one that
@@ -568,14 +582,9 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
     names = list(targets)
     V = np.ascontiguousarray(vertices, dtype=np.float32)
     T = np.ascontiguousarray(triangles, dtype=np.uint32)
-    blobs: list[bytes] = []
+    blob = bytearray()
     views, accessors = [], []
-
-    def put(data: bytes, target=None) -> int:
-        offset = sum(len(b) for b in blobs)
-        blobs.append(data + b"\0" * ((-len(data)) % 4))
-        views.append(g.BufferView(buffer=0, byteOffset=offset, byteLength=len(data), target=target))
-        return len(views) - 1
+    put = _view_adder(blob, views)
 
     def add(arr: np.ndarray, ctype: int, atype: str, target=None, minmax=False) -> int:
         acc = g.Accessor(bufferView=put(np.ascontiguousarray(arr).tobytes(), target), componentType=ctype,
@@ -620,7 +629,7 @@ def write_glb(path, vertices, triangles, targets: dict[str, np.ndarray] | None =
         gltf.animations = [g.Animation(name="arkit", samplers=[
             g.AnimationSampler(input=ti, output=wo, interpolation="LINEAR")],
             channels=[g.AnimationChannel(sampler=0, target=g.AnimationChannelTarget(node=0, path="weights"))])]
-    blob = b"".join(blobs)
+    blob = bytes(blob)
     gltf.buffers = [g.Buffer(byteLength=len(blob))]
     gltf.bufferViews, gltf.accessors = views, accessors
     gltf.set_binary_blob(blob)
@@ -661,12 +670,8 @@ def write_gltf_with_shapes(source_path, path, edits: dict[int, dict[str, np.ndar
                 im.uri = f"data:{mime};base64," + base64.b64encode(f.read_bytes()).decode()
     blob = bytearray(gltf.binary_blob() or b"")
 
-    def put(data: bytes, target=None) -> int:
-        """A buffer view of ``data`` on the blob's end."""
-        blob.extend(b"\0" * ((-len(blob)) % 4))
-        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
-        blob.extend(data)
-        return len(gltf.bufferViews) - 1
+    gltf.bufferViews = list(gltf.bufferViews or [])
+    put = _view_adder(blob, gltf.bufferViews)
 
     def add(arr: np.ndarray, atype=g.SCALAR) -> int:
         """A float32 accessor on the blob's end (a weight animation's keys)."""

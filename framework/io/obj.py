@@ -272,8 +272,8 @@ def write_objs(files: dict, polygons, texcoords=None, face_texcoords=None, group
         files: path -> (vertices (V, 3), header).
         polygons, texcoords, face_texcoords, groups: as :func:`write_obj`'s, shared by every file.
     """
-    tail = None
+    if not files:
+        return
+    tail = _fmt_topology(polygons, texcoords, face_texcoords, groups)
     for path, (vertices, header) in files.items():
-        if tail is None:
-            tail = _fmt_topology(polygons, texcoords, face_texcoords, groups)
         _write_text(Path(path), _fmt_header(header) + _fmt_vertices(np.asarray(vertices), "v") + tail)
