@@ -166,6 +166,20 @@ def test_morph_targets_are_stored_without_loss_and_only_as_large_as_they_move(tm
     assert (tmp_path / "a.glb").stat().st_size < dense * 3 + 12 * len(T) + 40 * 16 + 4096
 
 
+def test_the_vertices_a_shape_moves_are_those_with_any_offset_other_than_zero():
+    """One rule for every sparse writer (glTF, USD, PMX): a row moves if any component is not zero;
+    -0.0 is zero; flat (3V,) offsets are read as rows."""
+    from framework.io.morphs import moving_vertices
+
+    d = np.zeros((6, 3), np.float32)
+    d[1, 2] = 1e-30                          # a tiny z alone still moves
+    d[3] = -0.0
+    d[4] = [0.5, -0.5, 0.0]
+    np.testing.assert_array_equal(moving_vertices(d), [1, 4])
+    np.testing.assert_array_equal(moving_vertices(d.ravel()), [1, 4])
+    assert moving_vertices(np.zeros((5, 3))).size == 0
+
+
 def test_usd_blend_shapes_keep_only_the_points_they_move_and_usdskel_applies_them_so(tmp_path):
     """A shape that moves few points is written with its pointIndices (one that moves none with one
     zero offset: a reader testing the list's length would take an empty one as not given); UsdSkel's

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .morphs import moving_vertices
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,
               5126: np.float32}
@@ -546,7 +547,7 @@ def morph_accessor(offsets: np.ndarray, put):
     acc = g.Accessor(componentType=g.FLOAT, count=len(d), type=g.VEC3, byteOffset=None,
                      min=d.min(0).astype(float).tolist() if len(d) else [0.0] * 3,
                      max=d.max(0).astype(float).tolist() if len(d) else [0.0] * 3)
-    moving = np.flatnonzero((d != 0).any(1))
+    moving = moving_vertices(d)
     small = len(d) <= 65536
     if len(moving) * ((2 if small else 4) + 12) >= d.nbytes:
         acc.bufferView, acc.byteOffset = put(d.tobytes(), g.ARRAY_BUFFER), 0

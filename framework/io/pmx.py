@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .morphs import moving_vertices
 
 
 class _Cursor:
@@ -294,7 +295,7 @@ def write_pmx_with_morphs(source, path, offsets: dict[str, np.ndarray]) -> list[
         d = np.asarray(d, np.float32) * MIRROR
         if d.shape != (nv, 3):
             raise ValueError(f"morph {name}: offsets {d.shape} for {nv} vertices")
-        ids = np.nonzero(np.abs(d).max(1) > 0)[0]
+        ids = moving_vertices(d)
         rows = np.zeros(len(ids), [("i", "<" + _INDEX[vsize][1]), ("d", "<f4", 3)])
         rows["i"], rows["d"] = ids, d[ids]
         record = text(name) + text(name) + bytes([4, 1]) + struct.pack("<i", len(ids)) + rows.tobytes()

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .morphs import moving_vertices
+
 
 def _pxr():
     try:
@@ -60,7 +62,7 @@ def write_usd(path, vertices, polygons, targets: dict[str, np.ndarray], up_axis:
             d = np.ascontiguousarray(T[n], np.float32)
             # a shape that moves few points (a face's on a whole body, a blink on the teeth) keeps
             # only those, as UsdSkel's pointIndices allow: lossless, and 4 + 12 bytes a point
-            moving = np.flatnonzero((d != 0).any(1))
+            moving = moving_vertices(d)
             if 16 * len(moving) < 12 * len(d):
                 # one that moves nothing: one zero offset, not empty lists (UsdSkel takes those too, but
                 # a reader that tests the length of pointIndices, as read_usd_blendshapes does, takes
