@@ -22,6 +22,10 @@ its truth, per-shape mean relative error of:
   together; "-" where no shape is so made (with k = 1 none is).
 
 ``--shapes`` adds per shape the median s* over the cases (above 1: the shape is too small).
+``--against deformation_transfer`` asks whether two backends' agreement tells a shape's size without
+the truth: per shape the cosine between the two runs' offsets beside s*, and the rank correlation of
+the two over every case's shapes (near 0: where the transfers disagree says nothing of how far a
+shape should move).
 """
 from __future__ import annotations
 
@@ -85,8 +89,10 @@ def main(argv=None) -> int:
     ap.add_argument("--backend", default="rig_regions", help="the run folder's name under each case")
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--shapes", action="store_true", help="per shape the median s* over the cases")
+    ap.add_argument("--against", default=None, help="a second backend's run folder name: its agreement with "
+                    "--backend (cosine per shape) against s*")
     a = ap.parse_args(argv)
-    rows, per_shape = [], {}
+    rows, per_shape, agree = [], {}, []
     print("| case | run | size oracle | landmark spread | median s* | k | not made x (n; mean -> at x) |\n"
           "|---|---|---|---|---|---|---|")
     for run in sorted(Path(a.out).glob(f"*/{a.backend}")):
@@ -100,6 +106,8 @@ def main(argv=None) -> int:
         ratios = spread_ratios(Ns[src.landmarks], N[tgt.landmarks]) \
             if src.landmarks is not None and tgt.landmarks is not None else None
         truth, got = load_shapes(cdir / "truth", tgt), load_shapes(run / "blendshapes", tgt)
+        other = load_shapes(run.parent / a.against / "blendshapes", tgt) \
+            if a.against and (run.parent / a.against / "blendshapes").is_dir() else {}
         scored = evaluate(got, truth, tgt)
         moves = set(scored["per_shape"])                              # the scored shapes: truth moves
         sources = json.loads((run / "shape_sources.json").read_text()) if (run / "shape_sources.json").exists() else {}
@@ -111,6 +119,9 @@ def main(argv=None) -> int:
                 not_made.append(scored["per_shape"][n])
             s = float((P * T).sum() / max((P * P).sum(), 1e-30))
             ss.append(s)
+            if n in other:
+                Q = other[n].astype(np.float64) - N
+                agree.append((float((P * Q).sum() / max(np.sqrt((P * P).sum() * (Q * Q).sum()), 1e-30)), s))
             per_shape.setdefault(n, []).append(s)
             oracle[n] = N + s * P
             if ratios is not None and n in src.blendshapes:
@@ -131,6 +142,18 @@ def main(argv=None) -> int:
         return 1
     m = np.mean(rows, axis=0)
     print(f"| mean ({len(rows)} cases) | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.3f} | | | |")
+    if a.against:
+        if len(agree) < 3:
+            print(f"\nno shapes of {a.against} runs beside the {a.backend} ones", file=sys.stderr)
+            return 1
+        from scipy.stats import spearmanr
+
+        c, s = np.array(agree).T
+        rho = spearmanr(c, s)
+        lo = c < np.median(c)
+        print(f"\nagreement of {a.backend} with {a.against} (cosine per shape) against s*, {len(c)} shapes: "
+              f"rank correlation {rho.statistic:+.2f} (p {rho.pvalue:.2g}); median s* {np.median(s[lo]):.2f} "
+              f"where they agree less than the median cosine {np.median(c):.3f}, {np.median(s[~lo]):.2f} where more")
     if a.shapes:
         print("\n| shape | median s* | range |\n|---|---|---|")
         for n, v in sorted(per_shape.items(), key=lambda kv: -abs(np.log(np.median(kv[1])))):

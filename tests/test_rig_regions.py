@@ -593,6 +593,39 @@ def test_a_rig_of_blinks_alone_restyles_nothing(demo_vroid, capsys):
     assert rr2.report_["rig/style/applied"] is True and "rig/style/blinks_only" not in rr2.report_
 
 
+@pytest.mark.parametrize("given", ["controllers", "performance"])
+def test_lids_alone_by_their_motion_restyle_nothing_whatever_their_names(demo_vroid, given):
+    """Blinks alone are known by where they move, not only by their names: eye closes named
+    ``Shape1..3``, or an idle performance that only blinks and winks (its controllers recovered,
+    named by frame), move their motion inside the transferred blinks' regions, and the transfers
+    are not restyled (the anime head's VRoid performance cut to one eye-close frame: 0.375 per
+    shape with the map, 0.303 without); the result is the one without the map and beats
+    deformation transfer. A mouth shape beside them is not lids alone."""
+    s, t, truth, _ = demo_vroid
+    lids = [t.rig[n] - t.neutral for n in ("Fcl_EYE_Close", "Fcl_EYE_Close_L", "Fcl_EYE_Close_R")]
+    if given == "controllers":
+        cut = t.replace(rig={f"Shape{i + 1}": t.neutral + d for i, d in enumerate(lids)})
+    else:
+        w = np.array([[0.3, 0, 0], [1, 0, 0], [0.6, 0, 0], [0, 1, 0], [0, 0, 0.8], [0, 0.5, 0], [0, 0, 0]])
+        cut = t.replace(rig={}, animation=(t.neutral + np.einsum("fk,kvc->fvc", w, np.stack(lids))).astype(np.float32))
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, cut)
+    assert rr.report_["rig/style/applied"] is False and rr.report_["rig/style/blinks_only"] is True
+    if given == "performance":
+        assert rr.report_["rig/kind"] == "controllers recovered from the animation"
+    off = create("backend", "rig_regions", style_map=False).transfer(s, cut)
+    for n in out:
+        np.testing.assert_array_equal(out[n], off[n])
+    dt = create("backend", "deformation_transfer").transfer(s, cut)
+    e_rr, e_dt = (evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for x in (out, dt))
+    assert e_rr < e_dt, (e_rr, e_dt)
+    mouth = cut.replace(rig={**cut.rig, "Shape4": t.rig["Fcl_MTH_A"]}, animation=None) if given == "controllers" else None
+    if mouth is not None:
+        rr2 = create("backend", "rig_regions")
+        rr2.transfer(s, mouth)
+        assert rr2.report_["rig/style/applied"] is True
+
+
 def test_cut_rigs_makes_a_blinks_only_case_that_the_cli_runs_unrestyled_and_says_so(demo_vroid, tmp_path):
     """examples/cut_rigs.py copies a case with only the named controllers in its target's rig;
     run.py on a cut to the eye closes says the rig is blinks alone and restyles nothing; a

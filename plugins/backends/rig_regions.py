@@ -803,7 +803,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             kappa = self._threshold_scale(G0, A)
         restyled = None
         if self.style_map and len(A):
-            restyled = self._restyle(G0, A, target.triangles, kappa, atom_names)
+            restyled = self._restyle(G0, A, target.triangles, kappa, atom_names, names)
         restyle_change = None                                   # per shape, where the transfers were restyled
         if restyled is not None:
             G0, restyle_change = restyled
@@ -1051,7 +1051,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         return out
 
     def _restyle(self, G0: np.ndarray, A: np.ndarray, triangles: np.ndarray, kappa: float,
-                 atom_names: list[str]):
+                 atom_names: list[str], names: list[str]):
         """The transfers G0 (K, V, 3) moved as the rig A says the target moves (:func:`style_map`),
         and each one's relative change; None (reported why) where the transfers explain the rig only
         as another artist's does (threshold scale below STYLE_FROM), or where the rig is blinks alone
@@ -1061,13 +1061,17 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         0.279 per shape without the map, 0.358 with it, where ``hybrid``, using no rig, gives 0.317;
         the blinks' size reaches the eye's other shapes by ``share_growth`` already). Beside any
         other rig shape they stay in: left out there, 6 of the default set's 8 synthetic given rigs
-        erred 0.001-0.005 more, none less."""
+        erred 0.001-0.005 more, none less. Blinks alone by their motion count as by their names: a
+        rig or a performance whose every shape moves at least ``blink_alone`` of its motion inside
+        the transferred blinks' regions (an idle animation that only blinks, a controller named
+        ``Shape1``): the anime head's VRoid performance cut to one eye-close frame was 0.375 per
+        shape with the map, 0.303 without (``tests/test_rig_regions.py``)."""
         from .hybrid import explained_share
 
         self.report_["rig/style/threshold_scale"] = kappa
         self.report_["rig/style/min_scale"] = STYLE_FROM
         blinks = {j for parts in named_blinks(atom_names).values() for j, _ in parts}
-        if len(blinks) == len(A):
+        if len(blinks) == len(A) or self._lids_alone(G0, A, triangles, names):
             self.report_["rig/style/applied"] = False
             self.report_["rig/style/blinks_only"] = True
             return None
@@ -1089,6 +1093,19 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/style/map_mean": float(np.linalg.norm(L, axis=(1, 2)).mean()),
         })
         return G, change
+
+    def _lids_alone(self, G0: np.ndarray, A: np.ndarray, triangles: np.ndarray, names: list[str]) -> bool:
+        """Whether every rig shape A (J, V, 3) moves at least ``blink_alone`` of its motion (squared)
+        inside the regions of the transferred blinks (G0's eyeBlinkLeft / eyeBlinkRight, ``names``
+        their order; the soft masks the per-shape fits weigh by): a rig of blinks, whatever their
+        names. False without a transferred blink."""
+        ks = [names.index(n) for n, _, _ in BLINK_HALVES if n in names]
+        if not ks or not len(A):
+            return False
+        w = np.sqrt(region_masks(G0[ks], triangles, self.support).max(0))[None, :, None]   # (1, V, 1)
+        whole = (A ** 2).sum((1, 2))
+        inside = ((A * w) ** 2).sum((1, 2)) / np.maximum(whole, 1e-30)
+        return bool(np.all((inside >= self.blink_alone) & (whole > 0)))
 
     def _expressions(self, G0: np.ndarray, atom_names: list[str], A: np.ndarray,
                      screen: np.ndarray) -> tuple[list[str], np.ndarray]:
