@@ -25,6 +25,7 @@ target:
   parts: null         # {mesh or piece name: skin | jaw | eye | bound | static | untouched}: overrides the parts found (metrics.json 'parts' names them)
 parts: auto          # auto: teeth, eyes, lashes ... (pieces of the mesh, other meshes of a glTF) move by their kind | off: the backend moves the whole mesh
 symmetry: auto       # auto: a mirror-symmetric target gets mirror-consistent shapes (each Left/Right pair the other's mirror image) | off
+head_motion: auto    # auto: an animation whose frames move the whole head (a capture, a vertex cache) has that turn and shift taken out for the work | keep
 eye_degrees: 30.0    # eyeLook* at weight 1 where the source's eyes do not turn
 landmarks: auto      # auto: if a character has no landmarks.json, both get MediaPipe's (on renders) | fill: only the missing | off
 cache_dir: null      # renders and face-model outputs by content hash (null = $BLENDFORGE_CACHE or ~/.cache/blendforge; off = none)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from . import arkit, orientation, parts, seams, symmetry
+from . import arkit, head_motion, orientation, parts, seams, symmetry
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
 from .errors import InputError, ResourceError, TrainingError, check_choice
@@ -69,6 +69,7 @@ def check_settings(cfg: dict[str, Any]) -> None:
     check_choice("landmarks", cfg.get("landmarks", "auto"), LANDMARK_MODES)
     check_choice("parts", cfg.get("parts", "auto"), parts.MODES)
     symmetry.mode(cfg)
+    check_choice("head_motion", cfg.get("head_motion", "auto"), head_motion.MODES)
 
 
 def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dict[str, tuple[Character, dict]]:
@@ -218,6 +219,13 @@ def run(cfg) -> dict[str, Any]:
         found_landmarks = fill_landmarks(cfg, sides)
         source, target = sides["source"], sides["target"]
         truth = orientation.turn_shapes(truth, target.turn)
+    with timer("head motion"):
+        still = {}
+        for side in sides:
+            sides[side], rep = head_motion.for_run(cfg, sides[side], side=side)
+            if rep is not None:
+                still[side] = rep
+        source, target = sides["source"], sides["target"]
     backend, bname = make_backend(cfg), cfg["backend"]["_name_"]
     out_dir = Path(cfg.get("output_dir") or "outputs/run")
     with make_tracker(cfg.get("tracking")).start(f"{bname}:{source.name}->{target.name}", cfg) as trk:
@@ -254,6 +262,8 @@ def run(cfg) -> dict[str, Any]:
             metrics["symmetry"] = mirrored
             if isinstance(report.get("sources"), dict):
                 report["sources"] = symmetry.annotate(report["sources"], mirrored)
+        if still:
+            metrics["head_motion"] = still
         turned = {side: orientation.describe(ch.turn) for side, ch in sides.items() if ch.turn is not None}
         if turned:
             metrics["turned"] = turned

@@ -1,0 +1,112 @@
+"""A performance that moves the head: the per-shape error with its head motion taken out and kept.
+
+    python examples/head_motion.py [--case bench_cases/ict_anime_vroid] [--backends rig_regions blend]
+                                   [--out head_motion_out]
+
+From a benchmark case whose target has a rig (``rig/*.obj``), three targets with only an animation
+(300 frames of its controllers, each rising and falling three times): ``still`` as made, ``turning``
+(the head turning about its base, 5, 6 and 3 degrees about x, y and z, slow sines), ``swaying``
+(shifted along x and y by up to 2% and 1% of its size). Each backend runs ``run.py`` on each, with
+``head_motion=auto`` (the default: :mod:`framework.head_motion`) and, on the moving ones,
+``head_motion=keep``; the table has the per-shape mean / global error / mean cosine against the
+case's truth. Needs the case folder (``python examples/benchmark.py`` builds them). A benchmark,
+not a test.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+
+def performance(neutral: np.ndarray, rig: dict[str, np.ndarray], n: int = 300, seed: int = 5) -> np.ndarray:
+    """n frames mixing the rig's controllers, each rising and falling three times (a smooth bump of
+    10-40 frames at a random time and weight 0.3-1), weights clipped to 1."""
+    rng = np.random.default_rng(seed)
+    D = np.stack([rig[k] - neutral for k in sorted(rig)]).astype(np.float64)
+    W, t = np.zeros((n, len(D))), np.arange(n)
+    for k in range(len(D)):
+        for _ in range(3):
+            c, w, a = rng.integers(0, n), rng.integers(10, 40), rng.uniform(0.3, 1)
+            W[:, k] += a * np.exp(-0.5 * ((t - c) / (w / 3)) ** 2)
+    return neutral[None] + np.einsum("fk,kvc->fvc", np.clip(W, 0, 1), D)
+
+
+def turning(neutral: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """The frames turned about the head's base by 5, 6 and 3 degrees (x, y, z) in slow sines."""
+    from scipy.spatial.transform import Rotation
+
+    lo, hi = neutral.min(0), neutral.max(0)
+    pivot = np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
+    t = np.arange(len(frames))
+    ang = np.stack([5 * np.sin(2 * np.pi * t / 97), 6 * np.sin(2 * np.pi * t / 131 + 1), 3 * np.sin(2 * np.pi * t / 71)], 1)
+    R = Rotation.from_euler("xyz", ang, degrees=True).as_matrix()
+    return np.einsum("fab,fvb->fva", R, frames - pivot) + pivot
+
+
+def swaying(neutral: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """The frames shifted along x and y by up to 2% and 1% of the head's size."""
+    d = float(np.linalg.norm(neutral.max(0) - neutral.min(0)))
+    t = np.arange(len(frames))
+    return frames + np.stack([0.02 * d * np.sin(2 * np.pi * t / 80), 0.01 * d * np.sin(2 * np.pi * t / 50), 0 * t], 1)[:, None]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--case", default="bench_cases/ict_anime_vroid", help="a benchmark case folder with a rig")
+    ap.add_argument("--backends", nargs="+", default=["rig_regions", "blend"])
+    ap.add_argument("--out", default="head_motion_out")
+    a = ap.parse_args(argv)
+    from framework.io import load_character
+
+    case, out = Path(a.case), Path(a.out)
+    tgt = load_character(case / "target")
+    if not tgt.rig:
+        print(f"{case / 'target'} has no rig/ to make a performance of", file=sys.stderr)
+        return 1
+    N = tgt.neutral.astype(np.float64)
+    still = performance(N, {k: v.astype(np.float64) for k, v in tgt.rig.items()})
+    variants = {"still": still, "turning": turning(N, still), "swaying": swaying(N, still)}
+    print(f"| {case.name}, {len(still)} frames | " + " | ".join(
+        f"{b}{'' if m == 'auto' else ', keep'}" for b in a.backends for m in ("auto", "keep")) + " |")
+    print("|---|" + "---|" * (2 * len(a.backends)))
+    for name, frames in variants.items():
+        d = out / name / "target"
+        if d.exists():
+            shutil.rmtree(d)
+        d.mkdir(parents=True)
+        for f in (case / "target").iterdir():
+            if f.is_file():
+                shutil.copy(f, d / f.name)
+        np.savez(d / "animation.npz", frames=frames.astype(np.float32))
+        cells = []
+        for b in a.backends:
+            for mode in ("auto", "keep"):
+                if name == "still" and mode == "keep":
+                    cells.append("-")
+                    continue
+                run = out / name / f"{b}_{mode}"
+                p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}",
+                                    f"target.path={d}", f"target.groundtruth={case / 'truth'}", f"output_dir={run}",
+                                    f"backend={b}", "tracking=none", f"head_motion={mode}"],
+                                   capture_output=True, text=True, cwd=REPO)
+                if p.returncode != 0:
+                    cells.append("failed")
+                    print(p.stderr[-1500:], file=sys.stderr)
+                    continue
+                s = json.loads((run / "metrics.json").read_text())["summary"]["all"]
+                cells.append(f"{s['rel_mean']:.3f} / {s['rel_global']:.3f} / {s['cos_mean']:.3f}")
+        print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
