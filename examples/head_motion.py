@@ -28,16 +28,12 @@ sys.path.insert(0, str(REPO))
 
 
 def performance(neutral: np.ndarray, rig: dict[str, np.ndarray], n: int = 300, seed: int = 5) -> np.ndarray:
-    """n frames mixing the rig's controllers, each rising and falling three times (a smooth bump of
-    10-40 frames at a random time and weight 0.3-1), weights clipped to 1."""
-    rng = np.random.default_rng(seed)
+    """n frames mixing the rig's controllers, each rising and falling three times
+    (:func:`framework.dataset.smooth_weights`)."""
+    from framework.dataset import smooth_weights
+
     D = np.stack([rig[k] - neutral for k in sorted(rig)]).astype(np.float64)
-    W, t = np.zeros((n, len(D))), np.arange(n)
-    for k in range(len(D)):
-        for _ in range(3):
-            c, w, a = rng.integers(0, n), rng.integers(10, 40), rng.uniform(0.3, 1)
-            W[:, k] += a * np.exp(-0.5 * ((t - c) / (w / 3)) ** 2)
-    return neutral[None] + np.einsum("fk,kvc->fvc", np.clip(W, 0, 1), D)
+    return neutral[None] + np.einsum("fk,kvc->fvc", smooth_weights(n, len(D), 3, seed), D)
 
 
 def turning(neutral: np.ndarray, frames: np.ndarray) -> np.ndarray:

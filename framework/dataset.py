@@ -189,6 +189,21 @@ def sample_weights(names: list[str], n_frames: int, seed: int = 0, partners: dic
     return np.clip(W, 0, 1).astype(np.float32), kinds.astype(str)
 
 
+def smooth_weights(n_frames: int, n_controllers: int, bumps: int = 3, seed: int = 5) -> np.ndarray:
+    """Controller weights of a smooth performance, (N, K) float64 in [0, 1]: each controller rises
+    and falls ``bumps`` times (a Gaussian bump 10-40 frames wide at a random frame, peak 0.3-1), as
+    keys on an animator's timeline do; where bumps meet, weights add (clipped to 1). Unlike
+    :func:`sample_weights`' independent frames, neighbouring frames are alike, and a controller is
+    seen alone only where its bumps meet no other's (``examples/smooth_performances.py``)."""
+    rng = np.random.default_rng(seed)
+    W, t = np.zeros((n_frames, n_controllers)), np.arange(n_frames)
+    for k in range(n_controllers):
+        for _ in range(bumps):
+            c, w, a = rng.integers(0, n_frames), rng.integers(10, 40), rng.uniform(0.3, 1)
+            W[:, k] += a * np.exp(-0.5 * ((t - c) / (w / 3)) ** 2)
+    return np.clip(W, 0, 1)
+
+
 def sample_rig(ch: Character, n_frames: int = 4800, seed: int = 0, shapes: str = "auto",
                emotion_fraction: float = 0.1, max_active: int = 4, symmetric_prob: float = 0.5,
                jitter: float = 0.15) -> RigDataset:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from framework.dataset import (EMOTIONS, character_frames, find_mirror_partners, sample_rig,
-                               sample_weights)
+                               sample_weights, smooth_weights)
 from framework.errors import InputError
 
 
@@ -63,3 +63,18 @@ def test_target_rig_is_used_and_animation_preferred(demo):
 def test_weights_without_shapes():
     W, kinds = sample_weights(["a", "b", "c"], 5, seed=0)
     assert W.shape == (5, 3) and kinds[0] == "neutral" and (W[0] == 0).all()
+
+
+def test_a_smooth_performance_rises_and_falls_and_neighbouring_frames_are_alike(demo):
+    s, _, _ = demo
+    W = smooth_weights(600, 20, bumps=3, seed=2)
+    np.testing.assert_array_equal(W, smooth_weights(600, 20, bumps=3, seed=2))
+    assert W.shape == (600, 20) and W.min() >= 0 and W.max() <= 1
+    assert (W.max(0) >= 0.3 - 1e-9).all()                       # every controller peaks at 0.3 or more
+    # one bump changes by at most 0.18 a frame (peak 1, sigma 10/3 frames), two rising together 0.36
+    assert np.abs(np.diff(W, axis=0)).max() < 0.37
+    ds = sample_rig(s, 600, seed=2)                             # independent frames jump
+    assert np.abs(np.diff(ds.weights, axis=0)).max() > 0.5
+    # more bumps in the same frames: more controllers at once
+    busy = (smooth_weights(600, 20, bumps=12, seed=2) >= 0.1).sum(1).mean()
+    assert busy > 3 * (W >= 0.1).sum(1).mean()
