@@ -14,10 +14,6 @@ not a test.
 """
 from __future__ import annotations
 
-import argparse
-import json
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -56,18 +52,10 @@ def swaying(neutral: np.ndarray, frames: np.ndarray) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--case", default="bench_cases/ict_anime_vroid", help="a benchmark case folder with a rig")
-    ap.add_argument("--backends", nargs="+", default=["rig_regions", "blend"])
-    ap.add_argument("--out", default="head_motion_out")
-    a = ap.parse_args(argv)
-    from framework.io import load_character
+    from framework.benchmark import performance_args, run_scored, with_performance
 
+    a, tgt = performance_args(__doc__, ["rig_regions", "blend"], "head_motion_out", argv)
     case, out = Path(a.case), Path(a.out)
-    tgt = load_character(case / "target")
-    if not tgt.rig:
-        print(f"{case / 'target'} has no rig/ to make a performance of", file=sys.stderr)
-        return 1
     N = tgt.neutral.astype(np.float64)
     still = performance(N, {k: v.astype(np.float64) for k, v in tgt.rig.items()})
     variants = {"still": still, "turning": turning(N, still), "swaying": swaying(N, still)}
@@ -75,30 +63,19 @@ def main(argv=None) -> int:
         f"{b}{'' if m == 'auto' else ', keep'}" for b in a.backends for m in ("auto", "keep")) + " |")
     print("|---|" + "---|" * (2 * len(a.backends)))
     for name, frames in variants.items():
-        d = out / name / "target"
-        if d.exists():
-            shutil.rmtree(d)
-        d.mkdir(parents=True)
-        for f in (case / "target").iterdir():
-            if f.is_file():
-                shutil.copy(f, d / f.name)
-        np.savez(d / "animation.npz", frames=frames.astype(np.float32))
+        d = with_performance(case, out / name / "target", frames)
         cells = []
         for b in a.backends:
             for mode in ("auto", "keep"):
                 if name == "still" and mode == "keep":
                     cells.append("-")
                     continue
-                run = out / name / f"{b}_{mode}"
-                p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}",
-                                    f"target.path={d}", f"target.groundtruth={case / 'truth'}", f"output_dir={run}",
-                                    f"backend={b}", "tracking=none", f"head_motion={mode}"],
-                                   capture_output=True, text=True, cwd=REPO)
-                if p.returncode != 0:
+                m, p = run_scored(case, d, out / name / f"{b}_{mode}", f"backend={b}", f"head_motion={mode}")
+                if m is None:
                     cells.append("failed")
                     print(p.stderr[-1500:], file=sys.stderr)
                     continue
-                s = json.loads((run / "metrics.json").read_text())["summary"]["all"]
+                s = m["summary"]["all"]
                 cells.append(f"{s['rel_mean']:.3f} / {s['rel_global']:.3f} / {s['cos_mean']:.3f}")
         print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
     return 0

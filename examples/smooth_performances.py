@@ -20,10 +20,6 @@ examples/benchmark.py`` builds them). A benchmark, not a test.
 """
 from __future__ import annotations
 
-import argparse
-import json
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -55,18 +51,10 @@ def seen_alone(W: np.ndarray, on: float = 0.1, off: float = 0.02) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--case", default="bench_cases/ict_anime_vroid", help="a benchmark case folder with a rig")
-    ap.add_argument("--backends", nargs="+", default=["rig_regions"])
-    ap.add_argument("--out", default="smooth_out")
-    a = ap.parse_args(argv)
-    from framework.io import load_character
+    from framework.benchmark import performance_args, run_scored, with_performance
 
+    a, tgt = performance_args(__doc__, ["rig_regions"], "smooth_out", argv)
     case, out = Path(a.case), Path(a.out)
-    tgt = load_character(case / "target")
-    if not tgt.rig:
-        print(f"{case / 'target'} has no rig/ to make a performance of", file=sys.stderr)
-        return 1
     N = tgt.neutral.astype(np.float64)
     names = sorted(tgt.rig)
     D = np.stack([tgt.rig[k].astype(np.float64) - N for k in names])
@@ -78,26 +66,14 @@ def main(argv=None) -> int:
     for kind, n in plan:
         W = weights(kind, n, tgt, names)
         label = f"{kind}_{n}"
-        d = out / label / "target"
-        if d.exists():
-            shutil.rmtree(d)
-        d.mkdir(parents=True)
-        for f in (case / "target").iterdir():
-            if f.is_file():
-                shutil.copy(f, d / f.name)
-        frames = N[None] + np.einsum("fk,kvc->fvc", W, D)
-        np.savez(d / "animation.npz", frames=frames.astype(np.float32))
+        d = with_performance(case, out / label / "target", N[None] + np.einsum("fk,kvc->fvc", W, D))
         cells = []
         for b in a.backends:
-            run = out / label / b
-            p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}",
-                                f"target.path={d}", f"target.groundtruth={case / 'truth'}", f"output_dir={run}",
-                                f"backend={b}", "tracking=none"], capture_output=True, text=True, cwd=REPO)
-            if p.returncode != 0:
+            m, p = run_scored(case, d, out / label / b, f"backend={b}")
+            if m is None:
                 cells.append("failed")
                 print(p.stderr[-1500:], file=sys.stderr)
                 continue
-            m = json.loads((run / "metrics.json").read_text())
             s, rep = m["summary"]["all"], m.get("report") or {}
             made = f"{rep['rig/atoms']} {rep['rig/kind']}; " if "rig/atoms" in rep else ""
             cells.append(f"{made}{s['rel_mean']:.3f} / {s['rel_global']:.3f} / {s['cos_mean']:.3f}")

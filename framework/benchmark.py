@@ -133,6 +133,58 @@ def copy_case(case: Path, dst: Path, target: Character, **info) -> Path:
     return dst
 
 
+def performance_args(doc: str, backends: list[str], out: str, argv=None):
+    """The command line of a script that gives a case's target only performances of its rig
+    (``examples/head_motion.py``, ``smooth_performances.py``): ``--case``, ``--backends``, ``--out``.
+    Returns (the parsed arguments, the case's target); a target without a rig (``rig/*.obj``) to
+    make performances of is a usage error (one line, exit status 2)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
+    ap.add_argument("--case", default="bench_cases/ict_anime_vroid", help="a benchmark case folder with a rig")
+    ap.add_argument("--backends", nargs="+", default=backends)
+    ap.add_argument("--out", default=out)
+    args = ap.parse_args(argv)
+    tgt = load_character(Path(args.case) / "target")
+    if not tgt.rig:
+        ap.error(f"{Path(args.case) / 'target'} has no rig/ to make a performance of")
+    return args, tgt
+
+
+def with_performance(case: Path, dst: Path, frames: np.ndarray) -> Path:
+    """The target folder of ``case`` copied to ``dst`` (replaced) with no rig and ``frames`` (F, V, 3)
+    as its animation: a target given only a performance (``examples/head_motion.py``,
+    ``examples/smooth_performances.py``). Its files (neutral, landmarks, character.json) as they are."""
+    import shutil
+
+    src, dst = Path(case) / "target", Path(dst)
+    if dst.exists():
+        shutil.rmtree(dst)
+    dst.mkdir(parents=True)
+    for f in src.iterdir():
+        if f.is_file() and f.name != "animation.npz":
+            shutil.copy(f, dst / f.name)
+    np.savez(dst / "animation.npz", frames=np.asarray(frames, np.float32))
+    return dst
+
+
+def run_scored(case: Path, target: Path, out: Path, *overrides: str, truth: Path | None = None):
+    """``python run.py`` as a user types it on the source of ``case`` and ``target`` (a variant of
+    its target), scored against ``truth`` (default: the case's), ``tracking=none`` and
+    ``overrides`` added; the checkout's run.py, as ``blendforge batch`` runs it. Returns the run's
+    metrics.json (None where it failed) and the finished process."""
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parent.parent
+    truth = Path(case) / "truth" if truth is None else truth
+    p = subprocess.run([sys.executable, str(repo / "run.py"), f"source.path={Path(case) / 'source'}",
+                        f"target.path={target}", f"target.groundtruth={truth}", f"output_dir={out}",
+                        "tracking=none", *overrides], capture_output=True, text=True, cwd=repo)
+    metrics = json.loads((Path(out) / "metrics.json").read_text()) if p.returncode == 0 else None
+    return metrics, p
+
+
 def on_a_body(ch: Character) -> tuple[Character, np.ndarray]:
     """``ch`` as the head of a whole figure in one mesh, as VRChat avatars' "Body" is: a torso with
     its neck (a cylinder 3 heads wide, 4 heads tall) under the head and two arms (cylinders) beside

@@ -1,13 +1,9 @@
 """An animation's head motion (framework.head_motion): taken out of the frames, expression kept."""
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import REPO
+from framework.benchmark import run_scored, with_performance
 from framework.errors import InputError
 from framework.head_motion import for_run, head_motion, rigid_to
 
@@ -108,18 +104,9 @@ def test_the_cli_takes_a_performances_head_motion_out(demo_vroid_case, tmp_path)
     case, frames, moved = demo_vroid_case
     scores = {}
     for name, anim, extra in (("still", frames, []), ("moved", moved, []), ("kept", moved, ["head_motion=keep"])):
-        tgt = tmp_path / name
-        tgt.mkdir()
-        for f in (case / "target").iterdir():
-            if f.is_file():
-                (tgt / f.name).write_bytes(f.read_bytes())
-        np.savez(tgt / "animation.npz", frames=anim)
-        out = tmp_path / f"run_{name}"
-        p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}", f"target.path={tgt}",
-                            f"target.groundtruth={case / 'truth'}", f"output_dir={out}", "backend=rig_regions",
-                            "tracking=none", *extra], capture_output=True, text=True, timeout=900, cwd=REPO)
-        assert p.returncode == 0, p.stderr[-2000:]
-        m = json.loads((out / "metrics.json").read_text())
+        tgt = with_performance(case, tmp_path / name, anim)         # the case's target given only anim
+        m, p = run_scored(case, tgt, tmp_path / f"run_{name}", "backend=rig_regions", *extra)
+        assert p.returncode == 0 and m is not None, p.stderr[-2000:]
         scores[name] = m["summary"]["all"]["rel_mean"]
         assert ("moves the whole head" in p.stdout) == (name == "moved")
         assert ("head_motion" in m) == (name == "moved")
@@ -145,3 +132,15 @@ def demo_vroid_case(demo, tmp_path_factory):
     moved, _ = _moved(frames, t.neutral, 5.0, 0.01)
     case = write_case(tmp_path_factory.mktemp("hm") / "case", s, t.replace(rig={}, animation=None), styled, {})
     return case, frames, moved
+
+
+def test_a_performance_script_refuses_a_case_without_a_rig(demo_vroid_case, capsys):
+    """examples/head_motion.py's and smooth_performances.py's command line
+    (framework.benchmark.performance_args): a case whose target has no rig to make performances
+    of is a usage error, one line and exit status 2."""
+    from framework.benchmark import performance_args
+
+    case, _, _ = demo_vroid_case
+    with pytest.raises(SystemExit) as e:
+        performance_args("a script", ["rig_regions"], "out", ["--case", str(case)])
+    assert e.value.code == 2 and "has no rig/ to make a performance of" in capsys.readouterr().err
