@@ -29,7 +29,7 @@ import numpy as np
 
 from .errors import check_choice
 
-__all__ = ["MODES", "rigid_to", "head_motion", "for_run"]
+__all__ = ["MODES", "mode", "rigid_to", "head_motion", "for_run"]
 
 MODES = ("auto", "keep")
 #: a frame moves the head where the KEEP share of its vertices that move least move this share of
@@ -37,6 +37,18 @@ MODES = ("auto", "keep")
 MIN_MOTION = 1e-3
 #: the share of a frame's vertices, those it moves least after the fit, that the fit is made on
 KEEP = 0.3
+#: the most vertices the gate and the fit look at (evenly spread over the vertex order)
+SAMPLE = 6000
+
+
+def mode(cfg: dict) -> str:
+    """The run's ``head_motion`` setting, checked: "auto" or "keep" (an :class:`InputError` else)."""
+    return check_choice("head_motion", cfg.get("head_motion", "auto"), MODES)
+
+
+def _spread(n: int, sample: int = SAMPLE) -> np.ndarray:
+    """Ids of at most ``sample`` of ``n`` vertices, evenly spread over the vertex order."""
+    return np.linspace(0, n - 1, min(sample, n)).round().astype(int)
 
 
 def rigid_to(X: np.ndarray, Y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,12 +67,12 @@ def rigid_to(X: np.ndarray, Y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
 
 
 def head_motion(neutral: np.ndarray, frames: np.ndarray, keep: float = KEEP, rounds: int = 8,
-                sample: int = 6000, chunk: int = 128) -> tuple[np.ndarray, np.ndarray]:
+                sample: int = SAMPLE, chunk: int = 128) -> tuple[np.ndarray, np.ndarray]:
     """The rigid motion (R (F, 3, 3), t (F, 3)) that takes each frame's head back onto the neutral,
     fitted on the ``keep`` share of its vertices that move least after the fit (a trimmed fit,
     ``rounds`` times; on at most ``sample`` vertices, evenly spread over the vertex order)."""
     N = np.asarray(neutral, np.float64)
-    idx = np.linspace(0, len(N) - 1, min(sample, len(N))).round().astype(int)
+    idx = _spread(len(N), sample)
     Y = N[idx]
     n_keep = max(3, int(keep * len(idx)))
     Rs, ts = [], []
@@ -84,12 +96,11 @@ def for_run(cfg: dict, ch, say: Callable[[str], None] = print, side: str = "targ
     (an expression leaves much of a head exactly still: at most 0.03% of it on the benchmark's
     performances, the artist head's included; a turn of 1 degree moves that share about 0.5%);
     only such frames are fitted and turned back."""
-    mode = check_choice("head_motion", cfg.get("head_motion", "auto"), MODES)
-    if mode == "keep" or ch.animation is None or not len(ch.animation):
+    if mode(cfg) == "keep" or ch.animation is None or not len(ch.animation):
         return ch, None
     N = np.asarray(ch.neutral, np.float64)
-    diag = float(np.linalg.norm(N.max(0) - N.min(0))) or 1.0
-    idx = np.linspace(0, len(N) - 1, min(6000, len(N))).round().astype(int)
+    diag = ch.diagonal or 1.0
+    idx = _spread(len(N))
     still = np.concatenate([np.quantile(np.linalg.norm(ch.animation[a:a + 256, idx] - N[idx], axis=2), KEEP, axis=1)
                             for a in range(0, len(ch.animation), 256)]) / diag
     moving = np.flatnonzero(still >= MIN_MOTION)

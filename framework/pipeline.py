@@ -69,7 +69,7 @@ def check_settings(cfg: dict[str, Any]) -> None:
     check_choice("landmarks", cfg.get("landmarks", "auto"), LANDMARK_MODES)
     check_choice("parts", cfg.get("parts", "auto"), parts.MODES)
     symmetry.mode(cfg)
-    check_choice("head_motion", cfg.get("head_motion", "auto"), head_motion.MODES)
+    head_motion.mode(cfg)
 
 
 def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dict[str, tuple[Character, dict]]:
@@ -220,11 +220,11 @@ def run(cfg) -> dict[str, Any]:
         source, target = sides["source"], sides["target"]
         truth = orientation.turn_shapes(truth, target.turn)
     with timer("head motion"):
-        still = {}
+        head_moved = {}                                 # side -> what was taken out of its animation
         for side in sides:
             sides[side], rep = head_motion.for_run(cfg, sides[side], side=side)
             if rep is not None:
-                still[side] = rep
+                head_moved[side] = rep
         source, target = sides["source"], sides["target"]
     backend, bname = make_backend(cfg), cfg["backend"]["_name_"]
     out_dir = Path(cfg.get("output_dir") or "outputs/run")
@@ -262,8 +262,8 @@ def run(cfg) -> dict[str, Any]:
             metrics["symmetry"] = mirrored
             if isinstance(report.get("sources"), dict):
                 report["sources"] = symmetry.annotate(report["sources"], mirrored)
-        if still:
-            metrics["head_motion"] = still
+        if head_moved:
+            metrics["head_motion"] = head_moved
         turned = {side: orientation.describe(ch.turn) for side, ch in sides.items() if ch.turn is not None}
         if turned:
             metrics["turned"] = turned
