@@ -17,7 +17,6 @@ import argparse
 import json
 import re
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,6 +28,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from framework import orientation as O  # noqa: E402
+from framework.benchmark import run_scored  # noqa: E402
 from framework.io import load_character, write_obj  # noqa: E402
 from framework.io.obj import read_obj  # noqa: E402
 
@@ -80,15 +80,13 @@ def main() -> None:
             shutil.rmtree(folder)
         tgt, truth = write_turned(case, folder, R, not args.no_landmarks)
         t0 = time.time()
-        p = subprocess.run([sys.executable, str(REPO / "run.py"), f"source.path={case / 'source'}",
-                            f"target.path={tgt}", f"target.groundtruth={truth}", f"output_dir={folder / 'out'}",
-                            f"backend={args.backend}", "tracking=none"], capture_output=True, text=True, cwd=REPO)
+        m, p = run_scored(case, tgt, folder / "out", f"backend={args.backend}", truth=truth)
         secs = time.time() - t0
         said = re.search(r"(faces [^ ]+ with [XYZ] up \([^)]*\))", p.stdout)
-        if p.returncode != 0:
+        if m is None:
             print(f"| {O.describe(O.FACINGS[k])} | failed: {p.stderr.strip().splitlines()[-1][:160]} | - | {secs:.0f} |")
             continue
-        s = json.loads((folder / "out" / "metrics.json").read_text())["summary"]["all"]
+        s = m["summary"]["all"]
         print(f"| {O.describe(O.FACINGS[k])} | {said.group(1) if said else 'nothing (upright)'} | "
               f"{s['rel_mean']:.3f} / {s['rel_global']:.3f} / {s['cos_mean']:.3f} | {secs:.0f} |", flush=True)
     if not args.keep:
