@@ -619,10 +619,9 @@ def test_lids_alone_by_their_motion_restyle_nothing_whatever_their_names(demo_vr
     dt = create("backend", "deformation_transfer").transfer(s, cut)
     e_rr, e_dt = (evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for x in (out, dt))
     assert e_rr < e_dt, (e_rr, e_dt)
-    mouth = cut.replace(rig={**cut.rig, "Shape4": t.rig["Fcl_MTH_A"]}, animation=None) if given == "controllers" else None
-    if mouth is not None:
+    if given == "controllers":
         rr2 = create("backend", "rig_regions")
-        rr2.transfer(s, mouth)
+        rr2.transfer(s, cut.replace(rig={**cut.rig, "Shape4": t.rig["Fcl_MTH_A"]}, animation=None))
         assert rr2.report_["rig/style/applied"] is True
 
 
