@@ -7,7 +7,7 @@ from framework.evaluation import evaluate
 from framework.registry import create, load_plugins
 from framework.rigs import FANGS, RIG_RECIPES, realistic_rig, style_shapes, with_fangs
 from framework.synth import arkit_weights
-from plugins.backends.rig_regions import (ALONE_AT_LEAST, SHARE_FROM, STYLE_FROM, alone_at, half_weights,
+from plugins.backends.rig_regions import (ALONE_AT_LEAST, REACH, SHARE_FROM, STYLE_FROM, alone_at, half_weights,
                                           limit_change, style_map, mid_plane, mirror_name, nonneg_fit,
                                           not_expressions, sparse_gram_fit, sparse_nonneg_fit, unmix_rig)
 
@@ -316,6 +316,42 @@ def test_the_artist_heads_own_blinks_keep_its_eye_closes_from_sizing_the_eye_tur
     biggest = max(((n, v["size"]) for n, v in ps.items()), key=lambda kv: kv[1])
     assert biggest[1] < 2.5, biggest
     assert err < 0.75, err
+
+
+def test_a_growth_beyond_a_faces_reach_is_not_taken():
+    """A shape whose largest vertex motion, grown, would pass ``reach`` keeps its transfer's size and
+    is reported with its factor and where it would reach (in REACH's units); a shape not fitted
+    (the target's own) is left as it is."""
+    G = np.zeros((3, 4, 3))
+    G[0, 1, 1], G[1, 2, 0] = 0.5, -0.25                  # largest motions 0.5 and 0.25
+    fits = {"jawOpen": {"k": 0}, "mouthClose": {"k": 1}}
+    far: dict = {}
+    kept = create("backend", "rig_regions")._within_reach(
+        {"jawOpen": 4.0, "mouthClose": 4.0, "eyeBlinkLeft": 50.0}, G, fits, REACH, far)
+    assert kept == {"mouthClose": 4.0, "eyeBlinkLeft": 50.0}          # 1.0 and not fitted
+    assert far == {"jawOpen": [4.0, pytest.approx(2.0)]}
+
+
+@pytest.mark.parametrize("factor", [10.0, 100.0])
+def test_a_controller_out_of_scale_sizes_nothing_and_every_shape_stays_in_reach(demo_vroid, demo_vroid_result,
+                                                                                factor):
+    """A controller made ``factor`` x too large (a vowel "A" whose chin drops several head widths) is
+    out of scale: it sizes no shape, by its own size or its recipe, and neither restyles nor unmixes
+    the transfers. Before, it grew jawOpen to its size and, shared, the whole mouth (the anime
+    head's VRoid rig with ``Fcl_MTH_A`` 100 x: 27.6 per shape, against 0.211 as made; now 0.225).
+    Every shape stays within REACH eye-corner distances, and the error stays near the rig's as
+    made."""
+    s, t, truth, _ = demo_vroid
+    _, rr0, out0 = demo_vroid_result
+    big = t.replace(rig={**t.rig, "Fcl_MTH_A": t.neutral + factor * (t.rig["Fcl_MTH_A"] - t.neutral)})
+    rr = create("backend", "rig_regions")
+    out = rr.transfer(s, big)
+    e0, e = (evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for x in (out0, out))
+    assert e < e0 + 0.03, (e, e0)
+    _, unit = mid_plane(t)
+    assert max(float(np.linalg.norm(out[n] - t.neutral, axis=1).max()) for n in out) <= REACH * unit
+    assert rr.report_["rig/out_of_scale"] == ["Fcl_MTH_A"] and "rig/out_of_scale" not in rr0.report_
+    assert not any("Fcl_MTH_A uses it" in v for v in rr.report_["sources"].values())
 
 
 def test_shapes_that_move_like_a_grown_one_share_its_growth():

@@ -110,6 +110,15 @@ OUTLIER_FROM, OUTLIER_SIGMAS, OUTLIER_GAP, OUTLIER_MOST = 0.9, 4.0, 0.3, 0.25
 #: the artist head, and would grow it 9.6 x)
 ALONE_AT_LEAST = 0.7
 
+#: no vertex of a face's expression moves farther than REACH times the face's width unit (the
+#: distance between its outer eye corners, :func:`mid_plane`): the truths of every benchmark head move
+#: at most 0.62 of it (jawOpen on the anime head; the artist head's 0.44), their rigs' largest
+#: controllers 0.32-0.55 (a vowel "A"). A growth that would take a shape beyond it comes from a
+#: controller out of scale (one made 10 x too large: the anime head's VRoid rig with its
+#: ``Fcl_MTH_A`` so grew jawOpen 10.8 x and, shared, the whole mouth: 0.211 -> 2.40 per shape) and
+#: is not taken (:meth:`RigRegionsBackend._within_reach`)
+REACH = 1.5
+
 
 def alone_at(controller_size: float, kappa: float) -> float:
     """The share of a shape's transfer one controller must explain to size it: ``controller_size``
@@ -801,19 +810,28 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             recovered = (atom_names, A)
             atom_names, A, kind = rig_atoms(target, self.max_frames, self.seed, recover=False)
             kappa = self._threshold_scale(G0, A)
+        x0, unit = mid_plane(target)
+        # a controller out of scale (a vertex moved beyond a face's reach, REACH) sizes no shape, and
+        # neither restyles nor unmixes the transfers: least squares would fit it before every other
+        in_scale = (np.linalg.norm(A, axis=2).max(1) <= REACH * unit) if len(A) else np.zeros(0, bool)
+        if not in_scale.all():
+            self.report_["rig/out_of_scale"] = [atom_names[j] for j in np.nonzero(~in_scale)[0]]
+        A_in = A[in_scale]
         restyled = None
-        if self.style_map and len(A):
-            restyled = self._restyle(G0, A, target.triangles, kappa, atom_names, names)
+        if self.style_map and len(A_in):
+            restyled = self._restyle(G0, A_in, target.triangles, kappa,
+                                     [n for n, ok in zip(atom_names, in_scale) if ok], names)
         restyle_change = None                                   # per shape, where the transfers were restyled
         if restyled is not None:
             G0, restyle_change = restyled
         masks = region_masks(G0, target.triangles, self.support)
         G, unmixed, recipes = G0, np.zeros(len(names)), None
-        if self.unmix_prior > 0 and len(A):
-            G, recipes = unmix_rig(G0, A, masks, self.unmix_prior, max_shapes=self.unmix_max_shapes)
+        if self.unmix_prior > 0 and len(A_in):
+            G, got = unmix_rig(G0, A_in, masks, self.unmix_prior, max_shapes=self.unmix_max_shapes)
+            recipes = np.zeros((len(A), len(names)))            # (controllers, shapes): none out of scale
+            recipes[in_scale] = got
             G, unmixed = limit_change(G0, G, self.unmix_max_change)
             self.report_["rig/unmix_mean_change"] = float(unmixed.mean())
-        x0, unit = mid_plane(target)
         hp = half_weights(target.neutral[:, 0], x0, self.split_width * unit)    # +x half
         halves = {"+x": hp, "-x": 1.0 - hp}
         controllers = kind == "controllers"
@@ -844,6 +862,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             explained[n] = e
             alone = (self._alone(P, b, e, at) if self.rescale and sized else {})
+            alone = {j: v for j, v in alone.items() if in_scale[j]}
             fits[n] = dict(k=k, m=m, w=w, atoms=atoms, c=c, gb=gb, side=side, alone=alone)
         named = self._named(fits, atom_names, A, halves, G) if controllers and self.named_blinks else {}
         if recovered is not None and self.recovered_blinks:
@@ -852,12 +871,16 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             # the artist's own blink, not its transfer, is what a controller that closes the eye is
             # measured against for owning it: against the transfer, Fcl_EYE_Joy (a blink and a cheek)
             # explained the artist head's eyeLookDownLeft as well and grew it 1.95 x
-            fits[n]["alone"] = self._claims(fits[n], part, at)
+            fits[n]["alone"] = {j: v for j, v in self._claims(fits[n], part, at).items() if in_scale[j]}
         evidence = self._kept_evidence(fits, kept, out, N0, names, masks, G, A, halves,
                                        at if self.rescale and sized else None) if len(A) else {}
         grown = self._exclusive_growth(fits)
         grown.update({n: along for n, (_, _, _, along) in named.items()})
         grown.update(evidence)
+        far: dict[str, list] = {}                       # growths not taken: beyond a face's reach
+        grown = self._within_reach(grown, G0, fits, REACH * unit, far)
+        for n in far:
+            named.pop(n, None)                          # an artist's blink out of scale: fitted as any shape
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
         # a recovered controller's size is an estimate from the frames (ict_cartoon_vroid_anim's left eye
         # close 2.39 x the transfer, the given rig's 1.38): shared across a whole region it spread to a
@@ -871,7 +894,10 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                      if self.recipe_size and sized and recipes is not None and trust > 0 else {})
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
         shared = {n: v for n, v in shared.items() if n not in by_recipe}
-        growth = {n: v for n, (v, _) in {**shared, **by_recipe}.items()}
+        growth = self._within_reach({n: v for n, (v, _) in {**shared, **by_recipe}.items()}, G0, fits,
+                                    REACH * unit, far)
+        shared = {n: v for n, v in shared.items() if n in growth}
+        by_recipe = {n: v for n, v in by_recipe.items() if n in growth}
         # another artist's rig: what the rig does not make moves as far as the transfers are trusted (the
         # shapes it makes keep the transfer's size, measured better; a controller's size is the artist's)
         trusted = kappa ** self.size_trust_power if self.size_trust else 1.0
@@ -924,6 +950,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             elif n in by_recipe:
                 sources[n] += (f", grown {by_recipe[n][0]:.2f} x: {by_recipe[n][1]} uses it that far "
                                f"(no controller moves a shape beyond its extreme)")
+            if n in far:
+                sources[n] += (f", not grown {far[n][0]:.2f} x (that would move it {far[n][1]:.2f} x the "
+                               f"distance between the eye corners: a controller out of scale)")
         self.report_.update({
             "rig/atoms": len(A), "rig/kind": {"recovered": "controllers recovered from the animation",
                                               "frames": "animation frames"}.get(kind, kind),
@@ -940,6 +969,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/grown_shared": {n: [round(v, 4), p] for n, (v, p) in shared.items()},
             "rig/grown_by_recipe": {n: [round(v, 4), p] for n, (v, p) in by_recipe.items()},
             "rig/sized_down": sized_down,
+            "rig/out_of_reach": far,
             "sources": sources,
         })
         return out
@@ -1213,6 +1243,22 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                     best = (grow, p)
             if best[0] >= least:
                 out[n] = best
+        return out
+
+    @staticmethod
+    def _within_reach(growth: dict[str, float], G: np.ndarray, fits: dict[str, dict], reach: float,
+                      far: dict[str, list]) -> dict[str, float]:
+        """``growth`` (shape -> factor) less the factors that would move a shape's transfer (its
+        largest vertex motion in G) farther than ``reach`` (:data:`REACH` face width units): those
+        go to ``far`` (shape -> [factor, the motion it would reach, in width units]). Shapes not
+        fitted (the target's own, kept as they are) are left."""
+        out = {}
+        for n, f in growth.items():
+            top = f * float(np.linalg.norm(G[fits[n]["k"]], axis=1).max()) if n in fits else 0.0
+            if top > reach:
+                far[n] = [round(f, 4), round(top / reach * REACH, 3)]
+            else:
+                out[n] = f
         return out
 
     @staticmethod
