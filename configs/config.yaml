@@ -26,6 +26,7 @@ target:
 parts: auto          # auto: teeth, eyes, lashes ... (pieces of the mesh, other meshes of a glTF) move by their kind | off: the backend moves the whole mesh
 symmetry: auto       # auto: a mirror-symmetric target gets mirror-consistent shapes (each Left/Right pair the other's mirror image) | off
 head_motion: auto    # auto: an animation whose frames move the whole head (a capture, a vertex cache) has that turn and shift taken out for the work | keep
+glitches: drop       # drop: an animation's few frames that move a vertex farther than any expression (1.5 x the eye corners' distance: a vertex cache's broken frame) are left out for the work | keep
 eye_degrees: 30.0    # eyeLook* at weight 1 where the source's eyes do not turn
 landmarks: auto      # auto: if a character has no landmarks.json, both get MediaPipe's (on renders) | fill: only the missing | off
 cache_dir: null      # renders and face-model outputs by content hash (null = $BLENDFORGE_CACHE or ~/.cache/blendforge; off = none)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from . import arkit, head_motion, orientation, parts, seams, symmetry
+from . import arkit, head_motion, orientation, parts, reach, seams, symmetry
 from .character import Character
 from .demo import DEMO_GROUNDTRUTH, DEMO_SOURCE, DEMO_TARGET
 from .errors import InputError, ResourceError, TrainingError, check_choice
@@ -64,12 +64,14 @@ LANDMARK_MODES = ("auto", "fill", "off")
 
 
 def check_settings(cfg: dict[str, Any]) -> None:
-    """The run's own word settings (``landmarks``, ``parts``, ``symmetry``), checked before any
-    work: a bad one is an :class:`InputError` naming it and the words it takes."""
+    """The run's own word settings (``landmarks``, ``parts``, ``symmetry``, ``head_motion``,
+    ``glitches``), checked before any work: a bad one is an :class:`InputError` naming it and the
+    words it takes."""
     check_choice("landmarks", cfg.get("landmarks", "auto"), LANDMARK_MODES)
     check_choice("parts", cfg.get("parts", "auto"), parts.MODES)
     symmetry.mode(cfg)
     head_motion.mode(cfg)
+    reach.mode(cfg)
 
 
 def fill_landmarks(cfg: dict[str, Any], characters: dict[str, Character]) -> dict[str, tuple[Character, dict]]:
@@ -225,6 +227,11 @@ def run(cfg) -> dict[str, Any]:
             sides[side], rep = head_motion.for_run(cfg, sides[side], side=side)
             if rep is not None:
                 head_moved[side] = rep
+        glitches = {}                                   # side -> its animation's frames beyond an expression's reach
+        for side in sides:                              # after the head's motion: a turn moves the back of the head far
+            sides[side], rep = reach.for_run(cfg, sides[side], side=side)
+            if rep is not None:
+                glitches[side] = rep
         source, target = sides["source"], sides["target"]
     backend, bname = make_backend(cfg), cfg["backend"]["_name_"]
     out_dir = Path(cfg.get("output_dir") or "outputs/run")
@@ -264,6 +271,8 @@ def run(cfg) -> dict[str, Any]:
                 report["sources"] = symmetry.annotate(report["sources"], mirrored)
         if head_moved:
             metrics["head_motion"] = head_moved
+        if glitches:
+            metrics["glitches"] = glitches
         turned = {side: orientation.describe(ch.turn) for side, ch in sides.items() if ch.turn is not None}
         if turned:
             metrics["turned"] = turned

@@ -28,6 +28,28 @@ def demo():
 
 
 @pytest.fixture(scope="session")
+def demo_vroid_performance(demo, tmp_path_factory):
+    """(case folder, frames (120, V, 3)): the demo pair as a case whose target has no rig, and a
+    performance of a VRoid-style rig made from its truth (``framework.rigs``), to give it
+    (``framework.benchmark.with_performance``)."""
+    import numpy as np
+
+    from framework.benchmark import write_case
+    from framework.rigs import realistic_rig, style_shapes
+
+    s, t, gt = demo
+    styled = style_shapes(t.neutral, gt, seed=3)
+    rigged, _ = realistic_rig(t, styled, "vroid", seed=0, jitter=0.0)
+    rng = np.random.default_rng(2)
+    names = sorted(rigged.rig)
+    D = np.stack([rigged.rig[k] - t.neutral for k in names])
+    W = np.clip(rng.uniform(-1.5, 1.0, (120, len(D))), 0, 1)
+    frames = (t.neutral[None] + np.einsum("fk,kvc->fvc", W, D)).astype(np.float32)
+    case = write_case(tmp_path_factory.mktemp("perf") / "case", s, t.replace(rig={}, animation=None), styled, {})
+    return case, frames
+
+
+@pytest.fixture(scope="session")
 def ict_face_head():
     """ICT FaceKit's face + head region (11,248 vertices) with its expressions."""
     from framework.synth import load_ict

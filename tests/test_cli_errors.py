@@ -183,6 +183,8 @@ def test_ground_truth_in_other_units_is_one_line_not_a_score_of_one(good_target,
     ("landmarks=maybe", "landmarks", "must be one of 'auto', 'fill', 'off', got 'maybe'"),
     ("parts=none", "parts", "must be 'auto' or 'off', got 'none'"),
     ("symmetry=yes", "symmetry", "must be 'auto' or 'off', got 'yes'"),
+    ("head_motion=stabilize", "head_motion", "must be 'auto' or 'keep', got 'stabilize'"),
+    ("glitches=skip", "glitches", "must be 'drop' or 'keep', got 'skip'"),
     # overrides Hydra cannot apply: checked before Hydra runs the job, the only line on stderr
     ("backend=rig_region", "backend=rig_region", "no such backend (did you mean rig_regions?); choose one of blend, "),
     ("backend=rig_regions backend.calibrat=0.9", "backend.calibrat=0.9",

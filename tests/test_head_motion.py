@@ -115,24 +115,12 @@ def test_the_cli_takes_a_performances_head_motion_out(demo_vroid_case, tmp_path)
 
 
 @pytest.fixture(scope="module")
-def demo_vroid_case(demo, tmp_path_factory):
-    """The demo pair as a case folder whose target has a VRoid-style rig's performance: its frames
-    as made and turned (up to 5 degrees) and shifted (1%) frame by frame."""
-    from framework.benchmark import write_case
-    from framework.rigs import realistic_rig, style_shapes
-
-    s, t, gt = demo
-    styled = style_shapes(t.neutral, gt, seed=3)
-    rigged, _ = realistic_rig(t, styled, "vroid", seed=0, jitter=0.0)
-    rng = np.random.default_rng(2)
-    names = sorted(rigged.rig)
-    D = np.stack([rigged.rig[k] - t.neutral for k in names])
-    W = np.clip(rng.uniform(-1.5, 1.0, (120, len(D))), 0, 1)
-    frames = (t.neutral[None] + np.einsum("fk,kvc->fvc", W, D)).astype(np.float32)
-    moved, _ = _moved(frames, t.neutral, 5.0, 0.01)
-    case = write_case(tmp_path_factory.mktemp("hm") / "case", s, t.replace(rig={}, animation=None), styled, {})
+def demo_vroid_case(demo, demo_vroid_performance):
+    """The demo VRoid performance's case (conftest): its frames as made and turned (up to 5
+    degrees) and shifted (1%) frame by frame."""
+    case, frames = demo_vroid_performance
+    moved, _ = _moved(frames, demo[1].neutral, 5.0, 0.01)
     return case, frames, moved
-
 
 def test_a_performance_script_refuses_a_case_without_a_rig(demo_vroid_case, capsys):
     """examples/head_motion.py's and smooth_performances.py's command line

@@ -75,6 +75,7 @@ import numpy as np
 
 from framework import landmarks as lm
 from framework.arkit import blink_controller, mirror_name
+from framework.reach import REACH, face_unit
 from framework.registry import check_name, register
 
 from .rig_dictionary import (MixedExpressions, RigDictionaryBackend, frame_offsets, geometric_starts,
@@ -110,15 +111,6 @@ OUTLIER_FROM, OUTLIER_SIGMAS, OUTLIER_GAP, OUTLIER_MOST = 0.9, 4.0, 0.3, 0.25
 #: the artist head, and would grow it 9.6 x)
 ALONE_AT_LEAST = 0.7
 
-#: no vertex of a face's expression moves farther than REACH times the face's width unit (the
-#: distance between its outer eye corners, :func:`mid_plane`): the truths of every benchmark head move
-#: at most 0.62 of it (jawOpen on the anime head; the artist head's 0.44), their rigs' largest
-#: controllers 0.32-0.55 (a vowel "A"). A growth that would take a shape beyond it comes from a
-#: controller out of scale (one made 10 x too large: the anime head's VRoid rig with its
-#: ``Fcl_MTH_A`` so grew jawOpen 10.8 x and, shared, the whole mouth: 0.211 -> 2.40 per shape) and
-#: is not taken (:meth:`RigRegionsBackend._within_reach`)
-REACH = 1.5
-
 
 def alone_at(controller_size: float, kappa: float) -> float:
     """The share of a shape's transfer one controller must explain to size it: ``controller_size``
@@ -131,20 +123,17 @@ def mid_plane(target) -> tuple[float, float]:
     """x of the face's mid-plane and the face's width unit (heads face +Z with Y up).
 
     The mid-plane is the mean x of the mid-line landmarks (:data:`framework.landmarks.MIDLINE`)
-    when at least three are known, else the median x of the mesh; the unit is the distance
-    between the outer eye corners, else half the mesh's width.
+    when at least three are known, else the median x of the mesh; the unit is
+    :func:`framework.reach.face_unit` (the distance between the outer eye corners, else half the
+    mesh's width).
     """
     V, lmk = target.neutral, target.landmarks
     x0 = float(np.median(V[:, 0]))
-    unit = float(np.ptp(V[:, 0])) / 2
     if lmk is not None:
         ids = [i for i in lm.MIDLINE if lmk[i] >= 0]
         if len(ids) >= 3:
             x0 = float(V[lmk[ids], 0].mean())
-        a, b = (lmk[i] for i in lm.EYE_CORNERS)
-        if a >= 0 and b >= 0:
-            unit = float(np.linalg.norm(V[a] - V[b]))
-    return x0, unit
+    return x0, face_unit(V, lmk)
 
 
 def half_weights(x: np.ndarray, x0: float, width: float) -> np.ndarray:
