@@ -1100,6 +1100,23 @@ def test_a_performances_controllers_are_recovered_at_their_size():
     assert performance_controllers(rng.normal(size=(300, 500)), max_atoms=20) is None
 
 
+def test_a_short_dense_performance_is_not_a_rigs_mixes_and_a_range_of_motion_is():
+    """120 frames of 12 controllers, about 4 at once: 94 of the frames are extreme rays, most of
+    them and far more than the frames' rank (12), so the "controllers" would be frames that show
+    none alone: None (the frames are the rig). A range of motion, each controller alone in a frame
+    of its own, needs every frame but no more than the rank: all 12 come back at their size."""
+    from plugins.backends.rig_regions import performance_controllers
+
+    rng = np.random.default_rng(5)
+    C = np.abs(rng.normal(size=(12, 600))) * (rng.random((12, 600)) < 0.3)
+    F = np.clip(rng.uniform(-1.5, 1.0, (120, 12)), 0, 1) @ C
+    assert len(performance_controllers(F, sketch=256, most=2.0)[0]) == 94          # the rule off
+    assert performance_controllers(F, sketch=256) is None
+    assert performance_controllers(F, sketch=256, per_rank=8.0) is not None        # 94 < 8 x 12
+    ids, size = performance_controllers(C, sketch=256)
+    assert sorted(ids.tolist()) == list(range(12)) and np.allclose(size, 1.0)
+
+
 def test_the_lazy_search_for_a_performances_controllers_chooses_as_refitting_every_frame_does():
     """performance_controllers refits only the frames whose last residual could still be the worst
     (a residual only falls as frames join): on random cones it picks the same frames, in the same

@@ -402,7 +402,8 @@ def distinct_frames(F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
 
 
 def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 100, pool: int = 2000,
-                            sketch: int = 512, seed: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
+                            sketch: int = 512, seed: int = 0, most: float = 0.5,
+                            per_rank: float = 3.0) -> tuple[np.ndarray, np.ndarray] | None:
     """The controllers a performance was made with, out of its frames F (N, P) (offsets).
 
     A performance of a rig is non-negative mixes of its controllers, so the controllers are the
@@ -420,7 +421,16 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
 
     Returns:
         (ids of the chosen frames, each one's size: the controller is ``size * F[id]``), or None
-        when ``max_atoms`` frames do not explain the performance to ``tol`` (not a rig's mixes).
+        when ``max_atoms`` frames do not explain the performance to ``tol``, or when more than
+        ``most`` of its (moving) frames are needed and more than ``per_rank`` times the frames'
+        rank (singular values above 1e-3 of the largest): not a rig's mixes but a short
+        performance where many controllers move at once, each frame its own extreme (the demo
+        target's VRoid rig, rank 22, 120 frames of 12 controllers at once: 86 "controllers", sized
+        by frames that show none alone, 0.343 per shape, against 0.252 with the frames themselves as
+        the rig). A range of motion, each controller alone in a frame of its own, needs every frame
+        but no more than its rank, and is recovered. (On the anime head's VRoid rig, rank about 30,
+        the recovery measured better than the frames with up to 63 "controllers", 2.1 x, of 1,200
+        frames; see ``examples/smooth_performances.py``.)
     """
     import heapq
 
@@ -480,6 +490,10 @@ def performance_controllers(F: np.ndarray, tol: float = 0.05, max_atoms: int = 1
             if residuals(others, U[[j]])[0] < tol:
                 chosen, pruned = others, True
                 break
+    if len(chosen) > most * len(keep):
+        sv = np.linalg.svd(Y, compute_uv=False)
+        if len(chosen) > per_rank * int((sv > 1e-3 * sv[0]).sum()):
+            return None
     Cw = gram_nnls(Y[chosen], Y)[0]                         # (frames, chosen): every frame's mix
     alone = Cw * yn[chosen][None, :] >= 0.97 * yn[:, None]
     size = np.maximum(1.0, np.where(alone, Cw, 1.0).max(0))
