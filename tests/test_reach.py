@@ -90,3 +90,41 @@ def test_the_cli_leaves_a_performances_broken_frames_out(demo_vroid_performance,
         assert ("glitches" in m) == (name == "broken")
         assert rep.get("rig/out_of_scale") == (["frame 3", "frame 10"] if name == "kept" else None), rep
     assert scores["broken"] == pytest.approx(scores["clean"], abs=0.002), scores
+
+
+def test_odd_inputs_writes_the_variants_it_says(demo, tmp_path):
+    """examples/odd_inputs.py's targets: the largest controller scaled 3, 10 and 100 x (the others
+    as they are), a 1,200-frame performance with frame 5 at the origin or one of its vertices
+    thrown 100 head sizes along each axis, and 120 dense frames; each broken performance also with
+    glitches=keep."""
+    from framework.benchmark import write_case
+    from framework.io import load_character
+    from framework.rigs import realistic_rig, style_shapes
+    from test_rig_regions import _example
+
+    s, t, gt = demo
+    styled = style_shapes(t.neutral, gt, seed=3)
+    rigged, _ = realistic_rig(t, styled, "vroid", seed=0, jitter=0.0)
+    case = write_case(tmp_path / "case", s, rigged.replace(animation=None), styled, {})
+    tgt = load_character(case / "target")
+    rows = list(_example("odd_inputs").variants(case, tmp_path / "odd", tgt))
+    labels = [r[0] for r in rows]
+    assert len(rows) == 11 and labels[0] == "rig as made" and rows[0][2] == case / "target"
+    big = labels[1].split(" x ")[0]
+    D = {k: v - tgt.neutral for k, v in tgt.rig.items()}
+    assert big == max(D, key=lambda k: np.linalg.norm(D[k], axis=1).max())
+    for (label, c, tdir, extra), f in zip(rows[1:4], (3, 10, 100)):
+        x = load_character(tdir)
+        np.testing.assert_allclose(x.rig[big] - x.neutral, f * D[big], atol=1e-4 * f)
+        other = next(k for k in D if k != big)
+        np.testing.assert_allclose(x.rig[other], tgt.rig[other], atol=1e-6)
+    perf = {label: load_character(tdir) for label, _, tdir, extra in rows[4:9] if not extra}
+    clean, origin, thrown = (perf[k].animation for k in perf)
+    assert clean.shape[0] == 1200 and not perf[next(iter(perf))].rig
+    assert np.all(origin[5] == 0) and np.array_equal(np.delete(origin, 5, 0), np.delete(clean, 5, 0))
+    moved = np.abs(thrown[5] - clean[5])
+    assert np.count_nonzero(moved.max(1)) == 1
+    np.testing.assert_allclose(moved.max(0), 100 * tgt.diagonal, rtol=1e-4)      # each axis
+    assert [r[3] for r in rows[4:9]] == [[], [], ["glitches=keep"], [], ["glitches=keep"]]
+    dense = load_character(rows[9][2]).animation
+    assert dense.shape[0] == 120 and rows[10][3] == ["backend.recover_controllers=false"]
