@@ -222,16 +222,14 @@ def run(cfg) -> dict[str, Any]:
         source, target = sides["source"], sides["target"]
         truth = orientation.turn_shapes(truth, target.turn)
     with timer("head motion"):
-        head_moved = {}                                 # side -> what was taken out of its animation
+        # metrics key -> side -> what was taken out of its animation: the head's motion, then the frames
+        # beyond an expression's reach (after the head's motion: a turn moves the back of the head far)
+        cleaned = {"head_motion": {}, "glitches": {}}
         for side in sides:
-            sides[side], rep = head_motion.for_run(cfg, sides[side], side=side)
-            if rep is not None:
-                head_moved[side] = rep
-        glitches = {}                                   # side -> its animation's frames beyond an expression's reach
-        for side in sides:                              # after the head's motion: a turn moves the back of the head far
-            sides[side], rep = reach.for_run(cfg, sides[side], side=side)
-            if rep is not None:
-                glitches[side] = rep
+            for key, step in (("head_motion", head_motion), ("glitches", reach)):
+                sides[side], rep = step.for_run(cfg, sides[side], side=side)
+                if rep is not None:
+                    cleaned[key][side] = rep
         source, target = sides["source"], sides["target"]
     backend, bname = make_backend(cfg), cfg["backend"]["_name_"]
     out_dir = Path(cfg.get("output_dir") or "outputs/run")
@@ -269,10 +267,7 @@ def run(cfg) -> dict[str, Any]:
             metrics["symmetry"] = mirrored
             if isinstance(report.get("sources"), dict):
                 report["sources"] = symmetry.annotate(report["sources"], mirrored)
-        if head_moved:
-            metrics["head_motion"] = head_moved
-        if glitches:
-            metrics["glitches"] = glitches
+        metrics.update({key: done for key, done in cleaned.items() if done})
         turned = {side: orientation.describe(ch.turn) for side, ch in sides.items() if ch.turn is not None}
         if turned:
             metrics["turned"] = turned

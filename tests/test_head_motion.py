@@ -122,6 +122,7 @@ def demo_vroid_case(demo, demo_vroid_performance):
     moved, _ = _moved(frames, demo[1].neutral, 5.0, 0.01)
     return case, frames, moved
 
+
 def test_a_performance_script_refuses_a_case_without_a_rig(demo_vroid_case, capsys):
     """examples/head_motion.py's and smooth_performances.py's command line
     (framework.benchmark.performance_args): a case whose target has no rig to make performances

@@ -47,7 +47,7 @@ def test_broken_frames_are_left_out_and_the_others_kept_as_they_are(demo, demo_v
     assert len(said) == 1 and "2 of its animation's 120 frames (frame 3, 10)" in said[0]
     # a clean performance, and glitches=keep, leave the frames as they are
     same, none = for_run({}, t.replace(animation=frames), say=said.append)
-    assert none is None and same.animation is frames or np.array_equal(same.animation, frames)
+    assert none is None and (same.animation is frames or np.array_equal(same.animation, frames))
     kept, none = for_run({"glitches": "keep"}, t.replace(animation=_glitched(t, frames)), say=said.append)
     assert none is None and len(kept.animation) == 120 and len(said) == 1
 

@@ -319,15 +319,15 @@ def test_the_artist_heads_own_blinks_keep_its_eye_closes_from_sizing_the_eye_tur
 
 
 def test_a_growth_beyond_a_faces_reach_is_not_taken():
-    """A shape whose largest vertex motion, grown, would pass ``reach`` keeps its transfer's size and
-    is reported with its factor and where it would reach (in REACH's units); a shape not fitted
-    (the target's own) is left as it is."""
+    """A shape whose largest vertex motion, grown, would pass REACH face width units keeps its
+    transfer's size and is reported with its factor and where it would reach (in width units); a
+    shape not fitted (the target's own) is left as it is."""
     G = np.zeros((3, 4, 3))
     G[0, 1, 1], G[1, 2, 0] = 0.5, -0.25                  # largest motions 0.5 and 0.25
     fits = {"jawOpen": {"k": 0}, "mouthClose": {"k": 1}}
     far: dict = {}
-    kept = create("backend", "rig_regions")._within_reach(
-        {"jawOpen": 4.0, "mouthClose": 4.0, "eyeBlinkLeft": 50.0}, G, fits, REACH, far)
+    kept = create("backend", "rig_regions")._within_reach(      # a face width unit of 1: reach REACH
+        {"jawOpen": 4.0, "mouthClose": 4.0, "eyeBlinkLeft": 50.0}, G, fits, 1.0, far)
     assert kept == {"mouthClose": 4.0, "eyeBlinkLeft": 50.0}          # 1.0 and not fitted
     assert far == {"jawOpen": [4.0, pytest.approx(2.0)]}
 

@@ -881,7 +881,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         grown.update({n: along for n, (_, _, _, along) in named.items()})
         grown.update(evidence)
         far: dict[str, list] = {}                       # growths not taken: beyond a face's reach
-        grown = self._within_reach(grown, G0, fits, REACH * unit, far)
+        grown = self._within_reach(grown, G0, fits, unit, far)
         for n in far:
             named.pop(n, None)                          # an artist's blink out of scale: fitted as any shape
         trust = float(np.clip((kappa - SHARE_FROM) / (1.0 - SHARE_FROM), 0.0, 1.0))
@@ -898,7 +898,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
         shared = {n: v for n, v in shared.items() if n not in by_recipe}
         growth = self._within_reach({n: v for n, (v, _) in {**shared, **by_recipe}.items()}, G0, fits,
-                                    REACH * unit, far)
+                                    unit, far)
         shared = {n: v for n, v in shared.items() if n in growth}
         by_recipe = {n: v for n, v in by_recipe.items() if n in growth}
         # another artist's rig: what the rig does not make moves as far as the transfers are trusted (the
@@ -1249,17 +1249,17 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         return out
 
     @staticmethod
-    def _within_reach(growth: dict[str, float], G: np.ndarray, fits: dict[str, dict], reach: float,
+    def _within_reach(growth: dict[str, float], G: np.ndarray, fits: dict[str, dict], unit: float,
                       far: dict[str, list]) -> dict[str, float]:
         """``growth`` (shape -> factor) less the factors that would move a shape's transfer (its
-        largest vertex motion in G) farther than ``reach`` (:data:`REACH` face width units): those
-        go to ``far`` (shape -> [factor, the motion it would reach, in width units]). Shapes not
+        largest vertex motion in G) farther than :data:`REACH` face width units ``unit``: those go
+        to ``far`` (shape -> [factor, the motion it would reach, in width units]). Shapes not
         fitted (the target's own, kept as they are) are left."""
         out = {}
         for n, f in growth.items():
             top = f * float(np.linalg.norm(G[fits[n]["k"]], axis=1).max()) if n in fits else 0.0
-            if top > reach:
-                far[n] = [round(f, 4), round(top / reach * REACH, 3)]
+            if top > REACH * unit:
+                far[n] = [round(f, 4), round(top / unit, 3)]
             else:
                 out[n] = f
         return out
