@@ -1,4 +1,6 @@
 """The target's own rig used where it holds (backend rig_regions) and the realistic benchmark rigs."""
+import re
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,8 @@ from framework.rigs import FANGS, RIG_RECIPES, realistic_rig, style_shapes, with
 from framework.synth import arkit_weights
 from plugins.backends.rig_regions import (ALONE_AT_LEAST, REACH, SHARE_FROM, STYLE_FROM, alone_at, half_weights,
                                           limit_change, style_map, mid_plane, mirror_name, nonneg_fit,
-                                          not_expressions, sparse_gram_fit, sparse_nonneg_fit, unmix_rig)
+                                          not_expressions, signed_fit, sparse_gram_fit, sparse_nonneg_fit,
+                                          unmix_rig)
 
 load_plugins()
 
@@ -32,6 +35,56 @@ def test_sparse_fit_recovers_a_two_column_mix_and_nnls_stays_nonnegative():
     np.testing.assert_allclose(c[[3, 8]], [0.7, 1.4], atol=1e-8)
     c2 = nonneg_fit(A, -A[:, 0])  # the opposite of a column: no non-negative mix makes it
     assert np.all(c2 >= 0)
+
+
+def test_the_signed_fit_takes_the_jaw_out_of_a_viseme_which_no_nonnegative_mix_can():
+    """Visemes that all open the jaw: the lips' stretch alone is "ss" less some of "aa" (and "ou"
+    adds a little jaw too). The signed fit makes it exactly; the best non-negative mix leaves a
+    quarter of it. Its pull (each column's own) goes to its start: a large one keeps the start,
+    none forgets it; it keeps two nearly equal columns from cancelling at large weights, and a
+    column 100 x bigger takes 1/100 of the weight."""
+    rng = np.random.default_rng(0)
+    jaw, stretch, pucker = rng.normal(size=(3, 300))
+    rig = np.stack([0.65 * jaw + 0.3 * stretch, 0.3 * jaw + 0.4 * stretch, 0.8 * pucker + 0.1 * jaw]).T
+    c = signed_fit(rig, stretch, ridge=0.0)
+    np.testing.assert_allclose(rig @ c, stretch, atol=1e-9)
+    assert c[0] < 0 < c[1]
+    nn = nonneg_fit(rig, stretch)
+    assert (nn >= 0).all() and np.sum((rig @ nn - stretch) ** 2) > 0.2 * np.sum(stretch ** 2)
+    assert np.sum((rig @ signed_fit(rig, stretch, ridge=1e-3) - stretch) ** 2) < 1e-3 * np.sum(stretch ** 2)
+    np.testing.assert_allclose(signed_fit(rig, stretch, ridge=0.0, start=nn), c, atol=1e-9)
+    np.testing.assert_allclose(signed_fit(rig, stretch, ridge=1e9, start=nn), nn, atol=1e-6)
+    half = signed_fit(rig, stretch, ridge=1.0, start=nn)                  # between the two, closer to the fit
+    assert np.sum((rig @ half - stretch) ** 2) < np.sum((rig @ nn - stretch) ** 2)
+    big = rig * np.array([1.0, 100.0, 1.0])
+    np.testing.assert_allclose(signed_fit(big, stretch, ridge=1e-3), signed_fit(rig, stretch, ridge=1e-3)
+                               / np.array([1.0, 100.0, 1.0]), rtol=1e-9)
+    twins, b = np.stack([jaw, jaw + 1e-3 * pucker]).T, jaw + 0.01 * pucker     # exactly -9 x one + 10 x the other
+    np.testing.assert_allclose(signed_fit(twins, b, ridge=0.0), [-9.0, 10.0], rtol=1e-6)
+    assert np.abs(signed_fit(twins, b, ridge=1e-3)).max() < 1.0
+    assert signed_fit(np.zeros((5, 0)), np.ones(5)).shape == (0,)
+
+
+def test_a_shapes_mix_of_the_rig_with_weights_of_either_sign_errs_less(demo_vroid, demo_vroid_result):
+    """The demo's VRoid rig: the signed mix (the default: the two-controller non-negative fit's,
+    moved with weights of either sign as far as that fits the transfer better) against the
+    non-negative one, per-shape mean 0.1974 -> 0.1928 and cosine 0.9862 -> 0.9876 (measured);
+    eyeSquintLeft "from Fcl_EYE_Angry + Fcl_EYE_Fun - Fcl_BRW_Angry (left half)". The rig is used
+    for the same shapes (the share explained that gates the blend is the non-negative fit's)."""
+    s, t, truth, _ = demo_vroid
+    _, on, out = demo_vroid_result
+    off = create("backend", "rig_regions", mix="nonneg")
+    a, b = evaluate(out, truth, t)["summary"]["all"], evaluate(off.transfer(s, t), truth, t)["summary"]["all"]
+    assert a["rel_mean"] < b["rel_mean"] - 0.003 and a["cos_mean"] > b["cos_mean"], (a, b)
+    assert on.report_["rig/mix"] == "signed" and off.report_["rig/mix"] == "nonneg"
+    for k in ("rig/shapes_from_rig", "rig/shapes_blended", "rig/shapes_geometric"):
+        assert on.report_[k] == off.report_[k], k
+    taken_out = [n for n, v in on.report_["sources"].items() if re.search(r" from \S+.* - \S", v)]
+    assert taken_out and not any(" - " in v for v in off.report_["sources"].values())
+    with pytest.raises(ValueError, match="backend.mix must be"):
+        create("backend", "rig_regions", mix="positive")
+    with pytest.raises(ValueError, match="backend.mix_ridge"):
+        create("backend", "rig_regions", mix_ridge=-1.0)
 
 
 def test_unmixing_recovers_shapes_from_a_rig_of_their_mixes():

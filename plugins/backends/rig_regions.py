@@ -22,6 +22,10 @@ shape:
    two-sided "Blink", as artists split shapes), with a smooth falloff across the middle;
 3. fits g inside the region as a non-negative mix of the (split) rig shapes, weighted by the
    region, and measures how much of g the rig explains there: e = 1 - |g - mix|^2 / |g|^2;
+   the mix that is used then moves from that fit's weights, with weights of either sign on all
+   the (split) rig shapes, as far as it fits g better (``mix="signed"``): an artist's visemes
+   carry the jaw in nearly every mouth shape, and the lips' stretch alone is "ss" less some of
+   "aa", which no non-negative mix makes;
 4. blends: inside the region the rig's mix (at the transfer's size: the rig fixes how the shape
    moves, not how far), outside the transfer; the blend weight rises from 0 to 1 as e goes from
    ``explained_low`` to ``explained_high``. Where the rig has nothing to offer (eyeLook* on a
@@ -152,6 +156,26 @@ def nonneg_fit(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
         lam = np.sqrt(ridge * float((A ** 2).sum()) / K)
         A, b = np.vstack([A, lam * np.eye(K)]), np.concatenate([b, np.zeros(K)])
     return nnls(A, b, maxiter=50 * K)[0]
+
+
+def signed_fit(A: np.ndarray, b: np.ndarray, ridge: float = 1.0, start: np.ndarray | None = None) -> np.ndarray:
+    """argmin_c |A c - b|^2 + ridge sum_k |A_k|^2 (c_k - start_k)^2, weights of either sign.
+
+    A (P, K), b (P,), start (K,) (None: zeros) -> (K,). The pull is each column's own (the fit is
+    that of the columns scaled to unit size), so a controller made 100 x too big takes 1/100 of
+    the weight and changes nothing else, and two nearly equal columns (an eye close and a smiling
+    eye close) do not cancel each other at large weights of opposite sign. A column of zeros
+    keeps its start."""
+    K = A.shape[1]
+    c = np.zeros(K) if start is None else np.asarray(start, np.float64).copy()
+    if K == 0:
+        return c
+    size = np.linalg.norm(A, axis=0)
+    ok = size > 1e-30 * max(float(size.max()), 1e-300)
+    if ok.any():
+        An, c0 = A[:, ok] / size[ok], c[ok] * size[ok]
+        c[ok] = np.linalg.solve(An.T @ An + ridge * np.eye(int(ok.sum())), An.T @ b + ridge * c0) / size[ok]
+    return c
 
 
 def gram_nnls(A: np.ndarray, B: np.ndarray, maxiter: int = 50) -> tuple[np.ndarray, np.ndarray]:
@@ -715,6 +739,26 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             ``rig/not_expressions``; the target's own ARKit shapes always stay. (The registration's
             slide, ``motion_registration``, and ``hybrid``'s wrap share leave them out whatever
             this says.)
+        mix: the weights of a shape's mix of the rig. "signed" (:func:`signed_fit`): the sparse
+            non-negative fit's weights (at most ``max_atoms`` rig shapes), moved with weights of
+            either sign on all the (split) rig shapes in the shape's region as far as that fits the
+            transfer better than it moves from them (``mix_ridge``); the share explained that gates
+            the blend (e, step 3) is still the non-negative fit's, so the rig is used for the same
+            shapes and as far as before. "nonneg": the non-negative fit's own mix (before). Measured
+            (``python examples/benchmark.py --variants rig_regions``, per-shape mean / global /
+            cosine, realistic rigs): the default set's 20 0.3184 / 0.2666 / 0.9420 -> 0.3137 /
+            0.2616 / 0.9439, lower on all 20 (the artist head's four 0.737 -> 0.727); the held-out
+            16 0.2151 -> 0.2108 and the fresh 16 0.1908 -> 0.1875, lower on all; the MakeHuman
+            source onto the held-out heads level, 0.6845 / 0.5395 -> 0.6847 / 0.5400 (8 of 16
+            higher, by at most 0.0055).
+        mix_ridge: how hard the signed weights are pulled back to the non-negative fit's, relative
+            to each rig shape's own squared size in the region (so a controller's scale changes
+            nothing). 1: the default. Pulled to zero instead (the plain least-squares mix, ridge
+            1e-3), the default set went to 0.3112 but the MakeHuman-source VRoid cases up by
+            0.007-0.016 (their transfers are another artist's, and a free signed fit follows
+            their flaws: eyeWide, browDown, the frowns, which one controller makes nearly alone);
+            pulled to the fit's weights at 0.1 and 0.3, on 12 cases of the three sets, those four
+            went up 0.0037 and 0.0017 on average, at 1 not at all.
     """
 
     def __init__(self, landmarks: str | list[int] = "all", stiffness: list[float] = (3.0, 1.0, 0.3, 0.1),
@@ -730,7 +774,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
                  recovered_blinks: bool = True, blink_alone: float = 0.8, size_trust: bool = True,
                  size_trust_power: float = 1.0,
                  motion_registration: bool = True, style_map: bool = True, style_smooth: float = 0.3,
-                 style_ridge: float = 0.02, drop_outliers: bool = True):
+                 style_ridge: float = 0.02, drop_outliers: bool = True, mix: str = "signed",
+                 mix_ridge: float = 1.0):
         super().__init__(landmarks, stiffness, icp_iterations, max_distance,
                          motion_registration=motion_registration)
         self.init = check_name("backend.init", "backend", init)
@@ -770,6 +815,12 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.style_smooth = float(style_smooth)
         self.style_ridge = float(style_ridge)
         self.drop_outliers = bool(drop_outliers)
+        if mix not in ("signed", "nonneg"):
+            raise ValueError(f"backend.mix must be 'signed' or 'nonneg', got '{mix}'")
+        self.mix = mix
+        if not mix_ridge >= 0:
+            raise ValueError(f"backend.mix_ridge must be at least 0, got {mix_ridge}")
+        self.mix_ridge = float(mix_ridge)
 
     def _transfer(self, source, target):
         base, starts = geometric_starts(self, source, target)
@@ -863,6 +914,10 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             c = sparse_nonneg_fit(P, b, self.max_atoms) if self.max_atoms else nonneg_fit(P, b)
             gb = float(b @ b)
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
+            if self.mix == "signed":
+                # e (the blend's gate) stays the sparse non-negative fit's; the mix taken starts from
+                # that fit's and moves, with weights of either sign, as far as it fits g better
+                c = signed_fit(P, b, self.mix_ridge, start=c)
             explained[n] = e
             alone = (self._alone(P, b, e, at) if self.rescale and sized else {})
             alone = {j: v for j, v in alone.items() if in_scale[j]}
@@ -973,6 +1028,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             "rig/grown_by_recipe": {n: [round(v, 4), p] for n, (v, p) in by_recipe.items()},
             "rig/sized_down": sized_down,
             "rig/out_of_reach": far,
+            "rig/mix": self.mix,
             "sources": sources,
         })
         return out
@@ -1332,6 +1388,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             return f"{how_g} ({e:.2f} explained by the rig)"
         energy = np.array([float(np.linalg.norm(ci * a * w)) for ci, a in zip(c, atoms)])
         order = [i for i in np.argsort(-energy) if energy[i] > 0.1 * energy.max()][:3]
-        parts = " + ".join(f"{atom_names[i]}" for i in order)
+        order = sorted(order, key=lambda i: c[i] < 0)              # what is added first, then what is taken out
+        parts = "".join(("" if j == 0 else " - " if c[i] < 0 else " + ") + ("-" if j == 0 and c[i] < 0 else "")
+                        + atom_names[i] for j, i in enumerate(order))
         how = "from" if beta >= 1 else f"{beta:.0%} from"
         return f"{e:.2f} {how} {parts}{half_label(side)}" + ("" if beta >= 1 else f", rest {how_g}")
