@@ -166,15 +166,23 @@ def signed_fit(A: np.ndarray, b: np.ndarray, ridge: float = 1.0, start: np.ndarr
     the weight and changes nothing else, and two nearly equal columns (an eye close and a smiling
     eye close) do not cancel each other at large weights of opposite sign. A column of zeros
     keeps its start."""
-    K = A.shape[1]
+    return signed_gram_fit(A.T @ A, A.T @ b, ridge, start)
+
+
+def signed_gram_fit(gram: np.ndarray, b: np.ndarray, ridge: float = 1.0,
+                    start: np.ndarray | None = None) -> np.ndarray:
+    """:func:`signed_fit` from the normal equations: given only A^T A (``gram``, (K, K)) and A^T b
+    (``b``), as :func:`sparse_gram_fit` takes them (one Gram matrix serves both fits)."""
+    K = len(gram)
     c = np.zeros(K) if start is None else np.asarray(start, np.float64).copy()
     if K == 0:
         return c
-    size = np.linalg.norm(A, axis=0)
+    size = np.sqrt(np.maximum(np.diag(gram), 0.0))
     ok = size > 1e-30 * max(float(size.max()), 1e-300)
     if ok.any():
-        An, c0 = A[:, ok] / size[ok], c[ok] * size[ok]
-        c[ok] = np.linalg.solve(An.T @ An + ridge * np.eye(int(ok.sum())), An.T @ b + ridge * c0) / size[ok]
+        s, c0 = size[ok], c[ok] * size[ok]
+        g = gram[np.ix_(ok, ok)] / np.outer(s, s)
+        c[ok] = np.linalg.solve(g + ridge * np.eye(int(ok.sum())), b[ok] / s + ridge * c0) / s
     return c
 
 
@@ -911,13 +919,13 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             w = np.sqrt(m)[:, None]
             P = self._columns(atoms, w)
             b = (g * w).ravel()
-            c = sparse_nonneg_fit(P, b, self.max_atoms) if self.max_atoms else nonneg_fit(P, b)
-            gb = float(b @ b)
+            gram, Pb, gb = P.T @ P, P.T @ b, float(b @ b)         # the normal equations of both fits
+            c = sparse_gram_fit(gram, Pb, gb, self.max_atoms) if self.max_atoms else nonneg_fit(P, b)
             e = 1.0 - float(((P @ c - b) ** 2).sum()) / max(gb, 1e-30)
             if self.mix == "signed":
                 # e (the blend's gate) stays the sparse non-negative fit's; the mix taken starts from
                 # that fit's and moves, with weights of either sign, as far as it fits g better
-                c = signed_fit(P, b, self.mix_ridge, start=c)
+                c = signed_gram_fit(gram, Pb, self.mix_ridge, start=c)
             explained[n] = e
             alone = (self._alone(P, b, e, at) if self.rescale and sized else {})
             alone = {j: v for j, v in alone.items() if in_scale[j]}
