@@ -1,7 +1,7 @@
 """Score ``backend=blend`` from its members' saved runs, with the backend's own mixing.
 
     python examples/benchmark.py --variants rig_regions "latent vae+mlp" --out OUT [--only ...]
-    python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight 0.5] [--no-trust-rig]
+    python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight W] [--no-trust-rig]
                                           [--latent-min-scale 1] [--symmetry auto|off]
 
 ``blend`` is, per shape, a mix of ``rig_regions``' and ``latent``'s shapes (the same members it
@@ -55,15 +55,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="the benchmark's output folder holding both members' runs")
     ap.add_argument("--cases", default=str(REPO / "bench_cases"))
-    ap.add_argument("--latent-weight", type=float, default=0.5)
+    ap.add_argument("--latent-weight", type=float, default=None,
+                    help="the learned member's share (as backend.latent_weight; default: the backend's)")
     ap.add_argument("--no-trust-rig", action="store_true")
     ap.add_argument("--latent-min-scale", type=float, default=1.0,
                     help="as backend.latent_min_scale: 0 mixes the learned member on every case")
     ap.add_argument("--symmetry", default="auto", choices=("auto", "off"), help="the run's symmetry stage (as symmetry=)")
     a = ap.parse_args(argv)
     load_plugins()
-    blend = create("backend", "blend", latent_weight=a.latent_weight, trust_rig=not a.no_trust_rig,
-                   latent_min_scale=a.latent_min_scale)
+    weight = {} if a.latent_weight is None else {"latent_weight": a.latent_weight}
+    blend = create("backend", "blend", trust_rig=not a.no_trust_rig, latent_min_scale=a.latent_min_scale, **weight)
     cols = ("rig_regions", "latent vae+mlp", "blend")
     rows, kinds = [], []
     print("| case | " + " | ".join(cols) + " | shapes at their controller's size |")

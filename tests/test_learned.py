@@ -298,9 +298,9 @@ def test_blend_trusts_the_rig_where_the_rig_member_grew_a_shape_to_its_controlle
     w = create("backend", "blend", latent_weight=0.4).weights(a, b, {"eyeBlinkLeft"}, {"eyeBlinkRight"})
     assert w == pytest.approx({"jawOpen": 0.4, "mouthSmileLeft": 0.0, "eyeBlinkRight": 0.0, "eyeBlinkLeft": 0.0})
     plain = create("backend", "blend", trust_rig=False).weights(a, b, {"eyeBlinkLeft"}, {"eyeBlinkRight"})
-    assert plain == pytest.approx({"jawOpen": 0.5, "mouthSmileLeft": 0.0, "eyeBlinkRight": 0.5, "eyeBlinkLeft": 0.0})
+    assert plain == pytest.approx({"jawOpen": 0.25, "mouthSmileLeft": 0.0, "eyeBlinkRight": 0.25, "eyeBlinkLeft": 0.0})
     out = create("backend", "blend")._mix(a, b, plain)
-    assert [float(out[n][0, 0]) for n in a] == pytest.approx([0.5, 0.0, 0.5, 0.0])
+    assert [float(out[n][0, 0]) for n in a] == pytest.approx([0.25, 0.0, 0.25, 0.0])
 
 
 def _blend_and_rig(source, target, **kw):
@@ -314,7 +314,7 @@ def _blend_and_rig(source, target, **kw):
 @pytest.mark.slow
 def test_blend_keeps_the_shapes_grown_to_their_controllers_size(demo):
     """On a VRoid rig (no jitter), the shapes rig_regions grew to their controller's size are its
-    own in the blend, exactly; the others are the mean of the members."""
+    own in the blend, exactly; the others are the members' weighted mean."""
     from framework.rigs import realistic_rig, style_shapes
 
     s, t, truth = demo
@@ -326,7 +326,7 @@ def test_blend_keeps_the_shapes_grown_to_their_controllers_size(demo):
         np.testing.assert_array_equal(out[n], rig[n])
         assert b.report_["blend/latent_weights"][n] == 0.0
     rest = [n for n in out if n not in grown]
-    assert rest and all(b.report_["blend/latent_weights"][n] == 0.5 for n in rest)
+    assert rest and all(b.report_["blend/latent_weights"][n] == 0.25 for n in rest)
     assert not np.allclose(out[rest[0]], rig[rest[0]], atol=1e-6)
 
 
@@ -356,7 +356,7 @@ def test_blend_leaves_the_learned_member_out_where_another_artist_made_the_rig(d
     for n in rig:
         np.testing.assert_array_equal(out[n], rig[n])
     b0, out0, _ = _blend_and_rig(s, rigged, latent_min_scale=0.0)
-    assert b0.report_["blend/latent_weight"] == 0.5 and "blend/latent_skipped" not in b0.report_
+    assert b0.report_["blend/latent_weight"] == 0.25 and "blend/latent_skipped" not in b0.report_
     mixed = [n for n, w in b0.report_["blend/latent_weights"].items() if w > 0]
     assert mixed and max(float(np.abs(out0[n] - rig[n]).max()) for n in mixed) > 1e-4
     with pytest.raises(ValueError, match="latent_min_scale must lie in"):
@@ -364,7 +364,9 @@ def test_blend_leaves_the_learned_member_out_where_another_artist_made_the_rig(d
 
 
 @pytest.mark.slow
-def test_blend_is_the_mean_of_its_members_and_keeps_the_targets_own_shapes(demo):
+def test_blend_is_the_weighted_mean_of_its_members_and_keeps_the_targets_own_shapes(demo):
+    """A quarter of the learned member's shape and three quarters of rig_regions' by default,
+    the given share with latent_weight; the target's own ARKit shapes kept."""
     s, t, truth = demo
     t = t.replace(blendshapes={"eyeBlinkLeft": truth["eyeBlinkLeft"]})   # an ARKit shape the artist made
     lat_args = {"n_frames": 120, "geometric": "deformation_transfer"}
@@ -377,9 +379,14 @@ def test_blend_is_the_mean_of_its_members_and_keeps_the_targets_own_shapes(demo)
     learned = lat.transfer(s, t)
     np.testing.assert_array_equal(out["eyeBlinkLeft"], truth["eyeBlinkLeft"])
     for n in ("jawOpen", "mouthSmileLeft", "browInnerUp"):
-        np.testing.assert_allclose(out[n], 0.5 * (rig[n] + learned[n]), atol=1e-5)
+        np.testing.assert_allclose(out[n], 0.75 * rig[n] + 0.25 * learned[n], atol=1e-5)
         assert np.abs(rig[n] - learned[n]).max() > 1e-4            # the members differ: the mean is a third shape
-    assert b.report_["blend/latent_weight"] == 0.5
+    assert b.report_["blend/latent_weight"] == 0.25
+    half = create("backend", "blend", latent=lat_args, latent_weight=0.5)
+    half.use_components(_cheap_latent_parts())
+    out_half = half.transfer(s, t)
+    for n in ("jawOpen", "browInnerUp"):
+        np.testing.assert_allclose(out_half[n], 0.5 * (rig[n] + learned[n]), atol=1e-5)
     assert "the learned pipeline" in b.report_["sources"]["jawOpen"]
     assert b.report_["sources"]["eyeBlinkLeft"].startswith("the target's own")
     # a target the learned member cannot learn from (no rig, no animation): rig_regions' shapes, said so
