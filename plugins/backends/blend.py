@@ -18,8 +18,8 @@ made by the transfer (``miner=transfer``), so there its shapes are the source ar
 again and the mean pulls the rig's corrections back towards them: with the MakeHuman head as the
 source of the held-out targets the blend was above ``rig_regions`` on all 16 viseme and VRoid
 cases, and level with it over the artist head's four (README *Held-out cases*), at four times
-the seconds. Full ARKit-like rigs (``rig_regions``' dictionary) keep the learned member: there it is lower
-on every set, the artist head's too.
+the seconds. Full ARKit-like rigs (``rig_regions``' dictionary) keep the learned member: there
+the blend is lower on every set, the artist head's too.
 """
 from __future__ import annotations
 
