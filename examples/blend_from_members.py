@@ -2,7 +2,7 @@
 
     python examples/benchmark.py --variants rig_regions "latent vae+mlp" --out OUT [--only ...]
     python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight W] [--no-trust-rig]
-                                          [--latent-min-scale 1] [--symmetry auto|off]
+                                          [--latent-min-scale 1] [--symmetry auto|off] [--where all|...]
 
 ``blend`` is, per shape, a mix of ``rig_regions``' and ``latent``'s shapes (the same members it
 runs, with the same defaults); this mixes the shapes the two runs wrote (OUT/<case>/rig_regions,
@@ -12,7 +12,12 @@ rig_regions grew to their controller's size come from its ``metrics.json`` (``ri
 for older runs from its ``shape_sources.json`` ("at its controller's size"); where its report's
 ``rig/threshold_scale`` is below ``--latent-min-scale`` the blend is its shapes alone, as the
 backend's (``BlendBackend.another_artist``). The mix then goes
-through the run's symmetry stage (``--symmetry``, as ``symmetry=``). Prints, per case,
+through the run's symmetry stage (``--symmetry``, as ``symmetry=``). ``--where`` takes the learned
+member only on some shapes, to see where its share gains (the backend mixes it on all): ``learned``
+the shapes its own report (``learned_share/<name>``) says are at least half learned, ``unlearned``
+the others (its hybrid geometric transfer, mostly), ``no-rig-mix`` those whose ``rig_regions``
+source takes no mix of the rig ("geometric transfer ...", the dictionary's), ``unlearned-no-rig-mix``
+both. Prints, per case,
 per-shape mean / global relative error / mean cosine of each member and of the blend, then the
 means.
 """
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -51,6 +57,18 @@ def _grown(run: Path, rep: dict) -> set[str]:
     return {n for n, s in sources.items() if "at its controller's size" in str(s)}
 
 
+#: a ``rig_regions`` source that takes the rig's mix: "0.91 from Fcl_MTH_A", "0.88 31% from ..."
+_FROM_RIG = re.compile(r"^-?\d\.\d\d (\d+% )?from ")
+
+
+def _where(where: str, names, learned: dict, sources: dict) -> set[str]:
+    """The shapes of ``names`` that ``--where`` lets the learned member take a share of."""
+    unlearned = {n for n in names if float(learned.get(f"learned_share/{n}", 1.0)) < 0.5}
+    no_mix = {n for n in names if not _FROM_RIG.match(str(sources.get(n, "")))}
+    return {"all": set(names), "learned": set(names) - unlearned, "unlearned": unlearned,
+            "no-rig-mix": no_mix, "unlearned-no-rig-mix": unlearned & no_mix}[where]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="the benchmark's output folder holding both members' runs")
@@ -61,6 +79,8 @@ def main(argv=None) -> int:
     ap.add_argument("--latent-min-scale", type=float, default=1.0,
                     help="as backend.latent_min_scale: 0 mixes the learned member on every case")
     ap.add_argument("--symmetry", default="auto", choices=("auto", "off"), help="the run's symmetry stage (as symmetry=)")
+    ap.add_argument("--where", default="all", choices=("all", "learned", "unlearned", "no-rig-mix", "unlearned-no-rig-mix"),
+                    help="the shapes the learned member takes its share of (an analysis; the backend: all)")
     a = ap.parse_args(argv)
     load_plugins()
     weight = {} if a.latent_weight is None else {"latent_weight": a.latent_weight}
@@ -81,7 +101,11 @@ def main(argv=None) -> int:
         grown = _grown(rr, rep)
         # the backend's own rule: no learned member where the rig says another artist made it
         away = blend.another_artist(rep)
-        mixed = A if away else blend._mix(A, B, blend.weights(A, B, set(target.blendshapes), grown))
+        weights = blend.weights(A, B, set(target.blendshapes), grown)
+        if a.where != "all":
+            some = _where(a.where, weights, _report(lat), rep.get("sources") or {})
+            weights = {n: w if n in some else 0.0 for n, w in weights.items()}
+        mixed = A if away else blend._mix(A, B, weights)
         # then the run's symmetry stage, as a backend=blend run has it (the members' runs had it
         # too, but a pair mixed with other weights on its two sides is no longer mirror images)
         mixed, _ = symmetry.for_run({"symmetry": a.symmetry}, target, mixed, say=lambda *_: None)
@@ -96,8 +120,11 @@ def main(argv=None) -> int:
               flush=True)
     if rows:
         R = np.array(rows)   # (cases, members, 3)
-        print(f"| mean ({len(rows)} cases) | " + " | ".join(" / ".join(f"{v:.3f}" for v in R[:, k].mean(0))
-                                                    for k in range(len(cols))) + " | |")
+        realistic = [i for i, k in enumerate(kinds) if not k.startswith("full")]
+        for what, sel in ((f"mean ({len(rows)} cases)", R), (f"realistic rigs ({len(realistic)} cases)", R[realistic])):
+            if len(sel):   # to four places: the shares compared differ in the third
+                print(f"| {what} | " + " | ".join(" / ".join(f"{v:.4f}" for v in sel[:, k].mean(0))
+                                                  for k in range(len(cols))) + " | |")
         for kind in sorted(set(kinds)):
             sel = R[[i for i, k in enumerate(kinds) if k == kind]]
             print(f"| {kind} ({len(sel)}) | " + " | ".join(" / ".join(f"{v:.3f}" for v in sel[:, k].mean(0))

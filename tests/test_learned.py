@@ -303,6 +303,32 @@ def test_blend_trusts_the_rig_where_the_rig_member_grew_a_shape_to_its_controlle
     assert [float(out[n][0, 0]) for n in a] == pytest.approx([0.25, 0.0, 0.25, 0.0])
 
 
+def test_blend_from_members_where_picks_the_shapes_by_the_members_reports():
+    """examples/blend_from_members.py --where: the learned member's share only on the shapes its
+    report calls at least half learned (or the others), or on those whose rig_regions source takes
+    no mix of the rig ("0.91 from X", "0.88 31% from X" take one), or both."""
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("blend_from_members", REPO / "examples" / "blend_from_members.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    names = ["jawOpen", "mouthSmileLeft", "eyeLookInLeft", "cheekPuff"]
+    learned = {"learned_share/jawOpen": 1.0, "learned_share/mouthSmileLeft": 0.7,
+               "learned_share/eyeLookInLeft": 0.0, "learned_share/cheekPuff": 0.05}
+    sources = {"jawOpen": "0.91 from Fcl_MTH_A", "mouthSmileLeft": "0.88 31% from Fcl_ALL_Fun (left half), rest ...",
+               "eyeLookInLeft": "geometric transfer (0.02 explained by the rig)",
+               "cheekPuff": "dictionary of the target's frames"}
+    assert script._where("all", names, learned, sources) == set(names)
+    assert script._where("learned", names, learned, sources) == {"jawOpen", "mouthSmileLeft"}
+    assert script._where("unlearned", names, learned, sources) == {"eyeLookInLeft", "cheekPuff"}
+    assert script._where("no-rig-mix", names, learned, sources) == {"eyeLookInLeft", "cheekPuff"}
+    sources["cheekPuff"] = "-0.12 from Fcl_MTH_Small"
+    assert script._where("unlearned-no-rig-mix", names, learned, sources) == {"eyeLookInLeft"}
+    assert script._where("learned", names, {}, sources) == set(names)        # no report: all learned
+
+
 def _blend_and_rig(source, target, **kw):
     """A blend run with a cheap learned member, and rig_regions' shapes for the same pair:
     (the blend backend after its run, its shapes, rig_regions' shapes)."""
