@@ -3,6 +3,7 @@
     python examples/benchmark.py --variants rig_regions "latent vae+mlp" --out OUT [--only ...]
     python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight W] [--no-trust-rig]
                                           [--latent-min-scale 1] [--symmetry auto|off] [--where all|...]
+                                          [--outside 0]
 
 ``blend`` is, per shape, a mix of ``rig_regions``' and ``latent``'s shapes (the same members it
 runs, with the same defaults); this mixes the shapes the two runs wrote (OUT/<case>/rig_regions,
@@ -17,7 +18,7 @@ member only on some shapes, to see where its share gains (the backend mixes it o
 the shapes its own report (``learned_share/<name>``) says are at least half learned, ``unlearned``
 the others (its hybrid geometric transfer, mostly), ``no-rig-mix`` those whose ``rig_regions``
 source takes no mix of the rig ("geometric transfer ...", the dictionary's), ``unlearned-no-rig-mix``
-both. Prints, per case,
+both; ``--outside F`` leaves the other shapes F x the share instead of none. Prints, per case,
 per-shape mean / global relative error / mean cosine of each member and of the blend, then the
 means.
 """
@@ -69,6 +70,11 @@ def _where(where: str, names, learned: dict, sources: dict) -> set[str]:
             "no-rig-mix": no_mix, "unlearned-no-rig-mix": unlearned & no_mix}[where]
 
 
+def _outside(weights: dict[str, float], some: set[str], outside: float) -> dict[str, float]:
+    """The weights with the shapes outside ``some`` at ``outside`` x theirs (0: the rig member's alone)."""
+    return {n: w if n in some else outside * w for n, w in weights.items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="the benchmark's output folder holding both members' runs")
@@ -81,6 +87,9 @@ def main(argv=None) -> int:
     ap.add_argument("--symmetry", default="auto", choices=("auto", "off"), help="the run's symmetry stage (as symmetry=)")
     ap.add_argument("--where", default="all", choices=("all", "learned", "unlearned", "no-rig-mix", "unlearned-no-rig-mix"),
                     help="the shapes the learned member takes its share of (an analysis; the backend: all)")
+    ap.add_argument("--outside", type=float, default=0.0,
+                    help="with --where: the learned member's share on the other shapes, as a fraction of its share "
+                         "(default 0: none; 0.5: half of it)")
     a = ap.parse_args(argv)
     load_plugins()
     weight = {} if a.latent_weight is None else {"latent_weight": a.latent_weight}
@@ -104,7 +113,7 @@ def main(argv=None) -> int:
         weights = blend.weights(A, B, set(target.blendshapes), grown)
         if a.where != "all":
             some = _where(a.where, weights, _report(lat), rep.get("sources") or {})
-            weights = {n: w if n in some else 0.0 for n, w in weights.items()}
+            weights = _outside(weights, some, a.outside)
         mixed = A if away else blend._mix(A, B, weights)
         # then the run's symmetry stage, as a backend=blend run has it (the members' runs had it
         # too, but a pair mixed with other weights on its two sides is no longer mirror images)

@@ -306,7 +306,8 @@ def test_blend_trusts_the_rig_where_the_rig_member_grew_a_shape_to_its_controlle
 def test_blend_from_members_where_picks_the_shapes_by_the_members_reports():
     """examples/blend_from_members.py --where: the learned member's share only on the shapes its
     report calls at least half learned (or the others), or on those whose rig_regions source takes
-    no mix of the rig ("0.91 from X", "0.88 31% from X" take one), or both."""
+    no mix of the rig ("0.91 from X", "0.88 31% from X" take one), or both; --outside leaves the
+    others a fraction of the share."""
     import importlib.util
 
     from conftest import REPO
@@ -327,6 +328,10 @@ def test_blend_from_members_where_picks_the_shapes_by_the_members_reports():
     sources["cheekPuff"] = "-0.12 from Fcl_MTH_Small"
     assert script._where("unlearned-no-rig-mix", names, learned, sources) == {"eyeLookInLeft"}
     assert script._where("learned", names, {}, sources) == set(names)        # no report: all learned
+    w = {n: 0.25 for n in names}
+    assert script._outside(w, {"jawOpen"}, 0.0) == {"jawOpen": 0.25, "mouthSmileLeft": 0.0, "eyeLookInLeft": 0.0,
+                                                     "cheekPuff": 0.0}
+    assert script._outside(w, {"jawOpen"}, 0.5)["cheekPuff"] == 0.125 and script._outside(w, set(), 1.0) == w
 
 
 def _blend_and_rig(source, target, **kw):

@@ -1515,3 +1515,77 @@ def test_add_body_puts_the_head_on_a_figure_that_the_cli_finds_the_face_of(demo_
     m = json.loads((run / "metrics.json").read_text())["summary"]["all"]
     alone = evaluate(demo_vroid_result[2], truth, t)["summary"]["all"]
     assert m["rel_mean"] < alone["rel_mean"] + 0.03, (m["rel_mean"], alone["rel_mean"])
+
+
+def test_a_rigs_neutral_a_face_slider_and_a_copied_controller_change_nothing(demo_vroid, demo_vroid_result):
+    """What real rigs carry beside their expressions: VRoid's ``Fcl_ALL_Neutral`` (moves nothing:
+    no atom), a face-shape slider (the whole head 2% wider: left out as no expression) and a
+    controller exported twice (it only repeats the evidence): the shapes err as the plain rig's. With only two controllers (too few to tell outliers), the one that moves nothing
+    still breaks nothing."""
+    s, t, truth, _ = demo_vroid
+    _, rr, out = demo_vroid_result
+    N = t.neutral.astype(np.float64)
+    c = N.mean(0)
+    rig = dict(t.rig, Fcl_ALL_Neutral=t.neutral.copy(), Fcl_ALL_Fat=(c + 1.02 * (N - c)).astype(np.float32),
+               Fcl_EYE_Close_copy=t.rig["Fcl_EYE_Close"].copy())
+    on = create("backend", "rig_regions")
+    got = on.transfer(s, t.replace(rig=rig))
+    assert set(on.report_["rig/not_expressions"]) == {"Fcl_ALL_Fat"}     # the neutral is no atom at all
+    assert on.report_["rig/atoms"] == rr.report_["rig/atoms"] + 1         # the copy
+    assert on.report_["rig/threshold_scale"] == pytest.approx(rr.report_["rig/threshold_scale"], abs=0.01)
+    e = {k: evaluate(x, truth, t)["summary"]["all"]["rel_mean"] for k, x in (("plain", out), ("odd", got))}
+    assert abs(e["odd"] - e["plain"]) < 0.005, e
+    assert "Fcl_EYE_Close" in on.report_["sources"]["eyeBlinkLeft"]
+    two = create("backend", "rig_regions")
+    few = two.transfer(s, t.replace(rig={"Fcl_ALL_Neutral": t.neutral.copy(), "Fcl_EYE_Close": t.rig["Fcl_EYE_Close"]}))
+    assert set(few) == set(out) and all(np.isfinite(v).all() for v in few.values())
+    e_few = evaluate(few, truth, t)["summary"]["all"]
+    assert e_few["rel_mean"] < 1.0 and e_few["cos_mean"] > 0.9, e_few
+
+
+def test_size_evidence_reads_the_recipes_weights_against_the_truth(demo_vroid, demo_vroid_result, tmp_path):
+    """rig_regions reports the largest weight any controller's recipe gives each shape, which
+    shape the rig makes (explained at least the threshold-scaled ``explained_low``), and
+    examples/size_evidence.py scores a shape moved s x as far exactly from its size and cosine
+    (a shape at the truth's size and direction: 0 at s = 1, 1 at s = 0; at the least-squares
+    s = cos / size: sqrt(1 - cos^2)), a Left/Right shape at the smaller weight of the pair."""
+    import json
+
+    from framework.evaluation import shape_metrics
+
+    _, t_rig, _, _ = demo_vroid
+    _, rr, _ = demo_vroid_result
+    most = rr.report_["rig/recipe_most"]
+    low = rr.report_["rig/threshold_scale"] * rr.explained_low
+    assert len(most) >= 40
+    for n, (w, by, e, made) in most.items():
+        assert w >= 0.0 and by in t_rig.rig, (n, w, by)
+        assert made == (e >= low), (n, e, low, made)
+    assert any(made for *_, made in most.values()) and not all(made for *_, made in most.values())
+
+    mod = _example("size_evidence")
+    rng = np.random.default_rng(1)
+    t = rng.normal(size=(40, 3))
+    N = np.zeros_like(t)
+    m = shape_metrics(t, t, N, 1.0)
+    assert mod._error_at(1.0, m["size"], m["cos"]) == pytest.approx(0.0, abs=1e-6)
+    assert mod._error_at(0.0, m["size"], m["cos"]) == pytest.approx(1.0)
+    p = t + 0.5 * rng.normal(size=t.shape)
+    m = shape_metrics(p, t, N, 1.0)
+    s = m["cos"] / m["size"]
+    assert mod._error_at(s, m["size"], m["cos"]) == pytest.approx(np.sqrt(1 - m["cos"] ** 2), rel=1e-6)
+    assert mod._error_at(s, m["size"], m["cos"]) == pytest.approx(
+        np.linalg.norm(s * p - t) / np.linalg.norm(t), rel=1e-6)
+    assert mod._error_at(1.0, m["size"], m["cos"]) == pytest.approx(m["rel"], rel=1e-6)
+
+    run = tmp_path / "case_a" / "rig_regions"
+    run.mkdir(parents=True)
+    per = {n: {"cos": 0.9, "size": 1.5, "rel": 0.6} for n in ("mouthSmileLeft", "mouthSmileRight", "jawOpen")}
+    rep = {"rig/recipe_most": {"mouthSmileLeft": [0.8, "A", 0.9, True], "mouthSmileRight": [0.5, "B", 0.9, True],
+                               "jawOpen": [1.2, "A", 0.95, True]},
+           "rig/grown": {"jawOpen": 1.1}, "rig/threshold_scale": 0.8}
+    (run / "metrics.json").write_text(json.dumps({"report": rep, "per_shape": per}))
+    rows = {r[1]: r for r in mod.recipe_rows(tmp_path)}
+    assert rows["mouthSmileLeft"][2] == rows["mouthSmileRight"][2] == 0.5     # the pair's smaller weight
+    assert rows["jawOpen"][4] is True and rows["jawOpen"][2] == 1.2           # grown: left out of the rule
+    assert rows["mouthSmileLeft"][5] == pytest.approx(0.6) and rows["jawOpen"][9] == 0.8

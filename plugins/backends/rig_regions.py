@@ -673,7 +673,9 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             where the rig makes it (explained at least ``explained_low``, scaled),
             scaled as ``share_growth`` by the threshold scale: no controller moves a shape beyond
             its extreme (``rig/grown_by_recipe``). Controllers, given or recovered from a performance (not
-            the frames of one).
+            the frames of one). ``rig/recipe_most`` reports every shape's largest weight, its
+            controller, its explained share and whether the rig makes it, whatever the trust;
+            shrinking the shapes the rig makes to it measured worse (examples/size_evidence.py).
         dictionary_start_margin: when the dictionary is taken and ``init`` is a mix (hybrid), the
             dictionary is also fitted from deformation transfer alone, and that start is kept
             when its dictionary reproduces the target's frames better by more than this share
@@ -956,6 +958,13 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         # controllers, given or recovered (the recovered ones' recipes, unlike their growth shared by
         # region, measured lower: the 16 synthetic performances 0.243 -> 0.242, global 0.235 -> 0.231)
         made = {n for n in fits if explained[n] >= low}                    # the shapes the rig makes
+        if recipes is not None:
+            # how much of each shape a controller holds at most: the evidence recipe_size grows by
+            # (examples/size_evidence.py reads it against the truth on another artist's rigs too)
+            self.report_["rig/recipe_most"] = {
+                n: [round(float(recipes[:, f["k"]].max()), 4), atom_names[int(np.argmax(recipes[:, f["k"]]))],
+                    round(float(explained[n]), 4), n in made]
+                for n, f in fits.items()}
         by_recipe = (self._recipe_growth(fits, grown, recipes, atom_names, trust, made)
                      if self.recipe_size and sized and recipes is not None and trust > 0 else {})
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
