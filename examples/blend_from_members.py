@@ -3,7 +3,7 @@
     python examples/benchmark.py --variants rig_regions "latent vae+mlp" --out OUT [--only ...]
     python examples/blend_from_members.py --out OUT [--cases bench_cases] [--latent-weight W] [--no-trust-rig]
                                           [--latent-min-scale 1] [--symmetry auto|off] [--where all|...]
-                                          [--outside 0]
+                                          [--outside 0] [--hybrid OUT_H --hybrid-share 0.25]
 
 ``blend`` is, per shape, a mix of ``rig_regions``' and ``latent``'s shapes (the same members it
 runs, with the same defaults); this mixes the shapes the two runs wrote (OUT/<case>/rig_regions,
@@ -18,7 +18,10 @@ member only on some shapes, to see where its share gains (the backend mixes it o
 the shapes its own report (``learned_share/<name>``) says are at least half learned, ``unlearned``
 the others (its hybrid geometric transfer, mostly), ``no-rig-mix`` those whose ``rig_regions``
 source takes no mix of the rig ("geometric transfer ...", the dictionary's), ``unlearned-no-rig-mix``
-both; ``--outside F`` leaves the other shapes F x the share instead of none. Prints, per case,
+both; ``--outside F`` leaves the other shapes F x the share instead of none. ``--hybrid-share A
+--hybrid OUT_H`` first mixes A of ``hybrid``'s shapes (OUT_H/<case>/hybrid) into the rig member's
+where its source takes no mix of the rig (on a rig the transfers explain; the shapes a controller
+sized keep theirs): the rig member's column is then that mix. Prints, per case,
 per-shape mean / global relative error / mean cosine of each member and of the blend, then the
 means.
 """
@@ -75,6 +78,16 @@ def _outside(weights: dict[str, float], some: set[str], outside: float) -> dict[
     return {n: w if n in some else outside * w for n, w in weights.items()}
 
 
+def _with_hybrid(A: dict[str, np.ndarray], H: dict[str, np.ndarray], share: float, rep: dict,
+                 grown: set[str]) -> dict[str, np.ndarray]:
+    """The rig member's shapes with ``share`` of ``hybrid``'s mixed back where its source takes no
+    mix of the rig and no controller sized it, on a rig the transfers explain (threshold scale 1)."""
+    if float(rep.get("rig/threshold_scale", 1.0)) < 1.0:
+        return A
+    no_mix = _where("no-rig-mix", A, {}, rep.get("sources") or {}) - set(grown)
+    return {n: (1.0 - share) * v + share * H[n] if n in no_mix and n in H else v for n, v in A.items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="the benchmark's output folder holding both members' runs")
@@ -87,10 +100,18 @@ def main(argv=None) -> int:
     ap.add_argument("--symmetry", default="auto", choices=("auto", "off"), help="the run's symmetry stage (as symmetry=)")
     ap.add_argument("--where", default="all", choices=("all", "learned", "unlearned", "no-rig-mix", "unlearned-no-rig-mix"),
                     help="the shapes the learned member takes its share of (an analysis; the backend: all)")
+    ap.add_argument("--hybrid", default=None,
+                    help="a runs folder holding <case>/hybrid (backend=hybrid's runs), for --hybrid-share")
+    ap.add_argument("--hybrid-share", type=float, default=0.0,
+                    help="mix this share of hybrid's shapes into the rig member's where its source takes no mix "
+                         "of the rig (threshold scale 1, no controller's size): the cases without a hybrid run "
+                         "are left out")
     ap.add_argument("--outside", type=float, default=0.0,
                     help="with --where: the learned member's share on the other shapes, as a fraction of its share "
                          "(default 0: none; 0.5: half of it)")
     a = ap.parse_args(argv)
+    if a.hybrid_share > 0 and not a.hybrid:
+        ap.error("--hybrid-share needs --hybrid")
     load_plugins()
     weight = {} if a.latent_weight is None else {"latent_weight": a.latent_weight}
     blend = create("backend", "blend", trust_rig=not a.no_trust_rig, latent_min_scale=a.latent_min_scale, **weight)
@@ -108,6 +129,11 @@ def main(argv=None) -> int:
         A, B = _shapes(rr), _shapes(lat)
         rep = _report(rr)
         grown = _grown(rr, rep)
+        if a.hybrid_share > 0:
+            hy = Path(a.hybrid) / cdir.name / "hybrid"
+            if not (hy / "metrics.json").exists():
+                continue
+            A = _with_hybrid(A, _shapes(hy), a.hybrid_share, rep, grown)
         # the backend's own rule: no learned member where the rig says another artist made it
         away = blend.another_artist(rep)
         weights = blend.weights(A, B, set(target.blendshapes), grown)

@@ -307,7 +307,8 @@ def test_blend_from_members_where_picks_the_shapes_by_the_members_reports():
     """examples/blend_from_members.py --where: the learned member's share only on the shapes its
     report calls at least half learned (or the others), or on those whose rig_regions source takes
     no mix of the rig ("0.91 from X", "0.88 31% from X" take one), or both; --outside leaves the
-    others a fraction of the share."""
+    others a fraction of the share; --hybrid-share mixes hybrid's shapes into the rig member's
+    where it takes no mix of the rig and no controller's size, on a rig the transfers explain."""
     import importlib.util
 
     from conftest import REPO
@@ -332,6 +333,16 @@ def test_blend_from_members_where_picks_the_shapes_by_the_members_reports():
     assert script._outside(w, {"jawOpen"}, 0.0) == {"jawOpen": 0.25, "mouthSmileLeft": 0.0, "eyeLookInLeft": 0.0,
                                                      "cheekPuff": 0.0}
     assert script._outside(w, {"jawOpen"}, 0.5)["cheekPuff"] == 0.125 and script._outside(w, set(), 1.0) == w
+    A = {n: np.zeros((2, 3)) for n in names}
+    H = {n: np.ones((2, 3)) for n in names}
+    rep = {"sources": sources, "rig/threshold_scale": 1.0}
+    got = script._with_hybrid(A, H, 0.25, rep, grown={"eyeLookInLeft"})
+    assert got["jawOpen"].max() == 0.0 and got["eyeLookInLeft"].max() == 0.0      # the rig's mix; a controller's size
+    assert got["mouthSmileLeft"].max() == 0.0 and got["cheekPuff"].max() == 0.0   # "... from X": the rig's mix
+    sources["cheekPuff"] = "dictionary of the target's frames"
+    got = script._with_hybrid(A, H, 0.25, rep, grown=set())
+    assert np.allclose(got["cheekPuff"], 0.25) and np.allclose(got["eyeLookInLeft"], 0.25)
+    assert script._with_hybrid(A, H, 0.25, dict(rep, **{"rig/threshold_scale": 0.8}), set()) is A  # another artist's
 
 
 def _blend_and_rig(source, target, **kw):
