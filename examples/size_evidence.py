@@ -35,6 +35,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,17 +43,28 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from framework.arkit import mirror_name  # noqa: E402
+from framework.evaluation import scaled_sq_error  # noqa: E402
 
 
-def _error_at(s: float, size: float, cos: float) -> float:
-    """Relative error of a shape moved s x as far, from its size |p|/|t| and cosine with the truth."""
-    return float(np.sqrt(max(s * s * size * size - 2.0 * s * size * cos + 1.0, 0.0)))
+class Row(NamedTuple):
+    """One shape of one run: its recipe weight (a Left/Right pair's smaller), whether the rig makes
+    it and a controller grew it, the multiplier the truth wants (cos / size), its size, cosine and
+    relative error against the truth, and the run's threshold scale."""
+    case: str
+    shape: str
+    weight: float
+    made: bool
+    grown: bool
+    wanted: float
+    size: float
+    cos: float
+    rel: float
+    scale: float
 
 
-def recipe_rows(out: Path) -> list[tuple]:
-    """(case, shape, weight (mirror's min), made, grown, wanted multiplier, size, cos, rel, threshold
-    scale) per shape
-    of every ``rig_regions`` run under ``out`` whose report has the recipes."""
+def recipe_rows(out: Path) -> list[Row]:
+    """A :class:`Row` per shape of every ``rig_regions`` run under ``out`` whose report has the
+    recipes."""
     rows = []
     for mpath in sorted(out.glob("*/rig_regions/metrics.json")):
         m = json.loads(mpath.read_text())
@@ -68,23 +80,23 @@ def recipe_rows(out: Path) -> list[tuple]:
             if mn != n and mn in most:
                 w = min(w, most[mn][0])
             v = per[n]
-            rows.append((mpath.parent.parent.name, n, float(w), bool(made), n in grown,
-                         v["cos"] / max(v["size"], 1e-12), v["size"], v["cos"], v["rel"],
-                         float(rep.get("rig/threshold_scale", 1.0))))
+            rows.append(Row(mpath.parent.parent.name, n, float(w), bool(made), n in grown,
+                            v["cos"] / max(v["size"], 1e-12), v["size"], v["cos"], v["rel"],
+                            float(rep.get("rig/threshold_scale", 1.0))))
     return rows
 
 
-def recipe_report(label: str, rows: list[tuple], least: float, floors: list[float]) -> None:
-    cases = sorted({r[0] for r in rows})
+def recipe_report(label: str, rows: list[Row], least: float, floors: list[float]) -> None:
+    cases = sorted({r.case for r in rows})
     print(f"\n## {label}: {len(cases)} cases\n")
     print("| shapes | count | median weight | median wanted | corr(log weight, log wanted) |")
     print("|---|---|---|---|---|")
     for what, made in (("the rig makes", True), ("the rig does not make", False)):
-        sel = [r for r in rows if r[3] == made and not r[4]]
+        sel = [r for r in rows if r.made == made and not r.grown]
         if len(sel) < 3:
             continue
-        w = np.maximum([r[2] for r in sel], 1e-3)
-        want = np.maximum([r[5] for r in sel], 1e-3)
+        w = np.maximum([r.weight for r in sel], 1e-3)
+        want = np.maximum([r.wanted for r in sel], 1e-3)
         print(f"| {what} | {len(sel)} | {np.median(w):.2f} | {np.median(want):.2f} | "
               f"{np.corrcoef(np.log(w), np.log(want))[0, 1]:.2f} |")
     print(f"\nThe made shapes shrunk to their weight (s = max(w, floor) where {least} <= w < 1):\n")
@@ -93,10 +105,10 @@ def recipe_report(label: str, rows: list[tuple], least: float, floors: list[floa
     for floor in floors:
         before, after = [], []
         for c in cases:
-            sel = [r for r in rows if r[0] == c]
-            b = [r[8] for r in sel]
-            a = [_error_at(max(r[2], floor) if (r[3] and not r[4] and least <= r[2] < 1.0) else 1.0, r[6], r[7])
-                 for r in sel]
+            sel = [r for r in rows if r.case == c]
+            b = [r.rel for r in sel]
+            f = [max(r.weight, floor) if (r.made and not r.grown and least <= r.weight < 1.0) else 1.0 for r in sel]
+            a = np.sqrt(scaled_sq_error(np.array([r.size for r in sel]), np.array([r.cos for r in sel]), np.array(f)))
             before.append(np.mean(b))
             after.append(np.mean(a))
         before, after = np.array(before), np.array(after)
@@ -104,10 +116,7 @@ def recipe_report(label: str, rows: list[tuple], least: float, floors: list[floa
 
 
 def agreement_report(label: str, out: Path, base: Path, cases: Path) -> None:
-    from framework.io import load_character, load_shapes, read_obj
-
-    def shapes(run: Path) -> dict[str, np.ndarray]:
-        return {p.stem: read_obj(p, vertices_only=True).vertices for p in sorted((run / "blendshapes").glob("*.obj"))}
+    from framework.io import load_character, load_shapes
 
     def cos(a, b) -> float:
         a, b = a.ravel(), b.ravel()
@@ -122,7 +131,7 @@ def agreement_report(label: str, out: Path, base: Path, cases: Path) -> None:
         target = load_character(cases / name / "target")
         truth = load_shapes(cases / name / "truth", target)
         N = target.neutral.astype(np.float64)
-        P, W, D = shapes(rr), shapes(wr), shapes(dt)
+        P, W, D = (load_shapes(run / "blendshapes", target) for run in (rr, wr, dt))
         names = [n for n in truth if n in P and n in W and n in D]
         t = np.array([cos(P[n] - N, truth[n] - N) for n in names])
         wd = np.array([cos(W[n] - N, D[n] - N) for n in names])
@@ -158,8 +167,8 @@ def main(argv=None) -> int:
         rows = recipe_rows(out)
         groups = {}
         for r in rows:     # the artist head's cases apart, the others by their threshold scale
-            g = ("the artist head" if r[0].startswith("mpfb") else
-                 "another artist's rig or source (threshold scale below 1)" if r[9] < 1.0 else
+            g = ("the artist head" if r.case.startswith("mpfb") else
+                 "another artist's rig or source (threshold scale below 1)" if r.scale < 1.0 else
                  "the source's own style (threshold scale 1)")
             groups.setdefault(g, []).append(r)
         if not rows:

@@ -1520,8 +1520,9 @@ def test_add_body_puts_the_head_on_a_figure_that_the_cli_finds_the_face_of(demo_
 def test_a_rigs_neutral_a_face_slider_and_a_copied_controller_change_nothing(demo_vroid, demo_vroid_result):
     """What real rigs carry beside their expressions: VRoid's ``Fcl_ALL_Neutral`` (moves nothing:
     no atom), a face-shape slider (the whole head 2% wider: left out as no expression) and a
-    controller exported twice (it only repeats the evidence): the shapes err as the plain rig's. With only two controllers (too few to tell outliers), the one that moves nothing
-    still breaks nothing."""
+    controller exported twice (it only repeats the evidence): the shapes err as the plain rig's.
+    With only two controllers (too few to tell outliers), the one that moves nothing still breaks
+    nothing."""
     s, t, truth, _ = demo_vroid
     _, rr, out = demo_vroid_result
     N = t.neutral.astype(np.float64)
@@ -1547,11 +1548,12 @@ def test_size_evidence_reads_the_recipes_weights_against_the_truth(demo_vroid, d
     """rig_regions reports the largest weight any controller's recipe gives each shape, which
     shape the rig makes (explained at least the threshold-scaled ``explained_low``), and
     examples/size_evidence.py scores a shape moved s x as far exactly from its size and cosine
-    (a shape at the truth's size and direction: 0 at s = 1, 1 at s = 0; at the least-squares
-    s = cos / size: sqrt(1 - cos^2)), a Left/Right shape at the smaller weight of the pair."""
+    (framework.evaluation.scaled_sq_error: a shape at the truth's size and direction errs 0 at
+    s = 1, 1 at s = 0; at the least-squares s = cos / size sqrt(1 - cos^2)), a Left/Right shape at
+    the smaller weight of the pair."""
     import json
 
-    from framework.evaluation import shape_metrics
+    from framework.evaluation import scaled_sq_error, shape_metrics
 
     _, t_rig, _, _ = demo_vroid
     _, rr, _ = demo_vroid_result
@@ -1564,19 +1566,19 @@ def test_size_evidence_reads_the_recipes_weights_against_the_truth(demo_vroid, d
     assert any(made for *_, made in most.values()) and not all(made for *_, made in most.values())
 
     mod = _example("size_evidence")
+    err = lambda f, m: float(np.sqrt(scaled_sq_error(m["size"], m["cos"], f)))  # noqa: E731
     rng = np.random.default_rng(1)
     t = rng.normal(size=(40, 3))
     N = np.zeros_like(t)
     m = shape_metrics(t, t, N, 1.0)
-    assert mod._error_at(1.0, m["size"], m["cos"]) == pytest.approx(0.0, abs=1e-6)
-    assert mod._error_at(0.0, m["size"], m["cos"]) == pytest.approx(1.0)
+    assert err(1.0, m) == pytest.approx(0.0, abs=1e-6)
+    assert err(0.0, m) == pytest.approx(1.0)
     p = t + 0.5 * rng.normal(size=t.shape)
     m = shape_metrics(p, t, N, 1.0)
     s = m["cos"] / m["size"]
-    assert mod._error_at(s, m["size"], m["cos"]) == pytest.approx(np.sqrt(1 - m["cos"] ** 2), rel=1e-6)
-    assert mod._error_at(s, m["size"], m["cos"]) == pytest.approx(
-        np.linalg.norm(s * p - t) / np.linalg.norm(t), rel=1e-6)
-    assert mod._error_at(1.0, m["size"], m["cos"]) == pytest.approx(m["rel"], rel=1e-6)
+    assert err(s, m) == pytest.approx(np.sqrt(1 - m["cos"] ** 2), rel=1e-6)
+    assert err(s, m) == pytest.approx(np.linalg.norm(s * p - t) / np.linalg.norm(t), rel=1e-6)
+    assert err(1.0, m) == pytest.approx(m["rel"], rel=1e-6)
 
     run = tmp_path / "case_a" / "rig_regions"
     run.mkdir(parents=True)
@@ -1585,7 +1587,7 @@ def test_size_evidence_reads_the_recipes_weights_against_the_truth(demo_vroid, d
                                "jawOpen": [1.2, "A", 0.95, True]},
            "rig/grown": {"jawOpen": 1.1}, "rig/threshold_scale": 0.8}
     (run / "metrics.json").write_text(json.dumps({"report": rep, "per_shape": per}))
-    rows = {r[1]: r for r in mod.recipe_rows(tmp_path)}
-    assert rows["mouthSmileLeft"][2] == rows["mouthSmileRight"][2] == 0.5     # the pair's smaller weight
-    assert rows["jawOpen"][4] is True and rows["jawOpen"][2] == 1.2           # grown: left out of the rule
-    assert rows["mouthSmileLeft"][5] == pytest.approx(0.6) and rows["jawOpen"][9] == 0.8
+    rows = {r.shape: r for r in mod.recipe_rows(tmp_path)}
+    assert rows["mouthSmileLeft"].weight == rows["mouthSmileRight"].weight == 0.5   # the pair's smaller weight
+    assert rows["jawOpen"].grown is True and rows["jawOpen"].weight == 1.2          # grown: left out of the rule
+    assert rows["mouthSmileLeft"].wanted == pytest.approx(0.6) and rows["jawOpen"].scale == 0.8

@@ -962,9 +962,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             # how much of each shape a controller holds at most: the evidence recipe_size grows by
             # (examples/size_evidence.py reads it against the truth on another artist's rigs too)
             self.report_["rig/recipe_most"] = {
-                n: [round(float(recipes[:, f["k"]].max()), 4), atom_names[int(np.argmax(recipes[:, f["k"]]))],
-                    round(float(explained[n]), 4), n in made]
-                for n, f in fits.items()}
+                n: [round(w, 4), by, round(float(explained[n]), 4), n in made]
+                for n, (w, by) in self._recipe_most(fits, recipes, atom_names).items()}
         by_recipe = (self._recipe_growth(fits, grown, recipes, atom_names, trust, made)
                      if self.recipe_size and sized and recipes is not None and trust > 0 else {})
         by_recipe = {n: v for n, v in by_recipe.items() if v[0] > shared.get(n, (1.0, ""))[0]}
@@ -1257,6 +1256,13 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         return {int(j): (float(cos2[j]), float(ab[j] / bb)) for j in np.nonzero(cos2 >= at)[0]}
 
     @staticmethod
+    def _recipe_most(fits: dict[str, dict], recipes: np.ndarray,
+                     atom_names: list[str]) -> dict[str, tuple[float, str]]:
+        """Shape -> (the largest weight any controller's recipe gives it, that controller)."""
+        return {n: (float(recipes[:, f["k"]].max()), atom_names[int(np.argmax(recipes[:, f["k"]]))])
+                for n, f in fits.items()}
+
+    @staticmethod
     def _recipe_growth(fits: dict[str, dict], grown: dict[str, float], recipes: np.ndarray,
                        atom_names: list[str], trust: float = 1.0, made: set | None = None,
                        least: float = 1.01) -> dict[str, tuple[float, str]]:
@@ -1273,8 +1279,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         partner often is on one side only: ``ict_anime_vroid``'s ``Fcl_MTH_A`` gives the left lower
         lip 1.87, the right 1.10, beside the jaw). 1 + trust (w - 1),
         only ever above ``least``."""
-        most = {n: (float(recipes[:, f["k"]].max()), atom_names[int(np.argmax(recipes[:, f["k"]]))])
-                for n, f in fits.items()}
+        most = RigRegionsBackend._recipe_most(fits, recipes, atom_names)
         out = {}
         for n in fits:
             if n in grown or (made is not None and n not in made):
