@@ -29,7 +29,7 @@ head_motion: auto    # auto: an animation whose frames move the whole head (a ca
 glitches: drop       # drop: an animation's few frames that move a vertex farther than any expression (1.5 x the eye corners' distance: a vertex cache's broken frame) are left out for the work | keep
 eye_degrees: 30.0    # eyeLook* at weight 1 where the source's eyes do not turn
 landmarks: auto      # auto: if a character has no landmarks.json, both get MediaPipe's (on renders) | fill: only the missing | off
-cache_dir: null      # renders and face-model outputs by content hash (null = $BLENDFORGE_CACHE or ~/.cache/blendforge; off = none)
+cache_dir: null      # renders, face-model outputs and fitted latent spaces by content hash (null = $BLENDFORGE_CACHE or ~/.cache/blendforge; off = none)
 expressions: null    # emotions | folder of source-pose OBJs | .obj | .json of ARKit weight mixes: also transfer these
 viewer: false        # true: serve the preview page of the run on 127.0.0.1 when it is done
 viewer_port: 8765

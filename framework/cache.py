@@ -63,8 +63,9 @@ class Cache:
         self.hits += 1
         return out
 
-    def put(self, key: str, **arrays: np.ndarray) -> None:
-        """Store arrays under ``key`` (atomically: a reader never sees half a file)."""
+    def put(self, key: str, compress: bool = True, **arrays: np.ndarray) -> None:
+        """Store arrays under ``key`` (atomically: a reader never sees half a file); ``compress``
+        False for arrays that do not compress (a network's weights: zlib saves a tenth, in seconds)."""
         if not self.enabled:
             return
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -72,8 +73,38 @@ class Cache:
         os.close(fd)
         try:
             with open(tmp, "wb") as f:
-                np.savez_compressed(f, **arrays)
+                (np.savez_compressed if compress else np.savez)(f, **arrays)
             os.replace(tmp, self.path(key))
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
+
+    def touch(self, key: str) -> None:
+        """Mark ``key`` as just used (what :meth:`trim` keeps longest)."""
+        if self.enabled and self.path(key).exists():
+            os.utime(self.path(key))
+
+    def trim(self, prefix: str, max_bytes: int, keep: str | None = None) -> list[str]:
+        """Delete the least recently used entries whose key starts with ``prefix`` until those left
+        take at most ``max_bytes`` (``keep``, the entry just stored, counts first and stays);
+        returns the keys deleted."""
+        if not self.enabled or not self.folder.is_dir():
+            return []
+        entries = []
+        for p in self.folder.glob(f"{prefix}*.npz"):
+            try:
+                st = p.stat()
+            except OSError:                  # deleted meanwhile by another run
+                continue
+            entries.append((st.st_mtime, st.st_size, p))
+        entries.sort(key=lambda e: (e[2].stem == keep, e[0]), reverse=True)   # newest first
+        total, gone = 0, []
+        for _, size, p in entries:
+            total += size
+            if total > max_bytes and p.stem != keep:
+                try:
+                    p.unlink()
+                    gone.append(p.stem)
+                except OSError:
+                    pass
+        return gone

@@ -8,6 +8,7 @@ attributes end in ``_``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, Callable
 
 import numpy as np
@@ -156,12 +157,25 @@ class Extractor:
     log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
     #: a FeatureStore of at least this many bytes in float32 is held in float16
     half_precision_bytes: int = 2**30
+    #: where fitted states are kept (:meth:`fit`): an extractor that implements ``_state`` and
+    #: ``_restore`` takes ``cache_dir`` in its ``__init__`` (None: the default cache; "off": none)
+    cache_dir: "str | None" = "off"
+    #: the most bytes the cache keeps of fitted extractors; the least recently used go first
+    cache_max_bytes: int = 4 * 2**30
 
     def memory_estimate(self, n_frames: int, n_vertices: int, channels: int) -> int:
         """Bytes that fit() takes beyond the frames: by default the features and two working copies."""
         return 3 * 4 * n_frames * n_vertices * channels
 
     def fit(self, frames, character: Character) -> "Extractor":
+        """Learn the latent space of ``character``'s ``frames``.
+
+        An extractor that can be cached (``_state`` / ``_restore``, and ``cache_dir`` not "off")
+        first looks for a fit of the same frames, character, settings and code in the cache
+        (:func:`framework.cache.content_key` of all of them): found, it takes that fit's weights,
+        codes and training curves (replayed to ``log``) instead of training, and ``from_cache_`` is
+        True; the outputs are those of the fit that stored it, bit for bit. The features are fitted
+        anew either way (deterministic, and cheap beside training)."""
         frames = _frames(self, "fit", frames, character.n_vertices)
         feats = self.features
         if feats is None:
@@ -169,18 +183,79 @@ class Extractor:
 
             load_plugins()
             feats = create("features", "dr")
+        cache, key = self._fit_cache(feats, frames, character)
         self.features_ = feats.fit(character, frames)
-        if hasattr(self, "_fit_store"):
-            store = FeatureStore(self.features_, frames, character.neutral, self.half_precision_bytes)
-            codes = self._fit_store(store, character)
-            del store
-        else:
-            F = self.features_.forward(frames)
-            self._fit(F, character)
-            codes = self._encode(F)
+        self.from_cache_ = False
+        got = cache.get(key) if cache is not None else None
+        if got is not None:
+            self._restore({k: v for k, v in got.items() if not k.startswith("_")}, character)
+            self.n_vertices_ = character.n_vertices
+            self.codes_ = got["_codes"]
+            for k, v, step in zip(got["_log_keys"], got["_log_values"], got["_log_steps"]):
+                self.log(str(k), float(v), None if step < 0 else int(step))
+            self.from_cache_ = True
+            cache.touch(key)
+            return self
+        logged: list[tuple[str, float, int]] = []
+        own_log = "log" in self.__dict__
+        log = self.log
+
+        def recording(k, value, step=None):
+            logged.append((str(k), float(value), -1 if step is None else int(step)))
+            log(k, value, step)
+
+        self.log = recording
+        try:
+            if hasattr(self, "_fit_store"):
+                store = FeatureStore(self.features_, frames, character.neutral, self.half_precision_bytes)
+                codes = self._fit_store(store, character)
+                del store
+            else:
+                F = self.features_.forward(frames)
+                self._fit(F, character)
+                codes = self._encode(F)
+        finally:
+            if own_log:
+                self.log = log
+            else:
+                del self.log
         self.n_vertices_ = character.n_vertices
         self.codes_ = np.asarray(codes, np.float32)
+        if cache is not None:
+            state = self._state()
+            cache.put(key, compress=False, _codes=self.codes_, **state,
+                      _log_keys=np.array([k for k, _, _ in logged] or [""], str)[:len(logged)],
+                      _log_values=np.array([v for _, v, _ in logged], np.float64),
+                      _log_steps=np.array([s for _, _, s in logged], np.int64))
+            cache.trim("extractor-", self.cache_max_bytes, keep=key)
         return self
+
+    def _fit_cache(self, feats: "Features", frames: np.ndarray, character: Character):
+        """(cache, key) for this fit, or (None, None) where this extractor is not cached."""
+        if self.cache_dir in ("off", False, "none") or type(self)._state is Extractor._state:
+            return None, None
+        from .cache import Cache, content_key
+
+        skip = ("log", "features", "cache_dir", "cache_max_bytes")
+
+        def settings(obj):   # __init__'s arguments (learned attributes end in _)
+            return sorted((k, repr(v)) for k, v in vars(obj).items()
+                          if not k.endswith("_") and not k.startswith("_") and k not in skip)
+
+        key = content_key("extractor-fit", type(self).__module__, type(self).__qualname__, settings(self),
+                          type(feats).__module__, type(feats).__qualname__, settings(feats),
+                          self.half_precision_bytes, _code_version(type(self), type(feats)),
+                          np.asarray(character.neutral, np.float32), np.asarray(character.triangles),
+                          frames)
+        return Cache(self.cache_dir), f"extractor-{key}"
+
+    def _state(self) -> dict[str, np.ndarray]:
+        """The fitted state as arrays (beyond ``codes_`` and ``features_``), for the cache."""
+        raise NotImplementedError
+
+    def _restore(self, state: dict[str, np.ndarray], character: Character) -> None:
+        """Take a fitted state that ``_state`` gave (``features_`` is fitted already)."""
+        raise NotImplementedError
 
     def encode(self, frames) -> np.ndarray:
         check_is_fitted(self, "n_vertices_")
@@ -200,6 +275,34 @@ class Extractor:
 
     def _decode(self, codes: np.ndarray) -> np.ndarray:
         raise NotImplementedError
+
+
+@lru_cache(maxsize=None)
+def _code_version(*classes) -> str:
+    """A digest of the code a fit depends on: the modules of ``classes`` (the extractor's, the
+    features'), this one, the geometry (DR, operators) and the frame choices of training, and
+    the numerical libraries' versions: a changed line there is another key, not a stale fit."""
+    import hashlib
+    import inspect
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    files = {Path(inspect.getsourcefile(c)).resolve() for c in classes}
+    files |= {here / "interfaces.py", here / "dataset.py", *sorted((here / "geometry").glob("*.py"))}
+    h = hashlib.blake2b(digest_size=16)
+    for f in sorted(files):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    import scipy
+
+    h.update(f"numpy {np.__version__} scipy {scipy.__version__}".encode())
+    try:
+        import torch
+
+        h.update(f"torch {torch.__version__}".encode())
+    except ImportError:
+        pass
+    return h.hexdigest()
 
 
 class Converter:

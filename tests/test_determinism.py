@@ -13,7 +13,7 @@ from conftest import REPO
 #: written anew by every run: seconds and memory, and the page that shows them
 TIMED = {"timings.json", "memory.json", "report.html"}
 BACKENDS = {"wrap": [], "deformation_transfer": [], "rig_dictionary": [], "rig_regions": [],
-            "latent": ["experiment=smoke"]}
+            "latent": ["experiment=smoke", "cache_dir=off"]}   # off: training itself is what is compared
 
 
 def _run(backend, out, *extra):
@@ -52,3 +52,20 @@ def test_same_seed_same_files_another_seed_says_what_changed(backend, tmp_path):
         assert "backend.seed" in m1["seeded"] and changed
     if backend == "latent":
         assert {"extractor.seed", "converter.seed"} <= set(m1["seeded"])
+
+
+@pytest.mark.slow
+def test_a_rerun_takes_the_cached_latent_spaces_and_writes_the_same_files(tmp_path, capsys):
+    """The learned pipeline's second run on the same pair fits neither latent space again (the
+    extractor's cached fit, ``cache_dir``): the same shapes, bit for bit, and it says so."""
+    cache = f"cache_dir={tmp_path / 'cache'}"
+    first = _run("latent", tmp_path / "a", cache)
+    assert "cached fit" not in capsys.readouterr().out
+    second = _run("latent", tmp_path / "b", cache)
+    said = capsys.readouterr().out
+    assert "the source's latent space (VAEExtractor" in said and "the target's latent space (VAEExtractor" in said
+    shapes = [n for n in first if n.startswith("blendshapes/")]
+    assert shapes and all(filecmp.cmp(first[n], second[n], shallow=False) for n in shapes)
+    rep = [json.loads((tmp_path / d / "metrics.json").read_text())["report"] for d in "ab"]
+    assert [(r["extractor/source_from_cache"], r["extractor/target_from_cache"]) for r in rep] == [(False, False), (True, True)]
+    assert len(list((tmp_path / "cache").glob("extractor-*.npz"))) == 2

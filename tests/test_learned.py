@@ -222,6 +222,47 @@ def test_vae_pca_path_starts_at_pca_and_training_keeps_it(demo):
     assert err(seed_vae) > 0.5, err(seed_vae)
 
 
+def test_a_second_fit_of_the_same_frames_is_the_cached_one_bit_for_bit(demo, tmp_path):
+    """A VAE fitted on frames it (or another instance with the same settings) was fitted on before
+    takes the cached weights: the same codes, reconstructions and training curves, no training;
+    other frames, another setting or cache_dir="off" train; the cache keeps at most
+    ``cache_max_bytes`` of fits, the least recently used going first."""
+    s, _, _ = demo
+    ch, X = _offset_frames(s, n=60)
+    small = dict(conv_channels=[8, 4, 1], hidden=32, latent_dim=10, pca_path=True, loss="mse", kl_weight=1e-7,
+                 keep_best=True, epochs=2, lr=1e-3)
+    cache = tmp_path / "cache"
+
+    def fit(frames, cache_dir=cache, **extra):
+        e = create("extractor", "vae", cache_dir=str(cache_dir), **{**small, **extra})
+        e.features = create("features", "dr")
+        logged = []
+        e.log = lambda k, v, step=None: logged.append((k, round(float(v), 12), step))
+        return e.fit(frames, ch), logged
+
+    first, log1 = fit(X)
+    again, log2 = fit(X)
+    assert (first.from_cache_, again.from_cache_) == (False, True)
+    assert len(list(cache.glob("extractor-*.npz"))) == 1
+    assert log1 == log2 and any(k.endswith("/loss") for k, _, _ in log1) and any(k.endswith("/best_epoch") for k, _, _ in log1)
+    np.testing.assert_array_equal(first.codes_, again.codes_)
+    np.testing.assert_array_equal(first.encode(X[:7]), again.encode(X[:7]))
+    np.testing.assert_array_equal(first.decode(first.encode(X[:7])), again.decode(again.encode(X[:7])))
+    assert first.best_epoch_ == again.best_epoch_ and first.checks_ == again.checks_ and first.losses_ == again.losses_
+    moved = X.copy()
+    moved[3, 5, 0] += 1e-3 * ch.diagonal                   # one coordinate of one frame
+    assert not fit(moved)[0].from_cache_ and not fit(X, epochs=3)[0].from_cache_
+    assert len(list(cache.glob("extractor-*.npz"))) == 3
+    off = tmp_path / "never"
+    assert not fit(X, cache_dir="off")[0].from_cache_ and not off.exists()
+    size = max(p.stat().st_size for p in cache.glob("extractor-*.npz"))
+    trimmed = create("extractor", "vae", cache_dir=str(cache), **{**small, "epochs": 1})
+    trimmed.features, trimmed.cache_max_bytes = create("features", "dr"), int(1.5 * size)
+    trimmed.fit(X, ch)                                      # a fourth fit: room for it alone
+    assert len(list(cache.glob("extractor-*.npz"))) == 1
+    assert fit(X, epochs=1)[0].from_cache_                  # the fit just stored is the one kept
+
+
 def test_mlp_linear_path_maps_a_linear_map_exactly_outside_its_pairs():
     """Pairs are mixes of many shapes; a code of one shape at weight 1 lies outside them: the
     linear path maps it as the linear map does, the plain MLP does not."""

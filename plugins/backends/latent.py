@@ -120,11 +120,18 @@ class LatentBackend(Backend):
             f"{_size(room)}. Use fewer frames (backend.n_frames=...), a smaller batch "
             f"(extractor.batch_size=...), or a geometric backend (backend=rig_regions)")
 
-    def _extractor(self, ch, frames):
+    def _extractor(self, ch, frames, side: str):
         ext = copy.deepcopy(self._part("extractor"))
         ext.features = copy.deepcopy(self._part("features"))
         ext.log = self.log
-        return ext.fit(frames, ch)
+        ext.fit(frames, ch)
+        cached = bool(getattr(ext, "from_cache_", False))
+        self.report_[f"extractor/{side}_from_cache"] = cached
+        if cached:
+            print(f"blendforge: the {side}'s latent space ({type(ext).__name__}, {len(frames)} frames of "
+                  f"{ch.name}) is the cached fit of the same frames and settings (cache_dir=off trains it anew)",
+                  flush=True)
+        return ext
 
     def _transfer(self, source, target):
         from framework.processes import Timer, release_memory
@@ -136,10 +143,10 @@ class LatentBackend(Backend):
             ft = self.frames(target, use_blendshapes=False)
         release_memory()
         with timer("extractor_source"):
-            ext_s = self._extractor(source, fs)
+            ext_s = self._extractor(source, fs, "source")
         release_memory()  # the source's training memory, before the target's
         with timer("extractor_target"):
-            ext_t = self._extractor(target, ft)
+            ext_t = self._extractor(target, ft, "target")
             tgt_rec = _reconstruction(ext_t, ft[:: max(1, len(ft) // 200)], target.neutral)
         release_memory()
         self._check_collapse(target, ext_t, tgt_rec)

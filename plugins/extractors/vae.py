@@ -163,13 +163,18 @@ class VAEExtractor(Extractor):
             adds noise (the graph branch on a linear rig at a CPU budget) is not used.
         device: "cpu" or "cuda".
         seed: torch seed (same seed, same model).
+        cache_dir: where fits are kept (:meth:`framework.interfaces.Extractor.fit`): a second fit
+            of the same frames, character and settings takes the first one's weights instead of
+            training (a run's source, the same for every target, trains once). None: the default
+            cache (``$BLENDFORGE_CACHE`` or ``~/.cache/blendforge``; the run's ``cache_dir=``
+            sets it); "off": always train.
     """
 
     def __init__(self, latent_dim: int = 25, conv_channels: list[int] = (128, 64, 64, 64, 1),
                  hidden: int = 300, epochs: int = 80, lr: float = 1e-4, lr_step: int = 10,
                  lr_gamma: float = 0.5, batch_size: int = 30, kl_weight: float = 1e-4,
                  loss: str = "l1", pca_path: bool = False, keep_best: bool = False,
-                 device: str = "cpu", seed: int = 0):
+                 device: str = "cpu", seed: int = 0, cache_dir: str | None = None):
         self.latent_dim = latent_dim
         self.conv_channels = conv_channels
         self.hidden = hidden
@@ -184,6 +189,7 @@ class VAEExtractor(Extractor):
         self.keep_best = keep_best
         self.device = device
         self.seed = seed
+        self.cache_dir = cache_dir
 
     def memory_estimate(self, n_frames, n_vertices, channels):
         """Bytes of the feature store, the model with its gradients and Adam's two moments, and
@@ -279,6 +285,29 @@ class VAEExtractor(Extractor):
             step = _ENCODE_FRAMES
             return np.concatenate([self.net_.encode(batch(slice(s, s + step)), self.A_)[0].cpu().numpy()
                                    for s in range(0, N, step)] or [np.zeros((0, self.latent_dim), np.float32)])
+
+    def _state(self):
+        st = {f"net.{k}": v.detach().cpu().numpy() for k, v in self.net_.state_dict().items()}
+        st.update(mean=np.asarray(self.mean_), scale=np.asarray(self.scale_, np.float64),
+                  losses=np.asarray(self.losses_, np.float64), checks=np.asarray(self.checks_, np.float64),
+                  best_epoch=np.asarray(getattr(self, "best_epoch_", -1), np.int64))
+        return st
+
+    def _restore(self, state, character):
+        torch = _torch()
+        V, C = character.n_vertices, self.features_.channels
+        # the linear path's layers are in the state; zeros only give them their shapes
+        principal = (np.zeros((self.latent_dim, V * C), np.float32),) * 2 if self.pca_path else None
+        net = _build(V, C, tuple(self.conv_channels), self.hidden, self.latent_dim, principal)
+        net.load_state_dict({k[4:]: torch.from_numpy(np.ascontiguousarray(v)) for k, v in state.items()
+                             if k.startswith("net.")})
+        self.net_ = net.to(self.device).eval()
+        self.A_ = one_ring_operator(character.triangles, V).to(self.device)
+        self.mean_, self.scale_ = state["mean"], float(state["scale"])
+        self.losses_, self.checks_ = [float(x) for x in state["losses"]], [float(x) for x in state["checks"]]
+        if int(state["best_epoch"]) >= 0:
+            self.best_epoch_ = int(state["best_epoch"])
+        self.latent_dim_ = self.latent_dim
 
     def _encode(self, F):
         torch = _torch()
