@@ -2,7 +2,7 @@
 11k and 26k vertices (issue 11's speed table).
 
     python examples/bench_latent.py [--sizes 2k 6k 11k 26k] [--variants "vae+mlp" ...] [--frames 1000]
-                                    [--set extractor.epochs=8 ...]
+                                    [--set extractor.epochs=8 ...] [--again]
 
 The source is ICT FaceKit's 11,248-vertex face and head with its shapes (what a user points the
 tool at). Targets: a stylized ICT identity that no benchmark case and no tuning used (``anime``
@@ -10,8 +10,11 @@ warp of identity 73 by default: ``--identity``, ``--preset``) remeshed to about 
 vertices, its face and head (11,248) and its full head (26,719: mouth, teeth, eyes), each with a 1,000-frame performance of its own (sparse random mixes of its shapes) and its true
 shapes for scoring. Each variant runs ``run.py`` in its own process; the table has the run's
 seconds per latent stage (timings.json), the process's peak resident memory (getrusage), the
-per-shape mean relative error and, beside it, deformation transfer's. Needs ../shared/data.
-A benchmark, not a test.
+per-shape mean relative error and, beside it, deformation transfer's. Each target's runs share a cache
+of their own (a temporary folder, empty at the start: the first run of a pair fits both latent
+spaces); ``--again`` runs each learned variant a second time on the same pair, its row marked
+"again", where the extractors' fits come from that cache (the same shapes, bit for bit). Needs
+../shared/data. A benchmark, not a test.
 """
 from __future__ import annotations
 
@@ -92,6 +95,8 @@ def main():
     ap.add_argument("--identity", type=int, default=73, help="ICT identity seed of the target")
     ap.add_argument("--preset", default="anime", help="stylization (framework.synth.STYLE_PRESETS)")
     ap.add_argument("--set", nargs="*", default=[], help="extra overrides for the latent runs")
+    ap.add_argument("--again", action="store_true",
+                    help="run each learned variant twice: the second from the first's cached extractor fits")
     a = ap.parse_args()
     rows = ["| target | vertices | variant | mean rel. error | run s | " + " | ".join(STAGES) + " | peak MB |",
             "|---|---|---|---|---|" + "---|" * len(STAGES) + "---|"]
@@ -100,14 +105,19 @@ def main():
             case = make_case(Path(tmp), size, a.frames, identity=a.identity, preset=a.preset)
             from framework.io import load_character
             nv = load_character(case / "target").n_vertices
-            for v in a.variants:
+            runs = [(v, "") for v in a.variants]
+            if a.again:
+                runs += [(v, " (again)") for v in a.variants if v != "deformation_transfer"]
+            for v, again in runs:
                 extra = a.set if v != "deformation_transfer" else []
-                r = run_one(case, VARIANTS[v] + extra, Path(tmp) / size / f"out_{v}")
+                out = Path(tmp) / size / f"out_{v}{'_again' if again else ''}"
+                r = run_one(case, VARIANTS[v] + extra + [f"cache_dir={Path(tmp) / size / 'cache'}"], out)
+                label = v + again
                 if "error" in r:
-                    rows.append(f"| {size} | {nv} | {v} | {r['error']} | {r['wall']:.0f} |" + " |" * len(STAGES) + " |")
+                    rows.append(f"| {size} | {nv} | {label} | {r['error']} | {r['wall']:.0f} |" + " |" * len(STAGES) + " |")
                 else:
                     st = " | ".join("" if r["stages"][k] is None else f"{r['stages'][k]:.1f}" for k in STAGES)
-                    rows.append(f"| {size} | {nv} | {v} | {r['rel_mean']:.3f} | {r['wall']:.0f} | {st} | {r['peak_mb']:.0f} |")
+                    rows.append(f"| {size} | {nv} | {label} | {r['rel_mean']:.3f} | {r['wall']:.0f} | {st} | {r['peak_mb']:.0f} |")
                 print(rows[-1], flush=True)
     print("\n".join(rows))
 
