@@ -116,12 +116,39 @@ def _canonical_key(raw: str) -> str:
     return key
 
 
+#: ARKit's names as Apple writes them and capitalised (``EyeBlinkLeft``), for :func:`_after_prefix`
+_EXACT = {**{n: n for n in ARKIT_NAMES}, **{capitalized(n): n for n in ARKIT_NAMES}}
+#: a name's last word after a separator, and what comes before it
+_LAST_WORD = re.compile(r"^(?P<prefix>.*[_\-\s])(?P<tail>[A-Za-z]+)$")
+
+
+def _after_prefix(raw: str) -> str | None:
+    """The ARKit name that ``raw`` spells exactly, as Apple writes it or capitalised, after a
+    prefix of its own and a separator (``ARKit_eyeBlinkLeft``, ``facs_bs_jawOpen``,
+    ``BS_EyeBlinkLeft``); None where the prefix names an ARKit shape too (``jawOpen_mouthClose``,
+    a corrective of two shapes) or there is no such ending."""
+    m = _LAST_WORD.match(_local_name(raw))
+    if m is None or m["tail"] not in _EXACT:
+        return None
+    before = re.sub(r"[_\-\s]", "", m["prefix"]).lower()
+    if any(n.lower() in before for n in ARKIT_NAMES):
+        return None
+    return _EXACT[m["tail"]]
+
+
+def _prefixed(raw: str) -> bool:
+    """Whether ``raw`` is an ARKit name only by :func:`_after_prefix`."""
+    return _LOWER.get(_canonical_key(raw)) is None and _after_prefix(raw) is not None
+
+
 def normalize_name(raw: str) -> str | None:
     """Map an alias to its ARKit name, or None when it is not an ARKit shape.
 
     Accepts ``eyeBlinkLeft``, ``eyeBlink_L``, ``EyeBlinkLeft`` (Live Link Face CSV),
-    ``eye_blink_left``, ``blendShape2.eyeBlink_L``. ICT FaceKit's split shapes map to their
-    sided spelling (``browInnerUp_L`` -> ``browInnerUpLeft``); :func:`merge_split` sums them.
+    ``eye_blink_left``, ``blendShape2.eyeBlink_L``, and an exact ARKit name after a prefix and a
+    separator (``ARKit_eyeBlinkLeft``, ``facs_bs_EyeBlinkLeft``; not ``jawOpen_mouthClose``). ICT
+    FaceKit's split shapes map to their sided spelling (``browInnerUp_L`` -> ``browInnerUpLeft``);
+    :func:`merge_split` sums them.
 
     Args:
         raw: a name as found in a file.
@@ -130,7 +157,7 @@ def normalize_name(raw: str) -> str | None:
         The ARKit name (one of :data:`ARKIT_NAMES` or a key of :data:`SPLIT_TO_SINGLE`), or None.
     """
     key = _canonical_key(raw)
-    return _LOWER.get(key)
+    return _LOWER.get(key) or _after_prefix(raw)
 
 
 def merge_split(shapes: dict[str, "object"]) -> dict[str, "object"]:
@@ -189,6 +216,16 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
             continue
         if n in seen:
             old = seen[n]
+            prefixed = [_prefixed(x) for x in (old, raw)]
+            if prefixed[0] != prefixed[1]:          # ARKit_jawOpen beside jawOpen: the latter is the shape
+                if prefixed[1]:
+                    shadowed.append(f"{raw} ({old} is {n})")
+                    continue
+                del out[old]
+                shadowed.append(f"{old} ({raw} is {n})")
+                seen[n] = raw
+                out[raw] = n
+                continue
             numbered = [_cc_numbered(x) for x in (old, raw)]
             if numbered[0] == numbered[1] or n in (_local_name(old), _local_name(raw)):
                 raise InputError(where, f"blendshapes '{old}' and '{raw}' both mean '{n}'; keep one of them")
@@ -199,6 +236,10 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
             shadowed.append(f"{old} ({raw} is {n})")
         seen[n] = raw
         out[raw] = n
+    read = [f"{raw} as {n}" for raw, n in out.items() if _prefixed(raw)]
+    if read:
+        warnings.warn(f"{where}: {len(read)} names are read as ARKit shapes after a prefix of their own: "
+                      f"{', '.join(read[:4])}{' ...' if len(read) > 4 else ''}", stacklevel=2)
     if shadowed:
         warnings.warn(f"{where}: {len(shadowed)} names spell an ARKit shape that another name spells more exactly "
                       f"and are kept as rig controllers: {', '.join(shadowed[:4])}{' ...' if len(shadowed) > 4 else ''}",

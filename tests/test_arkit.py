@@ -85,6 +85,25 @@ def test_character_creators_numbered_arkit_morphs_are_the_shapes_beside_its_own(
             arkit.normalize_names(pair, "x")
 
 
+def test_an_arkit_name_after_a_prefix_of_its_own_is_that_shape_unless_spelled_without_it():
+    """Exporters and asset stores prefix ARKit's names (ARKit_eyeBlinkLeft, facs_bs_EyeBlinkLeft):
+    an exact ARKit spelling after a separator is that shape, said so; beside the name without a
+    prefix it is a rig controller; a prefix that names a shape itself (a corrective of two) is none."""
+    f = arkit.normalize_name
+    assert [f(n) for n in ("ARKit_eyeBlinkLeft", "facs_bs_EyeBlinkLeft", "BS-jawOpen", "head_tongueOut",
+                           "Body.ARKit_mouthSmileLeft")] == ["eyeBlinkLeft", "eyeBlinkLeft", "jawOpen", "tongueOut",
+                                                            "mouthSmileLeft"]
+    assert [f(n) for n in ("jawOpen_mouthClose", "ARKit_eyeblinkleft", "ARKitjawOpen", "Fcl_MTH_A",
+                           "vrc.v_aa")] == [None] * 5
+    with pytest.warns(UserWarning, match="read as ARKit shapes after a prefix of their own: ARKit_jawOpen as jawOpen"):
+        assert arkit.normalize_names(["ARKit_jawOpen", "smile"], "x") == {"ARKit_jawOpen": "jawOpen"}
+    for names in (["ARKit_jawOpen", "jawOpen"], ["jawOpen", "ARKit_jawOpen"]):
+        with pytest.warns(UserWarning, match=r"kept as rig controllers: ARKit_jawOpen \(jawOpen is jawOpen\)"):
+            assert arkit.normalize_names(names, "x") == {"jawOpen": "jawOpen"}
+    with pytest.raises(ValueError, match="both mean 'jawOpen'"):
+        arkit.normalize_names(["A_jawOpen", "B_jawOpen"], "x")
+
+
 def test_unknown_names_warn():
     with pytest.warns(UserWarning, match="not ARKit"):
         out = arkit.normalize_names(["jawOpen", "smirk"], "x")

@@ -278,3 +278,24 @@ def test_a_run_that_computes_no_dr_features_does_not_import_torch(pair_folders, 
         assert p.stdout.split()[-2:] == ["51", "False"], (backend, p.stdout[-300:])
     from framework.geometry import DeformationRepresentation  # named lazily, still there
     assert DeformationRepresentation.__module__ == "framework.geometry.dr"
+
+
+def test_a_source_whose_arkit_names_carry_a_prefix_gives_the_same_shapes(pair_folders, tmp_path):
+    """A source exported as ARKit_eyeBlinkLeft.obj ... is read as the ARKit shapes (said once), and
+    the run writes, under ARKit's own names, the shapes the plain names give."""
+    import filecmp
+    import shutil
+
+    src = tmp_path / "prefixed"
+    shutil.copytree(pair_folders / "source", src)
+    for p in sorted((src / "blendshapes").glob("*.obj")):
+        p.rename(p.with_name("ARKit_" + p.name))
+    common = [f"target.path={pair_folders / 'target'}", "backend=wrap", "tracking=none"]
+    plain = run_cli(f"source.path={pair_folders / 'source'}", f"output_dir={tmp_path / 'plain'}", *common)
+    pre = run_cli(f"source.path={src}", f"output_dir={tmp_path / 'pre'}", *common)
+    assert "read as ARKit shapes after a prefix of their own: ARKit_browDownLeft as browDownLeft" in pre.stderr
+    assert "not ARKit blendshapes" not in pre.stderr and "after a prefix" not in plain.stderr
+    names = sorted(p.name for p in (tmp_path / "plain" / "blendshapes").glob("*.obj"))
+    assert len(names) == 51 and names == sorted(p.name for p in (tmp_path / "pre" / "blendshapes").glob("*.obj"))
+    assert all(filecmp.cmp(tmp_path / "plain" / "blendshapes" / n, tmp_path / "pre" / "blendshapes" / n,
+                           shallow=False) for n in names)
