@@ -215,6 +215,18 @@ def test_vae_pca_path_starts_at_pca_and_training_keeps_it(demo):
     best.fit(X, ch)
     assert len(best.checks_) == 4 and best.checks_[best.best_epoch_] == min(best.checks_)
     assert err(best) <= err(untrained) + 1e-3, (err(best), err(untrained))
+    # patience: the same run up to the first epoch whose check is no better than the best before it
+    stop = next((e for e in range(1, 4) if best.checks_[e] >= min(best.checks_[:e])), 3)
+    patient = create("extractor", "vae", epochs=3, lr=1e-3, keep_best=True, patience=1, **small)
+    patient.features = create("features", "offsets")
+    patient.fit(X, ch)
+    assert patient.checks_ == best.checks_[:stop + 1] and len(patient.losses_) == stop
+    assert patient.best_epoch_ == int(np.argmin(best.checks_[:stop + 1]))
+    if best.best_epoch_ < stop:                            # no later epoch did better: the same weights
+        np.testing.assert_array_equal(patient.decode(patient.encode(X[:5])), best.decode(best.encode(X[:5])))
+    for bad in ({"patience": 0, "keep_best": True}, {"patience": 1, "keep_best": False}):
+        with pytest.raises(ValueError, match="extractor.patience must be None or at least 1"):
+            create("extractor", "vae", **bad)
     # the seed's VAE (L1, no linear path) at the same tiny budget does not come close
     seed_vae = create("extractor", "vae", epochs=3, lr=1e-4, conv_channels=[8, 4, 1], hidden=32, latent_dim=10)
     seed_vae.features = create("features", "offsets")

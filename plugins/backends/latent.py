@@ -177,6 +177,8 @@ class LatentBackend(Backend):
         for side, ext in (("source", ext_s), ("target", ext_t)):
             if getattr(ext, "best_epoch_", None) is not None:  # keep_best: 0 = training did not improve on the start
                 self.report_[f"extractor/{side}_best_epoch"] = int(ext.best_epoch_)
+            if getattr(ext, "losses_", None) is not None:       # fewer than epochs: stopped (extractor.patience)
+                self.report_[f"extractor/{side}_epochs_run"] = len(ext.losses_)
         if share is not None:
             self.report_["geometric/backend"] = self.geometric
             self.report_["geometric/learned_share_mean"] = float(np.mean(list(share.values())))

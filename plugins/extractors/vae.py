@@ -161,6 +161,11 @@ class VAEExtractor(Extractor):
         keep_best: after each epoch, reconstruct a fixed subset of the frames (codes = means) and
             keep the weights that did best, the untrained start included: training that only
             adds noise (the graph branch on a linear rig at a CPU budget) is not used.
+        patience: with ``keep_best``, stop after this many epochs in a row whose check is no
+            better than the best so far (None: every epoch). The weights kept are the same as
+            with every epoch wherever no later epoch would have done better; at the fast budget
+            (1) the first epoch's check ends a fit that only adds noise: on every fit of the
+            benchmark's four sets (258) no epoch beat the untrained start.
         device: "cpu" or "cuda".
         seed: torch seed (same seed, same model).
         cache_dir: where fits are kept (:meth:`framework.interfaces.Extractor.fit`): a second fit
@@ -174,7 +179,11 @@ class VAEExtractor(Extractor):
                  hidden: int = 300, epochs: int = 80, lr: float = 1e-4, lr_step: int = 10,
                  lr_gamma: float = 0.5, batch_size: int = 30, kl_weight: float = 1e-4,
                  loss: str = "l1", pca_path: bool = False, keep_best: bool = False,
-                 device: str = "cpu", seed: int = 0, cache_dir: str | None = None):
+                 device: str = "cpu", seed: int = 0, cache_dir: str | None = None,
+                 patience: int | None = None):
+        if patience is not None and (int(patience) < 1 or not keep_best):
+            raise ValueError(f"extractor.patience must be None or at least 1, with extractor.keep_best=true; "
+                             f"got patience={patience}, keep_best={keep_best}")
         self.latent_dim = latent_dim
         self.conv_channels = conv_channels
         self.hidden = hidden
@@ -190,6 +199,7 @@ class VAEExtractor(Extractor):
         self.device = device
         self.seed = seed
         self.cache_dir = cache_dir
+        self.patience = None if patience is None else int(patience)
 
     def memory_estimate(self, n_frames, n_vertices, channels):
         """Bytes of the feature store, the model with its gradients and Adam's two moments, and
@@ -275,6 +285,9 @@ class VAEExtractor(Extractor):
                 self.checks_.append(check())
                 if self.checks_[-1] < min(self.checks_[:-1]):
                     best = (epoch + 1, copy.deepcopy(self.net_.state_dict()))
+                elif self.patience is not None and epoch + 1 - best[0] >= self.patience:
+                    break                 # no better check for `patience` epochs: the rest would add noise
+        bar.close()
         if best is not None:
             self.best_epoch_ = best[0]
             self.net_.load_state_dict(best[1])

@@ -7,6 +7,7 @@ conv_channels: [32, 16, 16, 16, 1]
 latent_dim: 64
 pca_path: true
 keep_best: true
+patience: 1         # stop at the first epoch that does not beat the best check (none beat the start on the benchmark's 258 fits)
 loss: mse
 kl_weight: 1.0e-7
 epochs: 4
