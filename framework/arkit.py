@@ -107,9 +107,11 @@ def _canonical_key(raw: str) -> str:
     side = ""
     if m and m.group(1):
         base, tag = m.group(1), m.group(2).lower()
-        # only accept a bare 'l'/'r' when it came after a separator (eyeBlink_L), not 'jawForwar' + 'd'
+        # only accept a bare 'l'/'r' after a separator (eyeBlink_L) or as a capital closing a
+        # camelCase word (eyeBlinkL, cheekSquintR), not a word's own last letter ('mouthRollUpper')
         sep_used = len(base) + len(tag) < len(s)
-        if tag in ("left", "right") or sep_used:
+        camel = m.group(2) in ("L", "R") and base[-1].islower()
+        if tag in ("left", "right") or sep_used or camel:
             side = "left" if tag.startswith("l") else "right"
             s = base
     key = re.sub(r"[_\-\s]", "", s).lower() + side
@@ -145,7 +147,8 @@ def normalize_name(raw: str) -> str | None:
     """Map an alias to its ARKit name, or None when it is not an ARKit shape.
 
     Accepts ``eyeBlinkLeft``, ``eyeBlink_L``, ``EyeBlinkLeft`` (Live Link Face CSV),
-    ``eye_blink_left``, ``blendShape2.eyeBlink_L``, and an exact ARKit name after a prefix and a
+    ``eye_blink_left``, ``blendShape2.eyeBlink_L``, ``eyeBlinkL`` (a capital side closing a
+    camelCase word; not ``smileL``, which is no ARKit name), and an exact ARKit name after a prefix and a
     separator (``ARKit_eyeBlinkLeft``, ``facs_bs_EyeBlinkLeft``; not ``jawOpen_mouthClose``). ICT
     FaceKit's split shapes map to their sided spelling (``browInnerUp_L`` -> ``browInnerUpLeft``);
     :func:`merge_split` sums them.

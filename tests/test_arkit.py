@@ -24,7 +24,12 @@ def test_aliases(raw):
                                           ("jawForward", "jawForward"), ("MouthLeft", "mouthLeft"),
                                           ("mouthShrugUpper", "mouthShrugUpper"),
                                           ("TongueOut", "tongueOut"), ("nose_sneer_r", "noseSneerRight"),
-                                          ("ctrl_07", None), ("smile", None)])
+                                          ("ctrl_07", None), ("smile", None),
+                                          # a capital side closing a camelCase word is a side
+                                          ("eyeBlinkL", "eyeBlinkLeft"), ("cheekSquintR", "cheekSquintRight"),
+                                          ("EyeLookInL", "eyeLookInLeft"), ("jawL", "jawLeft"),
+                                          # ... a word's own last letter or a capital after a capital is not
+                                          ("mouthRollUppeR", None), ("EYEBLINKL", None), ("smileL", None)])
 def test_names_that_end_like_sides(raw, expected):
     assert arkit.normalize_name(raw) == expected
 

@@ -281,8 +281,9 @@ def test_a_run_that_computes_no_dr_features_does_not_import_torch(pair_folders, 
 
 
 def test_a_source_whose_arkit_names_carry_a_prefix_gives_the_same_shapes(pair_folders, tmp_path):
-    """A source exported as ARKit_eyeBlinkLeft.obj ... is read as the ARKit shapes (said once), and
-    the run writes, under ARKit's own names, the shapes the plain names give."""
+    """A source exported as ARKit_eyeBlinkLeft.obj ... (or eyeBlinkL.obj ...) is read as the ARKit
+    shapes (the prefix said once), and the run writes, under ARKit's own names, the shapes the plain
+    names give."""
     import filecmp
     import shutil
 
@@ -290,12 +291,20 @@ def test_a_source_whose_arkit_names_carry_a_prefix_gives_the_same_shapes(pair_fo
     shutil.copytree(pair_folders / "source", src)
     for p in sorted((src / "blendshapes").glob("*.obj")):
         p.rename(p.with_name("ARKit_" + p.name))
+    short = tmp_path / "short"                     # eyeBlinkL.obj: a capital side closing the name
+    shutil.copytree(pair_folders / "source", short)
+    for p in sorted((short / "blendshapes").glob("*.obj")):
+        p.rename(p.with_name(p.name.replace("Left.obj", "L.obj").replace("Right.obj", "R.obj")))
+    assert (short / "blendshapes" / "eyeBlinkL.obj").exists()
     common = [f"target.path={pair_folders / 'target'}", "backend=wrap", "tracking=none"]
     plain = run_cli(f"source.path={pair_folders / 'source'}", f"output_dir={tmp_path / 'plain'}", *common)
     pre = run_cli(f"source.path={src}", f"output_dir={tmp_path / 'pre'}", *common)
+    run_cli(f"source.path={short}", f"output_dir={tmp_path / 'short_out'}", *common)
     assert "read as ARKit shapes after a prefix of their own: ARKit_browDownLeft as browDownLeft" in pre.stderr
     assert "not ARKit blendshapes" not in pre.stderr and "after a prefix" not in plain.stderr
     names = sorted(p.name for p in (tmp_path / "plain" / "blendshapes").glob("*.obj"))
     assert len(names) == 51 and names == sorted(p.name for p in (tmp_path / "pre" / "blendshapes").glob("*.obj"))
-    assert all(filecmp.cmp(tmp_path / "plain" / "blendshapes" / n, tmp_path / "pre" / "blendshapes" / n,
-                           shallow=False) for n in names)
+    for other in ("pre", "short_out"):
+        assert names == sorted(p.name for p in (tmp_path / other / "blendshapes").glob("*.obj"))
+        assert all(filecmp.cmp(tmp_path / "plain" / "blendshapes" / n, tmp_path / other / "blendshapes" / n,
+                               shallow=False) for n in names)
