@@ -220,19 +220,14 @@ def normalize_names(raw_names, where: str = "") -> dict[str, str]:
         if n in seen:
             old = seen[n]
             prefixed = [_prefixed(x) for x in (old, raw)]
-            if prefixed[0] != prefixed[1]:          # ARKit_jawOpen beside jawOpen: the latter is the shape
-                if prefixed[1]:
-                    shadowed.append(f"{raw} ({old} is {n})")
-                    continue
-                del out[old]
-                shadowed.append(f"{old} ({raw} is {n})")
-                seen[n] = raw
-                out[raw] = n
-                continue
             numbered = [_cc_numbered(x) for x in (old, raw)]
-            if numbered[0] == numbered[1] or n in (_local_name(old), _local_name(raw)):
+            if prefixed[0] != prefixed[1]:          # ARKit_jawOpen beside jawOpen: the latter is the shape
+                keep_old = prefixed[1]
+            elif numbered[0] != numbered[1] and n not in (_local_name(old), _local_name(raw)):
+                keep_old = numbered[0]              # CC4's A14_Eye_Blink_Left beside its own Eye_Blink_L
+            else:
                 raise InputError(where, f"blendshapes '{old}' and '{raw}' both mean '{n}'; keep one of them")
-            if numbered[0]:
+            if keep_old:
                 shadowed.append(f"{raw} ({old} is {n})")
                 continue
             del out[old]
