@@ -118,22 +118,26 @@ def _canonical_key(raw: str) -> str:
     return key
 
 
-#: ARKit's names as Apple writes them and capitalised (``EyeBlinkLeft``), for :func:`_after_prefix`
-_EXACT = {**{n: n for n in ARKIT_NAMES}, **{capitalized(n): n for n in ARKIT_NAMES}}
+#: ARKit's names as Apple writes them and capitalised (``EyeBlinkLeft``), and with a capital side
+#: (``eyeBlinkL``), for :func:`_after_prefix`
+_EXACT = {spelt: n for n in ARKIT_NAMES
+          for written in (n, n[:-4] + "L" if n.endswith("Left") else n[:-5] + "R" if n.endswith("Right") else n)
+          for spelt in (written, capitalized(written))}
 #: a name's last word after a separator, and what comes before it
 _LAST_WORD = re.compile(r"^(?P<prefix>.*[_\-\s])(?P<tail>[A-Za-z]+)$")
 
 
 def _after_prefix(raw: str) -> str | None:
-    """The ARKit name that ``raw`` spells exactly, as Apple writes it or capitalised, after a
-    prefix of its own and a separator (``ARKit_eyeBlinkLeft``, ``facs_bs_jawOpen``,
-    ``BS_EyeBlinkLeft``); None where the prefix names an ARKit shape too (``jawOpen_mouthClose``,
-    a corrective of two shapes) or there is no such ending."""
+    """The ARKit name that ``raw`` spells exactly, as Apple writes it or capitalised, its side
+    written out or as a capital, after a prefix of its own and a separator (``ARKit_eyeBlinkLeft``,
+    ``facs_bs_jawOpen``, ``BS_EyeBlinkLeft``, ``CTRL_expressions_eyeBlinkL``); None where the
+    prefix names an ARKit shape too (``jawOpen_mouthClose``, ``eyeBlinkL_eyeSquintL``: correctives
+    of two shapes) or there is no such ending."""
     m = _LAST_WORD.match(_local_name(raw))
     if m is None or m["tail"] not in _EXACT:
         return None
     before = re.sub(r"[_\-\s]", "", m["prefix"]).lower()
-    if any(n.lower() in before for n in ARKIT_NAMES):
+    if any(k.lower() in before for k in _EXACT):
         return None
     return _EXACT[m["tail"]]
 

@@ -96,10 +96,10 @@ def test_an_arkit_name_after_a_prefix_of_its_own_is_that_shape_unless_spelled_wi
     prefix it is a rig controller; a prefix that names a shape itself (a corrective of two) is none."""
     f = arkit.normalize_name
     assert [f(n) for n in ("ARKit_eyeBlinkLeft", "facs_bs_EyeBlinkLeft", "BS-jawOpen", "head_tongueOut",
-                           "Body.ARKit_mouthSmileLeft")] == ["eyeBlinkLeft", "eyeBlinkLeft", "jawOpen", "tongueOut",
-                                                            "mouthSmileLeft"]
+                           "Body.ARKit_mouthSmileLeft", "CTRL_expressions_eyeBlinkL", "BS_JawR")] == [
+        "eyeBlinkLeft", "eyeBlinkLeft", "jawOpen", "tongueOut", "mouthSmileLeft", "eyeBlinkLeft", "jawRight"]
     assert [f(n) for n in ("jawOpen_mouthClose", "ARKit_eyeblinkleft", "ARKitjawOpen", "Fcl_MTH_A",
-                           "vrc.v_aa")] == [None] * 5
+                           "vrc.v_aa", "BS_jawOpenL", "BS_eyeBlinkl", "eyeBlinkL_eyeSquintL")] == [None] * 8
     with pytest.warns(UserWarning, match="read as ARKit shapes after a prefix of their own: ARKit_jawOpen as jawOpen"):
         assert arkit.normalize_names(["ARKit_jawOpen", "smile"], "x") == {"ARKit_jawOpen": "jawOpen"}
     for names in (["ARKit_jawOpen", "jawOpen"], ["jawOpen", "ARKit_jawOpen"]):
