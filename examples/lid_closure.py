@@ -96,8 +96,7 @@ def main(argv=None) -> int:
             continue
         target = load_character(case / "target")
         N = target.neutral.astype(np.float64)
-        lmf = case / "target" / "landmarks.json"
-        lm = np.array(json.loads(lmf.read_text())["vertices"]) if lmf.exists() else None
+        lm = None if target.landmarks is None else np.asarray(target.landmarks)
         openings = find_openings(N, target.triangles, lm) if lm is not None else {}
         per = json.loads((run / "metrics.json").read_text()).get("per_shape", {})
         for blink in ("eyeBlinkLeft", "eyeBlinkRight"):

@@ -118,11 +118,17 @@ def _canonical_key(raw: str) -> str:
     return key
 
 
-#: ARKit's names as Apple writes them and capitalised (``EyeBlinkLeft``), and with a capital side
-#: (``eyeBlinkL``), for :func:`_after_prefix`
-_EXACT = {spelt: n for n in ARKIT_NAMES
-          for written in (n, n[:-4] + "L" if n.endswith("Left") else n[:-5] + "R" if n.endswith("Right") else n)
-          for spelt in (written, capitalized(written))}
+def _spellings(name: str) -> set[str]:
+    """An ARKit name as Apple writes it and capitalised, its side written out or as a capital:
+    ``eyeBlinkLeft``, ``EyeBlinkLeft``, ``eyeBlinkL``, ``EyeBlinkL``."""
+    short = re.sub(r"(L)eft$|(R)ight$", r"\1\2", name)
+    return {s for w in (name, short) for s in (w, capitalized(w))}
+
+
+#: every exact spelling of each ARKit name, for :func:`_after_prefix`
+_EXACT = {s: n for n in ARKIT_NAMES for s in _spellings(n)}
+#: the same, lower case: a prefix holding one of them names a shape itself
+_EXACT_LOWER = {s.lower() for s in _EXACT}
 #: a name's last word after a separator, and what comes before it
 _LAST_WORD = re.compile(r"^(?P<prefix>.*[_\-\s])(?P<tail>[A-Za-z]+)$")
 
@@ -137,7 +143,7 @@ def _after_prefix(raw: str) -> str | None:
     if m is None or m["tail"] not in _EXACT:
         return None
     before = re.sub(r"[_\-\s]", "", m["prefix"]).lower()
-    if any(k.lower() in before for k in _EXACT):
+    if any(k in before for k in _EXACT_LOWER):
         return None
     return _EXACT[m["tail"]]
 

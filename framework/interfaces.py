@@ -224,7 +224,7 @@ class Extractor:
         if cache is not None:
             state = self._state()
             cache.put(key, compress=False, _codes=self.codes_, **state,
-                      _log_keys=np.array([k for k, _, _ in logged] or [""], str)[:len(logged)],
+                      _log_keys=np.array([k for k, _, _ in logged], str),
                       _log_values=np.array([v for _, v, _ in logged], np.float64),
                       _log_steps=np.array([s for _, _, s in logged], np.int64))
             cache.trim("extractor-", self.cache_max_bytes, keep=key)
