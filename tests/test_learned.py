@@ -190,7 +190,7 @@ def _offset_frames(s, n=200, k=10, seed=1):
     return ch, sample_rig(ch, n, seed=seed).frames
 
 
-def test_vae_pca_path_starts_at_pca_and_training_keeps_it(demo):
+def test_vae_pca_path_starts_at_pca_and_training_keeps_it(demo, monkeypatch):
     """The fast VAE's linear path: untrained it reconstructs exactly as PCA with as many codes;
     a few epochs at the fast budget's settings keep the reconstruction near it."""
     s, _, _ = demo
@@ -217,10 +217,20 @@ def test_vae_pca_path_starts_at_pca_and_training_keeps_it(demo):
     assert err(best) <= err(untrained) + 1e-3, (err(best), err(untrained))
     # patience: the same run up to the first epoch whose check is no better than the best before it
     stop = next((e for e in range(1, 4) if best.checks_[e] >= min(best.checks_[:e])), 3)
+    import tqdm.auto
+    bars = []
+
+    class Recorded(tqdm.auto.tqdm):
+        def close(self):
+            bars.append((self.n, self.total))
+            super().close()
+
+    monkeypatch.setattr(tqdm.auto, "tqdm", Recorded)
     patient = create("extractor", "vae", epochs=3, lr=1e-3, keep_best=True, patience=1, **small)
     patient.features = create("features", "offsets")
     patient.fit(X, ch)
     assert patient.checks_ == best.checks_[:stop + 1] and len(patient.losses_) == stop
+    assert bars[-1] == (stop, stop), bars           # the progress bar ends full, at the epochs run
     assert patient.best_epoch_ == int(np.argmin(best.checks_[:stop + 1]))
     if best.best_epoch_ < stop:                            # no later epoch did better: the same weights
         np.testing.assert_array_equal(patient.decode(patient.encode(X[:5])), best.decode(best.encode(X[:5])))

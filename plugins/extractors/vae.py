@@ -258,8 +258,8 @@ class VAEExtractor(Extractor):
         if self.keep_best:
             self.checks_.append(check())
             best = (0, copy.deepcopy(self.net_.state_dict()))
-        bar = tqdm(range(self.epochs), desc=f"VAE {character.name}", leave=False, unit="epoch")
-        for epoch in bar:
+        bar = tqdm(total=self.epochs, desc=f"VAE {character.name}", leave=False, unit="epoch")
+        for epoch in range(self.epochs):
             perm = rng.permutation(N)
             tot = rec_tot = 0.0
             self.net_.train()
@@ -280,13 +280,18 @@ class VAEExtractor(Extractor):
             self.losses_.append(tot / N)
             self.log(f"vae/{character.name}/loss", tot / N, epoch)
             self.log(f"vae/{character.name}/l1", rec_tot / N, epoch)
-            bar.set_postfix(l1=f"{rec_tot / N:.4f}")
+            bar.set_postfix(l1=f"{rec_tot / N:.4f}", refresh=False)
+            bar.update(1)
             if self.keep_best:
                 self.checks_.append(check())
                 if self.checks_[-1] < min(self.checks_[:-1]):
                     best = (epoch + 1, copy.deepcopy(self.net_.state_dict()))
                 elif self.patience is not None and epoch + 1 - best[0] >= self.patience:
-                    break                 # no better check for `patience` epochs: the rest would add noise
+                    # no better check for `patience` epochs: the rest would add noise; the bar ends
+                    # at the epochs run (it showed 1/4 and stopped there)
+                    bar.total = epoch + 1
+                    bar.refresh()
+                    break
         bar.close()
         if best is not None:
             self.best_epoch_ = best[0]
