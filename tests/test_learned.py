@@ -487,6 +487,11 @@ def test_blend_is_the_weighted_mean_of_its_members_and_keeps_the_targets_own_sha
         np.testing.assert_allclose(out[n], 0.75 * rig[n] + 0.25 * learned[n], atol=1e-5)
         assert np.abs(rig[n] - learned[n]).max() > 1e-4            # the members differ: the mean is a third shape
     assert b.report_["blend/latent_weight"] == 0.25
+    # each member's stages by its name (timings.json's transfer/rig_geometric ...), none unnamed
+    stages = {k[5:] for k in b.report_ if k.startswith("time/")}
+    assert {"rig_geometric", "rig_regions", "latent_extractor_target", "latent_mining"} <= stages, stages
+    assert all(k.startswith(("rig_", "latent_")) for k in stages), stages
+    assert {k[7:-3] for k in b.report_ if k.startswith("memory/") and k.endswith("_mb")} >= stages
     half = create("backend", "blend", latent=lat_args, latent_weight=0.5)
     half.use_components(_cheap_latent_parts())
     out_half = half.transfer(s, t)

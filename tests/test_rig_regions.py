@@ -973,6 +973,12 @@ def test_the_command_line_says_which_shapes_took_a_size_from_the_rig(demo_vroid,
                 "backend=rig_regions", "tracking=none")
     rep = json.loads((tmp_path / "out" / "metrics.json").read_text())["report"]
     assert rep["rig/grown"]["eyeBlinkLeft"] > 1.0 and rep["rig/grown_shared"]
+    # the transfer's stages in timings.json and memory.json: the geometric start, the regions, within the whole
+    secs = json.loads((tmp_path / "out" / "timings.json").read_text())
+    stages = {k for k in secs if k.startswith("transfer/")}
+    assert {"transfer/geometric", "transfer/regions"} <= stages, stages
+    assert sum(secs[k] for k in stages) <= secs["transfer"]
+    assert stages <= set(json.loads((tmp_path / "out" / "memory.json").read_text())["peak_resident_mb"])
     named = next(x for x in p.stdout.splitlines() if "the artist's blinks, from the controllers named so" in x)
     assert (f"eyeBlinkLeft = {rep['rig/named']['eyeBlinkLeft']} (x{rep['rig/grown']['eyeBlinkLeft']:.2f} "
             "the transfer's size)") in named and "Fcl_EYE_Close_L" in named

@@ -100,7 +100,7 @@ class BlendBackend(Backend):
     def _transfer(self, source, target):
         rig, lat = self._members()
         a = rig.transfer(source, target)
-        self.report_.update(rig.report_)
+        self.report_.update(self._stages(rig.report_, "rig"))
         b, why = None, self.another_artist(rig.report_)
         if self.latent_weight > 0 and why is None:
             try:
@@ -110,11 +110,9 @@ class BlendBackend(Backend):
             except Exception as e:  # noqa: BLE001  the rig member's shapes stand; the run says why
                 why = f"{type(e).__name__}: {e}"
         self.members_ = (rig, lat if b is not None else None)
-        for k, v in (lat.report_ if b is not None else {}).items():
-            if k.startswith(("time/", "memory/")):
-                self.report_[f"{k.split('/', 1)[0]}/latent_{k.split('/', 1)[1]}"] = v
-            else:
-                self.report_[f"latent/{k}"] = v
+        if b is not None:
+            self.report_.update({k if k.startswith(("time/", "memory/")) else f"latent/{k}": v
+                                 for k, v in self._stages(lat.report_, "latent").items()})
         own = set(target.blendshapes)
         if b is None:
             self.report_["blend/latent_weight"] = 0.0
@@ -134,6 +132,13 @@ class BlendBackend(Backend):
                                        f"{1 - wts[n]:.2f} x ({s}) + {wts[n]:.2f} x the learned pipeline's{learned(n)}"
                                        for n, s in src.items()}
         return self._mix(a, b, wts)
+
+    @staticmethod
+    def _stages(report: dict, member: str) -> dict:
+        """A member's report with its stages' seconds and memory named by the member
+        (``time/geometric`` -> ``time/rig_geometric``: timings.json's ``transfer/rig_geometric``)."""
+        return {f"{k.split('/', 1)[0]}/{member}_{k.split('/', 1)[1]}" if k.startswith(("time/", "memory/")) else k: v
+                for k, v in report.items()}
 
     def another_artist(self, rig_report: dict) -> str | None:
         """Why the learned member is left out on this target, from the rig member's report (None

@@ -833,13 +833,38 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         self.mix_ridge = float(mix_ridge)
 
     def _transfer(self, source, target):
-        base, starts = geometric_starts(self, source, target)
-        return self._keep(source, target, self.refine(base, target, starts))
+        from framework.processes import Timer
+
+        self.timer_ = Timer()   # seconds and peak memory per stage: the run's timings.json, memory.json
+        try:
+            with self._stage("geometric"):
+                base, starts = geometric_starts(self, source, target)
+            shapes = self.refine(base, target, starts)
+        finally:
+            timer, self.timer_ = self.timer_, None
+        self.report_.update({f"time/{k}": v for k, v in timer.seconds.items()})
+        self.report_.update({f"memory/{k}_mb": v for k, v in timer.peak_mb.items()})
+        return self._keep(source, target, shapes)
+
+    def _stage(self, name: str):
+        """A stage of :meth:`_transfer`'s timer (none where :meth:`refine` is called on its own)."""
+        from contextlib import nullcontext
+
+        timer = getattr(self, "timer_", None)
+        return nullcontext() if timer is None else timer(name)
 
     def refine(self, base: dict[str, np.ndarray], target,
                starts: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, np.ndarray]:
         """Each geometric transfer in ``base`` (name -> (V, 3) absolute) refined by the rig;
         ``starts``: other geometric transfers (name -> shapes) the dictionary may start from."""
+        dictionary = self._dictionary(base, target, starts or {})
+        with self._stage("regions"):
+            return self._regions(base, target, dictionary)
+
+    def _regions(self, base: dict[str, np.ndarray], target, dictionary) -> dict[str, np.ndarray]:
+        """:meth:`refine` after the dictionary's test (``dictionary``: its shapes and the ones left
+        geometric, where it is taken, else None): the target's own ARKit shapes kept, the
+        dictionary's shapes where it is taken, else the rig's mixes region by region."""
         names = list(base)
         N0 = target.neutral.astype(np.float64)
         sources: dict[str, str] = {}
@@ -850,7 +875,6 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             out[n] = target.blendshapes[n].astype(np.float32)
             sources[n] = f"the target's own {n} (kept as the artist made it)"
             explained[n] = 1.0
-        dictionary = self._dictionary(base, target, starts or {})
         if dictionary is not None:
             shapes, geometric = dictionary
             for n in names:
@@ -1383,7 +1407,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             out = rd.refine(shapes, target)
             return out, rd.report_
 
-        shapes, rep = fit(base)
+        with self._stage(f"dictionary_from_{self.init}"):
+            shapes, rep = fit(base)
         if not rep.get("dictionary/used"):  # no animation and no rig
             return None
         geometric = rep.get("dictionary/geometric_only", [])
@@ -1396,7 +1421,8 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
         if not take:
             return None
         for name, alt in starts.items():
-            a_shapes, a_rep = fit(alt)
+            with self._stage(f"dictionary_from_{name}"):
+                a_shapes, a_rep = fit(alt)
             r = float(a_rep.get("dictionary/fit_residual"))
             self.report_[f"dictionary/fit_residual_from/{name}"] = r
             if r < (1.0 - self.dictionary_start_margin) * residual:
