@@ -35,11 +35,21 @@ def nonneg_sparse_codes(F: np.ndarray, D: np.ndarray, alpha: float, iters: int =
     L = float(np.linalg.eigvalsh(G).max()) + 1e-12
     W = np.zeros((len(F), len(D))) if W0 is None else W0.copy()
     Y, t = W.copy(), 1.0
+    # in place, in the same order of operations (the same codes bit for bit): a fresh (N, K) array
+    # per operation cost half the loop's time
+    step, Wn = np.empty_like(W), np.empty_like(W)
     for _ in range(iters):
-        Wn = np.maximum(Y - (Y @ G - B + alpha) / L, 0.0)
+        np.matmul(Y, G, out=step)                 # Wn = max(Y - (Y G - B + alpha) / L, 0)
+        step -= B
+        step += alpha
+        step /= L
+        np.subtract(Y, step, out=Wn)
+        np.maximum(Wn, 0.0, out=Wn)
         tn = (1 + np.sqrt(1 + 4 * t * t)) / 2
-        Y = Wn + ((t - 1) / tn) * (Wn - W)
-        W, t = Wn, tn
+        np.subtract(Wn, W, out=Y)                 # Y = Wn + (t - 1) / tn (Wn - W)
+        Y *= (t - 1) / tn
+        Y += Wn
+        W, Wn, t = Wn, W, tn
     return W
 
 
