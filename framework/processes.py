@@ -77,6 +77,12 @@ class Timer:
             peak[0] = max(peak[0], rss_bytes())
             self.peak_mb[stage] = round(max(self.peak_mb.get(stage, 0.0), peak[0] / 2**20), 1)
 
+    def as_report(self) -> dict[str, float]:
+        """A backend's stages as its ``report_`` carries them (``time/<stage>``, ``memory/<stage>_mb``):
+        the pipeline moves them into the run's timings.json and memory.json as ``transfer/<stage>``."""
+        return {**{f"time/{k}": v for k, v in self.seconds.items()},
+                **{f"memory/{k}_mb": v for k, v in self.peak_mb.items()}}
+
 
 def release_memory() -> None:
     """Hand freed heap memory back to the system (glibc's malloc_trim): after a big stage (one

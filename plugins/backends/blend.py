@@ -100,7 +100,7 @@ class BlendBackend(Backend):
     def _transfer(self, source, target):
         rig, lat = self._members()
         a = rig.transfer(source, target)
-        self.report_.update(self._stages(rig.report_, "rig"))
+        self.report_.update(self._member_report(rig.report_, "rig"))
         b, why = None, self.another_artist(rig.report_)
         if self.latent_weight > 0 and why is None:
             try:
@@ -111,8 +111,7 @@ class BlendBackend(Backend):
                 why = f"{type(e).__name__}: {e}"
         self.members_ = (rig, lat if b is not None else None)
         if b is not None:
-            self.report_.update({k if k.startswith(("time/", "memory/")) else f"latent/{k}": v
-                                 for k, v in self._stages(lat.report_, "latent").items()})
+            self.report_.update(self._member_report(lat.report_, "latent", others="latent/"))
         own = set(target.blendshapes)
         if b is None:
             self.report_["blend/latent_weight"] = 0.0
@@ -134,11 +133,14 @@ class BlendBackend(Backend):
         return self._mix(a, b, wts)
 
     @staticmethod
-    def _stages(report: dict, member: str) -> dict:
-        """A member's report with its stages' seconds and memory named by the member
-        (``time/geometric`` -> ``time/rig_geometric``: timings.json's ``transfer/rig_geometric``)."""
-        return {f"{k.split('/', 1)[0]}/{member}_{k.split('/', 1)[1]}" if k.startswith(("time/", "memory/")) else k: v
-                for k, v in report.items()}
+    def _member_report(report: dict, member: str, others: str = "") -> dict:
+        """A member's report for blend's: its stages' seconds and memory named by the member
+        (``time/geometric`` -> ``time/rig_geometric``: timings.json's ``transfer/rig_geometric``),
+        every other key after ``others``."""
+        def key(k: str) -> str:
+            kind, slash, rest = k.partition("/")
+            return f"{kind}/{member}_{rest}" if slash and kind in ("time", "memory") else others + k
+        return {key(k): v for k, v in report.items()}
 
     def another_artist(self, rig_report: dict) -> str | None:
         """Why the learned member is left out on this target, from the rig member's report (None

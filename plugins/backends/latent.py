@@ -183,8 +183,7 @@ class LatentBackend(Backend):
             self.report_["geometric/backend"] = self.geometric
             self.report_["geometric/learned_share_mean"] = float(np.mean(list(share.values())))
             self.report_.update({f"learned_share/{n}": v for n, v in share.items()})
-        self.report_.update({f"time/{k}": v for k, v in timer.seconds.items()})
-        self.report_.update({f"memory/{k}_mb": v for k, v in timer.peak_mb.items()})
+        self.report_.update(timer.as_report())
         self.pairs_ = pairs
         return {n: X[k] for k, n in enumerate(names)}
 

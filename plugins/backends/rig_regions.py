@@ -842,8 +842,7 @@ class RigRegionsBackend(MixedExpressions, WrapBackend):
             shapes = self.refine(base, target, starts)
         finally:
             timer, self.timer_ = self.timer_, None
-        self.report_.update({f"time/{k}": v for k, v in timer.seconds.items()})
-        self.report_.update({f"memory/{k}_mb": v for k, v in timer.peak_mb.items()})
+        self.report_.update(timer.as_report())
         return self._keep(source, target, shapes)
 
     def _stage(self, name: str):

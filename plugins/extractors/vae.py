@@ -290,7 +290,6 @@ class VAEExtractor(Extractor):
                     # no better check for `patience` epochs: the rest would add noise; the bar ends
                     # at the epochs run (it showed 1/4 and stopped there)
                     bar.total = epoch + 1
-                    bar.refresh()
                     break
         bar.close()
         if best is not None:
