@@ -131,6 +131,15 @@ _EXACT = {s: n for n in ARKIT_NAMES for s in _spellings(n)}
 _EXACT_LOWER = {s.lower() for s in _EXACT}
 #: a name's last word after a separator, and what comes before it
 _LAST_WORD = re.compile(r"^(?P<prefix>.*[_\-\s])(?P<tail>[A-Za-z]+)$")
+#: words of a prefix that make the shape after it another motion than ARKit's, not an exporter's
+#: namespace: its size (``Half_jawOpen``, ``Big_mouthSmileLeft``, ``50_jawOpen``), a corrective or an
+#: inverse of it (``Fix_jawOpen``, ``Anti_eyeBlinkLeft``): such a name is a rig controller
+_MODIFIER_WORDS = frozenset({
+    "half", "quarter", "third", "slight", "slightly", "little", "small", "big", "large", "wide", "narrow",
+    "strong", "weak", "soft", "hard", "extreme", "super", "extra", "over", "under", "more",
+    "less", "partial", "inbetween", "between", "double", "fix", "fixed", "corr",
+    "corrective", "correction", "combo", "anti", "inv", "inverse", "inverted", "neg", "negative",
+    "reverse", "no", "not"})
 
 
 def _after_prefix(raw: str) -> str | None:
@@ -138,12 +147,16 @@ def _after_prefix(raw: str) -> str | None:
     written out or as a capital, after a prefix of its own and a separator (``ARKit_eyeBlinkLeft``,
     ``facs_bs_jawOpen``, ``BS_EyeBlinkLeft``, ``CTRL_expressions_eyeBlinkL``); None where the
     prefix names an ARKit shape too (``jawOpen_mouthClose``, ``eyeBlinkL_eyeSquintL``: correctives
-    of two shapes) or there is no such ending."""
+    of two shapes), where a word of the prefix changes the motion (``Half_jawOpen``, ``Fix_jawOpen``,
+    ``50_jawOpen``: see :data:`_MODIFIER_WORDS`), or there is no such ending."""
     m = _LAST_WORD.match(_local_name(raw))
     if m is None or m["tail"] not in _EXACT:
         return None
     before = re.sub(r"[_\-\s]", "", m["prefix"]).lower()
     if any(k in before for k in _EXACT_LOWER):
+        return None
+    words = re.sub(r"([a-z])([A-Z])", r"\1 \2", m["prefix"]).lower().replace("_", " ").replace("-", " ").split()
+    if any(w in _MODIFIER_WORDS or w.isdigit() for w in words):
         return None
     return _EXACT[m["tail"]]
 

@@ -109,6 +109,20 @@ def test_an_arkit_name_after_a_prefix_of_its_own_is_that_shape_unless_spelled_wi
         arkit.normalize_names(["A_jawOpen", "B_jawOpen"], "x")
 
 
+def test_a_prefix_that_changes_the_motion_makes_a_rig_controller_not_the_arkit_shape():
+    """``Half_jawOpen`` opens the jaw half way and ``Fix_jawOpen`` corrects it: read as jawOpen they
+    would be kept as the artist's jawOpen, at the wrong size; they are rig controllers, while an
+    exporter's namespace before the same name is still read as the shape."""
+    f = arkit.normalize_name
+    assert [f(n) for n in ("Half_jawOpen", "BS_Half_jawOpen", "HalfOpen_jawOpen", "50_jawOpen",
+                           "Fix_jawOpen", "Big_mouthSmileLeft", "AntiEye_eyeBlinkLeft")] == [None] * 7
+    assert [f(n) for n in ("Wolf3D_Head_jawOpen", "v2_jawOpen", "Max_jawOpen", "BodyPart_eyeBlinkL")] == [
+        "jawOpen", "jawOpen", "jawOpen", "eyeBlinkLeft"]
+    with pytest.warns(UserWarning, match="kept as rig controllers: Half_jawOpen"):
+        assert arkit.normalize_names(["Half_jawOpen", "ARKit_eyeBlinkLeft"], "x") == {
+            "ARKit_eyeBlinkLeft": "eyeBlinkLeft"}
+
+
 def test_unknown_names_warn():
     with pytest.warns(UserWarning, match="not ARKit"):
         out = arkit.normalize_names(["jawOpen", "smirk"], "x")
