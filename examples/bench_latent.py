@@ -13,7 +13,8 @@ seconds per latent stage (timings.json), the process's peak resident memory (get
 per-shape mean relative error and, beside it, deformation transfer's. Each target's runs share a cache
 of their own (a temporary folder, empty at the start: the first run of a pair fits both latent
 spaces); ``--again`` runs each learned variant a second time on the same pair, its row marked
-"again", where the extractors' fits come from that cache (the same shapes, bit for bit). Needs
+"again", where the extractors' fits, the pairs and the converter come from that cache (the same
+shapes, bit for bit). Needs
 ../shared/data. A benchmark, not a test.
 """
 from __future__ import annotations

@@ -39,6 +39,70 @@ def _codes(obj, what: str, z, dim: int | None) -> np.ndarray:
     return a
 
 
+#: attributes that are not a plugin's settings: they change where a result is kept, not the result
+_NOT_SETTINGS = ("log", "features", "cache_dir", "cache_max_bytes")
+
+
+def _settings(obj) -> list[tuple[str, str]]:
+    """A plugin's ``__init__`` arguments as sorted (name, repr) pairs, for a cache key (learned
+    attributes end in ``_``)."""
+    return sorted((k, repr(v)) for k, v in vars(obj).items()
+                  if not k.endswith("_") and not k.startswith("_") and k not in _NOT_SETTINGS)
+
+
+def _cache_of(obj):
+    """The :class:`framework.cache.Cache` a plugin keeps its results in, or None (``cache_dir`` "off")."""
+    if obj.cache_dir in ("off", False, "none"):
+        return None
+    from .cache import Cache
+
+    return Cache(obj.cache_dir)
+
+
+def _character_key(ch: Character) -> tuple:
+    """What a geometric result on ``ch`` can depend on, for a cache key: its mesh, landmarks,
+    units and every motion it carries (rig, blendshapes, animation), not its textures or file."""
+    lm = np.asarray(ch.landmarks) if ch.landmarks is not None else np.zeros(0, np.int32)
+    anim = np.asarray(ch.animation) if ch.animation is not None else np.zeros((0, 0, 3), np.float32)
+    rig, bs = sorted(ch.rig), sorted(ch.blendshapes)
+    return (np.asarray(ch.neutral), np.asarray(ch.polygons), lm, ch.units, tuple(rig), tuple(bs),
+            *(np.asarray(ch.rig[k]) for k in rig), *(np.asarray(ch.blendshapes[k]) for k in bs), anim)
+
+
+class _Recording:
+    """Records what a fit logs (and passes it on), so that a cached fit can replay it."""
+
+    def __init__(self, obj):
+        self.obj, self.logged = obj, []
+        self.own = "log" in obj.__dict__
+        self.log = obj.log
+
+    def __enter__(self):
+        def recording(k, value, step=None):
+            self.logged.append((str(k), float(value), -1 if step is None else int(step)))
+            self.log(k, value, step)
+
+        self.obj.log = recording
+        return self
+
+    def __exit__(self, *exc):
+        if self.own:
+            self.obj.log = self.log
+        else:
+            del self.obj.log
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"_log_keys": np.array([k for k, _, _ in self.logged], str),
+                "_log_values": np.array([v for _, v, _ in self.logged], np.float64),
+                "_log_steps": np.array([s for _, _, s in self.logged], np.int64)}
+
+
+def _replay(obj, got: dict[str, np.ndarray]) -> None:
+    """Log again what the fit that stored ``got`` logged (its training curves)."""
+    for k, v, step in zip(got["_log_keys"], got["_log_values"], got["_log_steps"]):
+        obj.log(str(k), float(v), None if step < 0 else int(step))
+
+
 class Features:
     """Per-vertex features of a character's frames, and back.
 
@@ -191,21 +255,11 @@ class Extractor:
             self._restore({k: v for k, v in got.items() if not k.startswith("_")}, character)
             self.n_vertices_ = character.n_vertices
             self.codes_ = got["_codes"]
-            for k, v, step in zip(got["_log_keys"], got["_log_values"], got["_log_steps"]):
-                self.log(str(k), float(v), None if step < 0 else int(step))
+            _replay(self, got)
             self.from_cache_ = True
             cache.touch(key)
             return self
-        logged: list[tuple[str, float, int]] = []
-        own_log = "log" in self.__dict__
-        log = self.log
-
-        def recording(k, value, step=None):
-            logged.append((str(k), float(value), -1 if step is None else int(step)))
-            log(k, value, step)
-
-        self.log = recording
-        try:
+        with _Recording(self) as rec:
             if hasattr(self, "_fit_store"):
                 store = FeatureStore(self.features_, frames, character.neutral, self.half_precision_bytes)
                 codes = self._fit_store(store, character)
@@ -214,40 +268,26 @@ class Extractor:
                 F = self.features_.forward(frames)
                 self._fit(F, character)
                 codes = self._encode(F)
-        finally:
-            if own_log:
-                self.log = log
-            else:
-                del self.log
         self.n_vertices_ = character.n_vertices
         self.codes_ = np.asarray(codes, np.float32)
         if cache is not None:
-            state = self._state()
-            cache.put(key, compress=False, _codes=self.codes_, **state,
-                      _log_keys=np.array([k for k, _, _ in logged], str),
-                      _log_values=np.array([v for _, v, _ in logged], np.float64),
-                      _log_steps=np.array([s for _, _, s in logged], np.int64))
+            cache.put(key, compress=False, _codes=self.codes_, **self._state(), **rec.arrays())
             cache.trim("extractor-", self.cache_max_bytes, keep=key)
         return self
 
     def _fit_cache(self, feats: "Features", frames: np.ndarray, character: Character):
         """(cache, key) for this fit, or (None, None) where this extractor is not cached."""
-        if self.cache_dir in ("off", False, "none") or type(self)._state is Extractor._state:
+        cache = _cache_of(self)
+        if cache is None or type(self)._state is Extractor._state:
             return None, None
-        from .cache import Cache, content_key
+        from .cache import content_key
 
-        skip = ("log", "features", "cache_dir", "cache_max_bytes")
-
-        def settings(obj):   # __init__'s arguments (learned attributes end in _)
-            return sorted((k, repr(v)) for k, v in vars(obj).items()
-                          if not k.endswith("_") and not k.startswith("_") and k not in skip)
-
-        key = content_key("extractor-fit", type(self).__module__, type(self).__qualname__, settings(self),
-                          type(feats).__module__, type(feats).__qualname__, settings(feats),
+        key = content_key("extractor-fit", type(self).__module__, type(self).__qualname__, _settings(self),
+                          type(feats).__module__, type(feats).__qualname__, _settings(feats),
                           self.half_precision_bytes, _code_version(type(self), type(feats)),
                           np.asarray(character.neutral, np.float32), np.asarray(character.triangles),
                           frames)
-        return Cache(self.cache_dir), f"extractor-{key}"
+        return cache, f"extractor-{key}"
 
     def _state(self) -> dict[str, np.ndarray]:
         """The fitted state as arrays (beyond ``codes_`` and ``features_``), for the cache."""
@@ -278,10 +318,12 @@ class Extractor:
 
 
 @lru_cache(maxsize=None)
-def _code_version(*classes) -> str:
+def _code_version(*classes, whole: bool = False) -> str:
     """A digest of the code a fit depends on: the modules of ``classes`` (the extractor's, the
     features'), this one, the geometry (DR, operators) and the frame choices of training, and
-    the numerical libraries' versions: a changed line there is another key, not a stale fit."""
+    the numerical libraries' versions: a changed line there is another key, not a stale fit.
+    ``whole``: every module of ``framework`` and ``plugins`` too (a miner's pairs run a whole
+    geometric backend: registration, landmarks, solves)."""
     import hashlib
     import inspect
     from pathlib import Path
@@ -289,6 +331,11 @@ def _code_version(*classes) -> str:
     here = Path(__file__).resolve().parent
     files = {Path(inspect.getsourcefile(c)).resolve() for c in classes}
     files |= {here / "interfaces.py", here / "dataset.py", *sorted((here / "geometry").glob("*.py"))}
+    if whole:
+        import plugins
+
+        for package in (here, Path(plugins.__file__).resolve().parent):
+            files |= {f.resolve() for f in package.rglob("*.py")}
     h = hashlib.blake2b(digest_size=16)
     for f in sorted(files):
         h.update(f.name.encode())
@@ -313,16 +360,51 @@ class Converter:
     """
 
     log: Callable[..., None] = staticmethod(lambda key, value, step=None: None)
+    #: where fitted states are kept (:meth:`fit`): a converter that implements ``_state`` and
+    #: ``_restore`` takes ``cache_dir`` in its ``__init__`` (None: the default cache; "off": none)
+    cache_dir: "str | None" = "off"
+    #: the most bytes the cache keeps of fitted converters; the least recently used go first
+    cache_max_bytes: int = 2**30
 
     def fit(self, z_source, z_target) -> "Converter":
+        """Learn the map from the paired codes. A converter that can be cached first looks for a
+        fit of the same codes, settings and code in the cache: found, it takes that fit's state
+        and training curves (replayed to ``log``), ``from_cache_`` is True, and it predicts as the
+        fit that stored it, bit for bit."""
         zs = _codes(self, "fit", z_source, None)
         zt = _codes(self, "fit", z_target, None)
         if len(zs) != len(zt) or len(zs) == 0:
             raise ShapeError(f"{type(self).__name__}.fit needs as many target codes as source codes "
                              f"(at least one), got {len(zs)} and {len(zt)}")
-        self._fit(zs, zt)
+        cache = _cache_of(self) if type(self)._state is not Converter._state else None
+        key = None
+        if cache is not None:
+            from .cache import content_key
+
+            key = "converter-" + content_key("converter-fit", type(self).__module__, type(self).__qualname__,
+                                             _settings(self), _code_version(type(self)), zs, zt)
+        got = cache.get(key) if cache is not None else None
+        self.from_cache_ = got is not None
+        if got is not None:
+            self._restore({k: v for k, v in got.items() if not k.startswith("_")})
+            _replay(self, got)
+            cache.touch(key)
+        else:
+            with _Recording(self) as rec:
+                self._fit(zs, zt)
+            if cache is not None:
+                cache.put(key, compress=False, **self._state(), **rec.arrays())
+                cache.trim("converter-", self.cache_max_bytes, keep=key)
         self.dims_ = (zs.shape[1], zt.shape[1])
         return self
+
+    def _state(self) -> dict[str, np.ndarray]:
+        """The fitted state as arrays, for the cache."""
+        raise NotImplementedError
+
+    def _restore(self, state: dict[str, np.ndarray]) -> None:
+        """Take a fitted state that ``_state`` gave."""
+        raise NotImplementedError
 
     def predict(self, z_source) -> np.ndarray:
         check_is_fitted(self, "dims_")
@@ -380,10 +462,49 @@ class PairMiner:
     ``len(pairs) > 0`` or a clear error saying why nothing matched.
     """
 
+    #: a miner whose pairs depend on nothing but its settings and the two characters' meshes,
+    #: landmarks, motions and frames (not their textures) sets this and takes ``cache_dir`` in its
+    #: ``__init__``: :meth:`mine` then keeps its pairs in the cache (None: the default cache; "off": none)
+    cache_pairs: bool = False
+    cache_dir: "str | None" = "off"
+    #: the most bytes the cache keeps of mined pairs; the least recently used go first
+    cache_max_bytes: int = 2 * 2**30
+
     def mine(self, source: FrameSet, target: FrameSet) -> Pairs:
+        """The pairs of ``source``'s and ``target``'s frames. A miner that caches its pairs
+        (``cache_pairs``) first looks for those of the same frames, characters, settings and
+        code (every module of blendforge) in the cache: found, they are the stored pairs, bit for
+        bit, and ``from_cache_`` is True."""
         for side, fs in (("source", source), ("target", target)):
             _frames(self, f"mine ({side})", fs.frames, fs.character.n_vertices)
-        pairs = self._mine(source, target)
+        cache = _cache_of(self) if self.cache_pairs else None
+        key = None
+        if cache is not None:
+            from .cache import content_key
+
+            key = "miner-" + content_key(
+                "miner-pairs", type(self).__module__, type(self).__qualname__, _settings(self),
+                _code_version(type(self), whole=True), *_character_key(source.character),
+                np.asarray(source.frames, np.float32), *_character_key(target.character),
+                np.asarray(target.frames, np.float32))
+        got = cache.get(key) if cache is not None else None
+        self.from_cache_ = got is not None
+        if got is not None:
+            import json
+
+            pairs = Pairs(got["source"], got["target"], got["distance"], json.loads(str(got["report"])),
+                          got["target_frames"] if "target_frames" in got else None)
+            cache.touch(key)
+        else:
+            pairs = self._mine(source, target)
+            if cache is not None:
+                import json
+
+                made = {} if pairs.target_frames is None else {"target_frames": pairs.target_frames}
+                report = json.dumps(pairs.report, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+                cache.put(key, compress=False, source=np.asarray(pairs.source), target=np.asarray(pairs.target),
+                          distance=np.asarray(pairs.distance), report=np.array(report), **made)
+                cache.trim("miner-", self.cache_max_bytes, keep=key)
         made = pairs.target_frames
         if made is not None:
             _frames(self, "mine (made target frames)", made, target.character.n_vertices)

@@ -57,7 +57,8 @@ def test_same_seed_same_files_another_seed_says_what_changed(backend, tmp_path):
 @pytest.mark.slow
 def test_a_rerun_takes_the_cached_latent_spaces_and_writes_the_same_files(tmp_path, capsys):
     """The learned pipeline's second run on the same pair fits neither latent space again (the
-    extractor's cached fit, ``cache_dir``): the same shapes, bit for bit, and it says so."""
+    extractor's cached fit, ``cache_dir``), nor transfers the pairs' 600 frames, nor trains the
+    converter: the same shapes, bit for bit, and it says so."""
     cache = f"cache_dir={tmp_path / 'cache'}"
     first = _run("latent", tmp_path / "a", cache)
     assert "cached fit" not in capsys.readouterr().out
@@ -68,4 +69,7 @@ def test_a_rerun_takes_the_cached_latent_spaces_and_writes_the_same_files(tmp_pa
     assert shapes and all(filecmp.cmp(first[n], second[n], shallow=False) for n in shapes)
     rep = [json.loads((tmp_path / d / "metrics.json").read_text())["report"] for d in "ab"]
     assert [(r["extractor/source_from_cache"], r["extractor/target_from_cache"]) for r in rep] == [(False, False), (True, True)]
-    assert len(list((tmp_path / "cache").glob("extractor-*.npz"))) == 2
+    # the smoke budget's landmark miner searches (cheap) and keeps nothing; the converter is kept
+    assert [(r["miner/from_cache"], r["converter/from_cache"]) for r in rep] == [(False, False), (False, True)]
+    assert "the converter (MLPConverter) is the cached one of the same frames, codes and settings" in said
+    assert [len(list((tmp_path / "cache").glob(f"{k}-*.npz"))) for k in ("extractor", "miner", "converter")] == [2, 0, 1]

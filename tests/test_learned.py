@@ -313,6 +313,66 @@ def test_transfer_miner_makes_each_source_frames_deformation_transfer(demo):
     assert len(few) == 4 and few.source[0] == 0 and few.source[-1] == 11
 
 
+def test_a_second_mining_of_the_same_frames_is_the_cached_one_bit_for_bit(demo, tmp_path):
+    """The transfer miner's pairs (each source frame's deformation transfer) are kept in the cache:
+    the same frames of the same two characters give the stored pairs, bit for bit, without a
+    transfer; another frame, landmark or rig of either character, another setting or
+    cache_dir="off" transfer anew."""
+    s, t, _ = demo
+    ch, X = _offset_frames(s, n=12, k=5)
+    still = t.neutral[None].repeat(3, 0)
+    cache = tmp_path / "cache"
+
+    def mine(src=ch, tgt=t, frames=X, cache_dir=cache, **extra):
+        m = create("miner", "transfer", chunk=5, cache_dir=str(cache_dir), **extra)
+        return m.mine(FrameSet(src, frames), FrameSet(tgt, still)), m.from_cache_
+
+    (first, hit1), (again, hit2) = mine(), mine()
+    assert (hit1, hit2) == (False, True) and len(list(cache.glob("miner-*.npz"))) == 1
+    for a in ("source", "target", "distance", "target_frames"):
+        np.testing.assert_array_equal(getattr(first, a), getattr(again, a))
+    assert again.report == first.report and again.report["made_by"] == "deformation_transfer"
+    moved = X.copy()
+    moved[4, 9, 1] += 1e-3 * ch.diagonal
+    lm = np.array(t.landmarks)
+    lm[30] = next(v for v in range(t.n_vertices) if v not in set(lm))
+    rigged = t.replace(rig={"Fcl_MTH_A": first.target_frames[3]})
+    misses = [mine(frames=moved), mine(tgt=t.replace(landmarks=lm)), mine(tgt=rigged), mine(n_pairs=6)]
+    assert [hit for _, hit in misses] == [False] * 4 and len(list(cache.glob("miner-*.npz"))) == 5
+    assert not misses[1][0].target_frames[5].tobytes() == first.target_frames[5].tobytes()
+    assert not mine(cache_dir="off")[1] and not (tmp_path / "off").exists()
+
+
+def test_a_second_converter_fit_of_the_same_codes_is_the_cached_one_bit_for_bit(tmp_path):
+    """The MLP converter's fit is kept in the cache: the same codes and settings give the stored
+    weights (the same predictions, bit for bit, and the same training curve, replayed), other
+    codes or settings or cache_dir="off" train; the RBF converter, which has no state to keep,
+    always fits."""
+    rng = np.random.default_rng(3)
+    zs = rng.normal(size=(80, 6)).astype(np.float32)
+    zt = np.tanh(zs @ rng.normal(size=(6, 4))).astype(np.float32)
+    cache = tmp_path / "cache"
+
+    def fit(a=zs, cache_dir=cache, **extra):
+        c = create("converter", "mlp", cache_dir=str(cache_dir),
+                   **{"hidden": 16, "layers": 2, "epochs": 3, "linear_path": True, **extra})
+        logged = []
+        c.log = lambda k, v, step=None: logged.append((k, float(v), step))
+        return c.fit(a, zt), logged
+
+    (first, log1), (again, log2) = fit(), fit()
+    assert (first.from_cache_, again.from_cache_) == (False, True) and len(list(cache.glob("converter-*.npz"))) == 1
+    assert log1 == log2 and len(log1) == 3 and first.losses_ == again.losses_
+    q = rng.normal(size=(9, 6)).astype(np.float32)
+    np.testing.assert_array_equal(first.predict(q), again.predict(q))
+    other = zs.copy()
+    other[0, 0] += 0.01
+    assert not fit(other)[0].from_cache_ and not fit(epochs=4)[0].from_cache_
+    assert not fit(cache_dir="off")[0].from_cache_ and len(list(cache.glob("converter-*.npz"))) == 3
+    rbf = create("converter", "rbf")
+    assert not rbf.fit(zs, zt).from_cache_ and not rbf.fit(zs, zt).from_cache_
+
+
 @pytest.mark.slow
 def test_latent_leans_on_geometry_where_the_targets_space_cannot_hold_a_shape(demo):
     """A target whose own frames move only the jaw: its latent space holds jawOpen (the learned

@@ -151,7 +151,8 @@ class LatentBackend(Backend):
         release_memory()
         self._check_collapse(target, ext_t, tgt_rec)
         with timer("mining"):
-            pairs = self._part("miner").mine(FrameSet(source, fs), FrameSet(target, ft))
+            miner = self._part("miner")
+            pairs = miner.mine(FrameSet(source, fs), FrameSet(target, ft))
         with timer("converter"):
             conv = copy.deepcopy(self._part("converter"))
             conv.log = self.log
@@ -160,6 +161,16 @@ class LatentBackend(Backend):
             else:  # poses the miner made: their codes on the target's own latent manifold
                 zt = ext_t.encode(pairs.target_frames)[pairs.target]
             conv.fit(ext_s.codes_[pairs.source], zt)
+        cached = [what for what, part in ((f"pairs ({type(miner).__name__}, {len(pairs)})", miner),
+                                          (f"converter ({type(conv).__name__})", conv))
+                  if getattr(part, "from_cache_", False)]
+        self.report_.update({"miner/from_cache": bool(getattr(miner, "from_cache_", False)),
+                             "converter/from_cache": bool(getattr(conv, "from_cache_", False))})
+        if cached:
+            both = len(cached) > 1
+            print(f"blendforge: the {' and the '.join(cached)} {'are' if both else 'is'} the cached "
+                  f"{'ones' if both else 'one'} of the same frames, codes and settings (cache_dir=off makes "
+                  f"{'them' if both else 'it'} anew)", flush=True)
         self.fitted_ = (ext_s, ext_t, conv, source.neutral, target.neutral)
         self.fitted_for_ = (id(source), id(target))
         names = list(source.blendshapes)

@@ -27,12 +27,20 @@ class TransferPairMiner(PairMiner):
             (``deformation_transfer`` or ``wrap``, or any backend that maps poses one by one).
         n_pairs: pair at most this many source frames, evenly spaced (0 = all).
         chunk: source frames per call of the backend.
+        cache_dir: where pairs are kept (:meth:`framework.interfaces.PairMiner.mine`): the same
+            frames of the same two characters are transferred once (None: the default cache, the
+            run's ``cache_dir=``; "off": transfer them every time).
     """
 
-    def __init__(self, backend: str = "deformation_transfer", n_pairs: int = 0, chunk: int = 64):
+    #: the made poses depend on the two characters' meshes, landmarks and motions and the frames
+    cache_pairs = True
+
+    def __init__(self, backend: str = "deformation_transfer", n_pairs: int = 0, chunk: int = 64,
+                 cache_dir: str | None = None):
         self.backend = check_name("miner.backend", "backend", backend)
         self.n_pairs = n_pairs
         self.chunk = chunk
+        self.cache_dir = cache_dir
 
     def _mine(self, source, target):
         load_plugins()
