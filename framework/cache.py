@@ -3,13 +3,16 @@
 Entries are ``.npz`` files named by a hash of everything that determines them
 (:func:`content_key`). The folder is ``$BLENDFORGE_CACHE`` or ``~/.cache/blendforge``; the config
 key ``cache_dir`` sets it for a run (``cache_dir=null`` keeps the default, ``cache_dir=off`` turns
-caching off).
+caching off): the pipeline passes it to every plugin that takes ``cache_dir`` and, through
+:func:`for_run`, to every ``Cache()`` made during the run without a folder of its own (a pair's
+registration, the backends that other plugins create inside).
 """
 from __future__ import annotations
 
 import hashlib
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +20,21 @@ import numpy as np
 
 def default_dir() -> Path:
     return Path(os.environ.get("BLENDFORGE_CACHE") or Path.home() / ".cache" / "blendforge")
+
+
+#: the ``cache_dir`` of the runs in progress (innermost last): what ``Cache()`` with no folder uses
+_RUN_FOLDERS: list = []
+
+
+@contextmanager
+def for_run(folder):
+    """Within the block, ``Cache()`` without a folder keeps its entries where ``folder`` says (a
+    run's ``cache_dir``: None the default folder, "off" nowhere)."""
+    _RUN_FOLDERS.append(folder)
+    try:
+        yield
+    finally:
+        _RUN_FOLDERS.pop()
 
 
 def content_key(*parts) -> str:
@@ -37,10 +55,13 @@ class Cache:
     """Arrays stored under a key.
 
     Args:
-        folder: the cache folder (default :func:`default_dir`); "off" or False: keep nothing.
+        folder: the cache folder (None: the run's ``cache_dir``, see :func:`for_run`, else
+            :func:`default_dir`); "off" or False: keep nothing.
     """
 
     def __init__(self, folder: str | Path | bool | None = None):
+        if folder is None and _RUN_FOLDERS:
+            folder = _RUN_FOLDERS[-1]
         self.enabled = folder not in ("off", False, "none")
         self.folder = Path(folder) if self.enabled and folder not in (None, True) else default_dir()
         self.hits = 0

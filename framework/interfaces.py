@@ -343,11 +343,11 @@ def _code_version(*classes, whole: bool = False) -> str:
     import scipy
 
     h.update(f"numpy {np.__version__} scipy {scipy.__version__}".encode())
-    try:
-        import torch
+    from importlib import metadata
 
-        h.update(f"torch {torch.__version__}".encode())
-    except ImportError:
+    try:  # the installed version, without importing torch (seconds) in a run that needs none
+        h.update(f"torch {metadata.version('torch')}".encode())
+    except metadata.PackageNotFoundError:
         pass
     return h.hexdigest()
 

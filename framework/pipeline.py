@@ -210,7 +210,15 @@ def transfer_expressions(cfg: dict[str, Any], backend, source: Character, target
 
 def run(cfg) -> dict[str, Any]:
     """Run the main job from a (Hydra) config; returns the metrics dict written to metrics.json
-    (plus ``timings``, ``output_dir`` and ``run_id``)."""
+    (plus ``timings``, ``output_dir`` and ``run_id``). Whatever the run caches without a folder of
+    its own goes where its ``cache_dir`` says (:func:`framework.cache.for_run`)."""
+    from .cache import for_run
+
+    with for_run(cfg.get("cache_dir")):
+        return _run(cfg)
+
+
+def _run(cfg) -> dict[str, Any]:
     load_plugins()
     cfg, timer = _to_dict(cfg), Timer()
     check_settings(cfg)                   # a bad setting stops the run before the long work

@@ -182,3 +182,43 @@ def test_the_motion_refinement_leaves_a_registration_alone_where_the_rig_is_anot
     assert out.report["motion/rounds"] == 0 and out.report["motion/slide"] == 0.0
     np.testing.assert_array_equal(out.registered, reg.registered)
     assert out.target_on_source is reg.target_on_source
+
+
+def _same_registration(a, b):
+    for f in ("registered", "rotation", "translation", "source_faces", "target_skin"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    for f in ("face", "bary", "distance", "valid"):
+        np.testing.assert_array_equal(getattr(a.target_on_source, f), getattr(b.target_on_source, f))
+    assert (a.scale, a.residual, a.report) == (b.scale, b.residual, b.report)
+
+
+def test_a_pairs_registration_is_kept_in_the_cache_folder_bit_for_bit(demo, tmp_path):
+    """A rerun registers the pair from the run's cache folder (``cache_dir``): the landmarks'
+    registration and its slide by the target's rig come back the same, bit for bit; another rig
+    or another source shape is another slide, and ``cache_dir=off`` keeps nothing."""
+    from framework.cache import for_run
+    from plugins.backends import correspondence as c
+
+    s, t, truth = demo
+    rigged = t.replace(rig={"A": truth["jawOpen"], "B": truth["mouthSmileLeft"], "C": truth["eyeBlinkLeft"]})
+    folder = tmp_path / "cache"
+
+    def fresh(src=s, tgt=rigged, motion=False, where=str(folder)):
+        c._CACHE.clear()                  # the process's own copy: only the folder is left
+        with for_run(where):
+            return c.register_pair(src, tgt, motion=motion)
+
+    first, again = fresh(), fresh()
+    assert first is not again and len(list(folder.glob("registration-*.npz"))) == 1
+    _same_registration(first, again)
+    slid, slid_again = fresh(motion=True), fresh(motion=True)
+    _same_registration(slid, slid_again)
+    assert "motion/explained" in slid.report and len(list(folder.glob("registration-*.npz"))) == 2
+    other_rig = rigged.replace(rig={**rigged.rig, "B": truth["mouthSmileRight"]})
+    louder = s.replace(blendshapes={**s.blendshapes, "jawOpen": s.neutral + 2 * (s.blendshapes["jawOpen"] - s.neutral)})
+    fresh(tgt=other_rig, motion=True), fresh(src=louder, motion=True)
+    assert len(list(folder.glob("registration-*.npz"))) == 4
+    off = tmp_path / "none"
+    _same_registration(fresh(where="off"), first)
+    assert not off.exists() and len(list(folder.glob("registration-*.npz"))) == 4
+    c._CACHE.clear()

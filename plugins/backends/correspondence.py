@@ -2,7 +2,8 @@
 
 landmarks (68-point multipie scheme, any subset) -> similarity -> thin-plate warp -> non-rigid ICP
 of the source neutral onto the target surface. The classical backends (``wrap``,
-``deformation_transfer``) build on it; the registration of a pair is cached for the process.
+``deformation_transfer``) build on it; the registration of a pair is cached for the process, and
+in the cache folder (:mod:`framework.cache`: a rerun on the same pair registers it from there).
 """
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ from framework.cache import content_key
 from framework.character import Character
 from framework.errors import InputError
 from framework.geometry.operators import vertex_adjacency
-from framework.geometry.registration import (Registration, face_normals, register_landmarks_nicp,
+from framework.geometry.registration import (Registration, SurfaceMap, face_normals, register_landmarks_nicp,
                                              surface_map, vertex_normals)
+from framework.interfaces import _character_key
 
 
 _CACHE: dict[tuple, Registration] = {}
@@ -71,24 +73,8 @@ def register_pair(source: Character, target: Character, landmarks="all",
     pair = (_key(source), _key(target))
     key = pair + (str(landmarks), tuple(stiffness), icp_iterations, max_distance)
     if key not in _CACHE:
-        s_lm = landmark_ids(source, landmarks, "source")
-        t_lm = landmark_ids(target, landmarks, "target")
-        s_faces = np.nonzero(skin_faces(source))[0]
-        t_skin = skin_faces(target)
-        reg = register_landmarks_nicp(
-            source.neutral, source.triangles[s_faces], s_lm,
-            target.neutral, target.triangles[t_skin], t_lm,
-            stiffness=tuple(stiffness), iterations=icp_iterations, max_distance=max_distance)
-        # faces of the map are ids into the skin triangles: make them ids into source.triangles
-        reg.target_on_source.face = s_faces[reg.target_on_source.face]
-        on_skin = np.zeros(target.n_vertices, bool)
-        on_skin[target.triangles[t_skin].ravel()] = True
-        reg.target_on_source.valid &= on_skin
-        reg.source_faces = s_faces
-        reg.target_skin = on_skin
-        reg.report["source_faces_used"] = float(len(s_faces) / len(source.triangles))
-        reg.report["target_vertices_on_skin"] = float(on_skin.mean())
-        _repair_map(reg, source, target)
+        reg = _stored(("landmarks", *key),
+                      lambda: _registered(source, target, landmarks, stiffness, icp_iterations, max_distance))
         for k in [k for k in _CACHE if k[:2] != pair]:  # one pair at a time is what a run needs
             del _CACHE[k]
         _CACHE[key] = reg
@@ -102,9 +88,72 @@ def register_pair(source: Character, target: Character, landmarks="all",
     if mkey not in _CACHE:
         from .rig_regions import rig_atoms, screenable
 
-        names, atoms, kind = rig_atoms(target, recover=False)
-        _CACHE[mkey] = motion_refined(_CACHE[key], source, target, atoms, screen=screenable(names, kind, target))
+        def slid():
+            names, atoms, kind = rig_atoms(target, recover=False)
+            return motion_refined(_CACHE[key], source, target, atoms, screen=screenable(names, kind, target))
+
+        # on disk, the source's shapes too (the slide mixes them): the process's one source is not assumed
+        _CACHE[mkey] = _stored(("motion", *key, *_character_key(source), *_character_key(target)), slid)
     return _CACHE[mkey]
+
+
+#: the most bytes the cache folder keeps of registrations; the least recently used go first
+CACHE_MAX_BYTES = 2**30
+
+
+def _stored(parts: tuple, make) -> Registration:
+    """``make()``'s registration, or the one the cache folder keeps under ``parts`` and the code
+    (every module of blendforge): the same arrays, bit for bit."""
+    import dataclasses
+    import json
+
+    from framework.cache import Cache
+    from framework.interfaces import _code_version
+
+    cache = Cache()
+    if not cache.enabled:
+        return make()
+    k = "registration-" + content_key(*parts, _code_version(whole=True))
+    got = cache.get(k)
+    if got is not None:
+        cache.touch(k)
+        m = SurfaceMap(**{f.name: got[f"map_{f.name}"] for f in dataclasses.fields(SurfaceMap)})
+        return Registration(got["registered"], float(got["scale"]), got["rotation"], got["translation"], m,
+                            float(got["residual"]), json.loads(str(got["report"])),
+                            got["source_faces"] if "source_faces" in got else None,
+                            got["target_skin"] if "target_skin" in got else None)
+    reg = make()
+    arrays = {f"map_{f.name}": getattr(reg.target_on_source, f.name) for f in dataclasses.fields(SurfaceMap)}
+    arrays.update({n: getattr(reg, n) for n in ("source_faces", "target_skin") if getattr(reg, n) is not None})
+    report = json.dumps(reg.report, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+    cache.put(k, compress=False, registered=reg.registered, scale=np.float64(reg.scale), rotation=reg.rotation,
+              translation=reg.translation, residual=np.float64(reg.residual), report=np.array(report), **arrays)
+    cache.trim("registration-", CACHE_MAX_BYTES, keep=k)
+    return reg
+
+
+def _registered(source: Character, target: Character, landmarks, stiffness, icp_iterations: int,
+                max_distance: float) -> Registration:
+    """The landmark registration of the pair's skins, its map repaired at the lips."""
+    s_lm = landmark_ids(source, landmarks, "source")
+    t_lm = landmark_ids(target, landmarks, "target")
+    s_faces = np.nonzero(skin_faces(source))[0]
+    t_skin = skin_faces(target)
+    reg = register_landmarks_nicp(
+        source.neutral, source.triangles[s_faces], s_lm,
+        target.neutral, target.triangles[t_skin], t_lm,
+        stiffness=tuple(stiffness), iterations=icp_iterations, max_distance=max_distance)
+    # faces of the map are ids into the skin triangles: make them ids into source.triangles
+    reg.target_on_source.face = s_faces[reg.target_on_source.face]
+    on_skin = np.zeros(target.n_vertices, bool)
+    on_skin[target.triangles[t_skin].ravel()] = True
+    reg.target_on_source.valid &= on_skin
+    reg.source_faces = s_faces
+    reg.target_skin = on_skin
+    reg.report["source_faces_used"] = float(len(s_faces) / len(source.triangles))
+    reg.report["target_vertices_on_skin"] = float(on_skin.mean())
+    _repair_map(reg, source, target)
+    return reg
 
 
 def _map_target(reg: Registration, source: Character, target: Character, X: np.ndarray,
