@@ -51,6 +51,20 @@ def content_key(*parts) -> str:
     return h.hexdigest()
 
 
+def json_array(obj) -> np.ndarray:
+    """A report (a dict of numbers, strings, lists; numpy values too) as an array an entry can
+    hold; :func:`from_json_array` gives it back."""
+    import json
+
+    return np.array(json.dumps(obj, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def from_json_array(a: np.ndarray):
+    import json
+
+    return json.loads(str(a))
+
+
 class Cache:
     """Arrays stored under a key.
 

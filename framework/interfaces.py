@@ -490,20 +490,19 @@ class PairMiner:
         got = cache.get(key) if cache is not None else None
         self.from_cache_ = got is not None
         if got is not None:
-            import json
+            from .cache import from_json_array
 
-            pairs = Pairs(got["source"], got["target"], got["distance"], json.loads(str(got["report"])),
+            pairs = Pairs(got["source"], got["target"], got["distance"], from_json_array(got["report"]),
                           got["target_frames"] if "target_frames" in got else None)
             cache.touch(key)
         else:
             pairs = self._mine(source, target)
             if cache is not None:
-                import json
+                from .cache import json_array
 
                 made = {} if pairs.target_frames is None else {"target_frames": pairs.target_frames}
-                report = json.dumps(pairs.report, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
                 cache.put(key, compress=False, source=np.asarray(pairs.source), target=np.asarray(pairs.target),
-                          distance=np.asarray(pairs.distance), report=np.array(report), **made)
+                          distance=np.asarray(pairs.distance), report=json_array(pairs.report), **made)
                 cache.trim("miner-", self.cache_max_bytes, keep=key)
         made = pairs.target_frames
         if made is not None:

@@ -105,9 +105,8 @@ def _stored(parts: tuple, make) -> Registration:
     """``make()``'s registration, or the one the cache folder keeps under ``parts`` and the code
     (every module of blendforge): the same arrays, bit for bit."""
     import dataclasses
-    import json
 
-    from framework.cache import Cache
+    from framework.cache import Cache, from_json_array, json_array
     from framework.interfaces import _code_version
 
     cache = Cache()
@@ -119,15 +118,14 @@ def _stored(parts: tuple, make) -> Registration:
         cache.touch(k)
         m = SurfaceMap(**{f.name: got[f"map_{f.name}"] for f in dataclasses.fields(SurfaceMap)})
         return Registration(got["registered"], float(got["scale"]), got["rotation"], got["translation"], m,
-                            float(got["residual"]), json.loads(str(got["report"])),
+                            float(got["residual"]), from_json_array(got["report"]),
                             got["source_faces"] if "source_faces" in got else None,
                             got["target_skin"] if "target_skin" in got else None)
     reg = make()
     arrays = {f"map_{f.name}": getattr(reg.target_on_source, f.name) for f in dataclasses.fields(SurfaceMap)}
     arrays.update({n: getattr(reg, n) for n in ("source_faces", "target_skin") if getattr(reg, n) is not None})
-    report = json.dumps(reg.report, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
     cache.put(k, compress=False, registered=reg.registered, scale=np.float64(reg.scale), rotation=reg.rotation,
-              translation=reg.translation, residual=np.float64(reg.residual), report=np.array(report), **arrays)
+              translation=reg.translation, residual=np.float64(reg.residual), report=json_array(reg.report), **arrays)
     cache.trim("registration-", CACHE_MAX_BYTES, keep=k)
     return reg
 
