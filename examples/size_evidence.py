@@ -119,7 +119,7 @@ def agreement_report(label: str, out: Path, base: Path, cases: Path) -> None:
     from framework.evaluation import shape_metrics
     from framework.io import load_character, load_shapes
 
-    def cos(a, b) -> float:        # of two shapes' motions from the neutral N
+    def cos(a, b, N) -> float:     # of two shapes' motions from the neutral N
         return shape_metrics(a, b, N, 1.0)["cos"]
 
     lines = []
@@ -133,10 +133,10 @@ def agreement_report(label: str, out: Path, base: Path, cases: Path) -> None:
         N = target.neutral.astype(np.float64)
         P, W, D = (load_shapes(run / "blendshapes", target) for run in (rr, wr, dt))
         names = [n for n in truth if n in P and n in W and n in D]
-        t = np.array([cos(P[n], truth[n]) for n in names])
-        wd = np.array([cos(W[n], D[n]) for n in names])
-        pw = np.array([cos(P[n], W[n]) for n in names])
-        pd = np.array([cos(P[n], D[n]) for n in names])
+        t = np.array([cos(P[n], truth[n], N) for n in names])
+        wd = np.array([cos(W[n], D[n], N) for n in names])
+        pw = np.array([cos(P[n], W[n], N) for n in names])
+        pd = np.array([cos(P[n], D[n], N) for n in names])
         lines.append(f"| {name} | {t.mean():.3f} | {wd.mean():.3f} | {np.corrcoef(t, wd)[0, 1]:.2f} | "
                      f"{np.corrcoef(t, pw)[0, 1]:.2f} | {np.corrcoef(t, pd)[0, 1]:.2f} |")
     if not lines:
