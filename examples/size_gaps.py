@@ -41,7 +41,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from framework import landmarks as lm  # noqa: E402
-from framework.evaluation import evaluate, scaled_sq_error  # noqa: E402
+from framework.evaluation import evaluate, scaled_sq_error, shape_metrics  # noqa: E402
 from framework.io import load_character, load_shapes  # noqa: E402
 
 #: the 68 landmarks' groups, each brow on its own
@@ -119,9 +119,8 @@ def main(argv=None) -> int:
                 not_made.append(scored["per_shape"][n])
             s = float((P * T).sum() / max((P * P).sum(), 1e-30))
             ss.append(s)
-            if n in other:
-                Q = other[n].astype(np.float64) - N
-                agree.append((float((P * Q).sum() / max(np.sqrt((P * P).sum() * (Q * Q).sum()), 1e-30)), s))
+            if n in other:   # the cosine of this run's offsets with the other run's
+                agree.append((shape_metrics(N + P, other[n], N, 1.0)["cos"], s))
             per_shape.setdefault(n, []).append(s)
             oracle[n] = N + s * P
             if ratios is not None and n in src.blendshapes:
