@@ -143,3 +143,80 @@ class Cache:
                 except OSError:
                     pass
         return gone
+
+
+#: what each kind of entry is, by the first word of its name (``extractor-<key>.npz``);
+#: ``blender/`` holds the GLBs that FBX and .blend files were read as
+KINDS = {
+    "extractor": "fitted latent spaces (the VAE's weights and codes)",
+    "miner": "pairs the transfer miner made (each source frame's deformation transfer)",
+    "converter": "fitted converters (the MLP's weights)",
+    "registration": "pairs' registrations and their slides by a rig",
+    "render": "frames rendered for the face models",
+    "emotion": "the emotion model's outputs on renders",
+    "blendshapes": "MediaPipe's blendshape scores on renders",
+    "blender": "FBX and .blend files as Blender read them (GLB)",
+}
+
+
+def entries(folder: Path) -> dict[str, list[Path]]:
+    """The cache folder's files by kind (see :data:`KINDS`)."""
+    out: dict[str, list[Path]] = {}
+    if not folder.is_dir():
+        return out
+    for p in folder.glob("*.npz"):
+        out.setdefault(p.stem.split("-", 1)[0], []).append(p)
+    if (folder / "blender").is_dir():
+        files = [p for p in (folder / "blender").rglob("*") if p.is_file()]
+        if files:
+            out["blender"] = files
+    return out
+
+
+def _size(paths) -> int:
+    total = 0
+    for p in paths:
+        try:
+            total += p.stat().st_size
+        except OSError:        # deleted meanwhile by another run
+            pass
+    return total
+
+
+def main(argv=None) -> int:
+    """``blendforge cache [--dir DIR] [--clear [KIND ...]]``: what the cache folder keeps, by kind,
+    and its size; ``--clear`` deletes the entries of the kinds named (all of them when none is)."""
+    import argparse
+
+    from .errors import InputError
+
+    ap = argparse.ArgumentParser(prog="blendforge cache", description=main.__doc__.split("\n")[0].strip("`: "))
+    ap.add_argument("--dir", default=None, help="the cache folder (default $BLENDFORGE_CACHE or ~/.cache/blendforge)")
+    ap.add_argument("--clear", nargs="*", metavar="KIND", default=None,
+                    help=f"delete the entries of these kinds ({', '.join(KINDS)}); all of them when none is named")
+    a = ap.parse_args(argv)
+    folder = Path(a.dir).expanduser() if a.dir else default_dir()
+    found = entries(folder)
+    if a.clear is not None:
+        bad = [k for k in a.clear if k not in KINDS and k not in found]
+        if bad:
+            raise InputError(f"cache --clear {bad[0]}", f"no such kind of entry; choose among {', '.join(KINDS)}")
+        gone, freed = 0, 0
+        for kind in a.clear or list(found):
+            for p in found.get(kind, []):
+                try:
+                    size = p.stat().st_size
+                    p.unlink()
+                except OSError:
+                    continue
+                gone, freed = gone + 1, freed + size
+        print(f"{folder}: deleted {gone} entries ({freed / 2**20:.1f} MB)")
+        found = entries(folder)
+    print(f"{folder}:" + ("" if found else " empty"))
+    if found:
+        print("| kind | entries | MB | what |\n|---|---|---|---|")
+        for kind in sorted(found, key=lambda k: -_size(found[k])):
+            print(f"| {kind} | {len(found[kind])} | {_size(found[kind]) / 2**20:.1f} | {KINDS.get(kind, '?')} |")
+        n = sum(len(v) for v in found.values())
+        print(f"| all | {n} | {sum(_size(v) for v in found.values()) / 2**20:.1f} | |")
+    return 0

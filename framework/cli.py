@@ -5,6 +5,7 @@
     blendforge blender-addon --zip FILE.zip             # the add-on, to install in Blender
     blendforge view OUT_DIR [--port 8765]               # preview page on 127.0.0.1
     blendforge retarget OUT_DIR take.csv [--out x.glb]  # Live Link Face CSV -> animated GLB + GIF
+    blendforge cache [--clear [KIND ...]]               # what the cache folder keeps; delete entries
 
 The main job itself is ``python run.py ...`` (Hydra). An input error ends a command with one line
 on stderr (``blendforge: error: FILE: problem``) and exit status 2; ``--debug`` (or
@@ -16,7 +17,8 @@ import os
 import sys
 
 COMMANDS = {"batch": "framework.batch", "view": "framework.viewer", "retarget": "framework.retarget",
-            "blender": "framework.blender:main", "blender-addon": "framework.blender:main_addon"}
+            "blender": "framework.blender:main", "blender-addon": "framework.blender:main_addon",
+            "cache": "framework.cache:main"}
 
 
 def main(argv=None) -> None:
