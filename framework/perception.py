@@ -240,6 +240,11 @@ class FrameAnalysis:
     cached: dict[str, bool] = field(default_factory=dict)
 
 
+#: the most bytes the cache keeps of each face model's outputs (a few KB per 600 frames); the least
+#: recently used go first
+OUTPUTS_CACHE_MAX_BYTES = 2**28
+
+
 def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: int = 256,
                    cache: Cache | None = None, desc: str = "") -> FrameAnalysis:
     """Render ``frames`` of ``character`` (camera fitted to its face) and run the models.
@@ -281,6 +286,9 @@ def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: in
             model = shared_model(model_name)
             got = collect([model(im) for im in _bar(images_(), f"{label} {desc}")])
             cache.put(f"{output}-{name}-{key}", **got)
+            cache.trim(f"{output}-", OUTPUTS_CACHE_MAX_BYTES, keep=f"{output}-{name}-{key}")
+        else:
+            cache.touch(f"{output}-{name}-{key}")
         return got
 
     if "emotion" in outputs:

@@ -199,6 +199,11 @@ def render_key(frames: np.ndarray, triangles: np.ndarray, camera: Camera, look: 
     return content_key(*parts, "grey-v1") if look is None else content_key(*parts, "look-v1", look.key)
 
 
+#: the most bytes the cache keeps of renders (600 grey frames at 256² are about 10-40 MB); the
+#: least recently used go first
+RENDER_CACHE_MAX_BYTES = 4 * 2**30
+
+
 def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cache=None,
                   key: str | None = None, desc: str = "render", look: Look | None = None) -> np.ndarray:
     """Renders of many frames of one mesh, with a progress bar: grey (N, size, size) uint8, or
@@ -215,6 +220,7 @@ def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cac
         key = key or render_key(frames, triangles, camera, look)
         got = cache.get(f"render-{key}")
         if got is not None and got["images"].shape == shape:
+            cache.touch(f"render-{key}")
             return got["images"]
     from tqdm.auto import tqdm
 
@@ -222,6 +228,7 @@ def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cac
     images = np.stack([one(f) for f in tqdm(frames, desc=desc, leave=False, unit="frame", mininterval=1.0)])
     if cache is not None:
         cache.put(f"render-{key}", images=images)
+        cache.trim("render-", RENDER_CACHE_MAX_BYTES, keep=f"render-{key}")
     return images
 
 

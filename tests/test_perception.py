@@ -477,3 +477,28 @@ def test_a_face_that_is_part_of_a_whole_body_mesh_is_found_where_its_rig_moves_o
     moving = lm.moving_vertices(_on_a_body(t, True))
     assert moving[:t.n_vertices].any() and not moving[t.n_vertices:].any()
     assert lm.moving_vertices(_on_a_body(t, False)) is None
+
+
+def test_the_cache_keeps_renders_up_to_their_cap_the_least_recently_used_going_first(demo, tmp_path, monkeypatch):
+    """Renders were the one kind of entry the cache kept without a cap: it now trims them as it
+    trims fits, and a render read again counts as just used."""
+    import os
+
+    import framework.render as render
+
+    s, _, _ = demo
+    cam = Camera.fit_face(s.neutral, s.landmarks, 32)
+    cache = Cache(tmp_path)
+    sets = [np.stack([s.neutral, s.blendshapes[n]]) for n in ("jawOpen", "mouthSmileLeft", "eyeBlinkLeft")]
+    render_frames(sets[0], s.triangles, cam, cache=cache)
+    size = max(p.stat().st_size for p in tmp_path.glob("render-*.npz"))
+    monkeypatch.setattr(render, "RENDER_CACHE_MAX_BYTES", int(2.5 * size))
+    render_frames(sets[1], s.triangles, cam, cache=cache)
+    for i, p in enumerate(sorted(tmp_path.glob("render-*.npz"), key=lambda p: p.stat().st_mtime)):
+        os.utime(p, (1e9 + i, 1e9 + i))                      # distinct times: the first set is the oldest
+    render_frames(sets[0], s.triangles, cam, cache=cache)    # read again: now the newest
+    render_frames(sets[2], s.triangles, cam, cache=cache)    # a third: room for two
+    keys = {render.render_key(f, s.triangles, cam) for f in sets}
+    kept = {p.stem[len("render-"):] for p in tmp_path.glob("render-*.npz")}
+    assert kept == {render.render_key(sets[0], s.triangles, cam), render.render_key(sets[2], s.triangles, cam)}
+    assert kept < keys
