@@ -85,7 +85,8 @@ class Cache:
         return self.folder / f"{key}.npz"
 
     def get(self, key: str) -> dict[str, np.ndarray] | None:
-        """The arrays stored under ``key``, or None."""
+        """The arrays stored under ``key``, or None; a hit marks the entry as just used (what
+        :meth:`trim` keeps longest)."""
         if not self.enabled or not self.path(key).exists():
             self.misses += 1
             return None
@@ -96,11 +97,14 @@ class Cache:
             self.misses += 1
             return None
         self.hits += 1
+        self.touch(key)
         return out
 
-    def put(self, key: str, compress: bool = True, **arrays: np.ndarray) -> None:
+    def put(self, key: str, compress: bool = True, max_bytes: int | None = None, **arrays: np.ndarray) -> None:
         """Store arrays under ``key`` (atomically: a reader never sees half a file); ``compress``
-        False for arrays that do not compress (a network's weights: zlib saves a tenth, in seconds)."""
+        False for arrays that do not compress (a network's weights: zlib saves a tenth, in seconds).
+        ``max_bytes``: then the entries of the key's kind (its name up to the first ``-``:
+        ``extractor-...``) are trimmed to that many bytes, this one kept (:meth:`trim`)."""
         if not self.enabled:
             return
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -113,6 +117,8 @@ class Cache:
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
+        if max_bytes is not None:
+            self.trim(key.split("-", 1)[0] + "-", max_bytes, keep=key)
 
     def touch(self, key: str) -> None:
         """Mark ``key`` as just used (what :meth:`trim` keeps longest)."""

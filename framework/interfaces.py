@@ -52,11 +52,10 @@ def _settings(obj) -> list[tuple[str, str]]:
 
 def _cache_of(obj):
     """The :class:`framework.cache.Cache` a plugin keeps its results in, or None (``cache_dir`` "off")."""
-    if obj.cache_dir in ("off", False, "none"):
-        return None
     from .cache import Cache
 
-    return Cache(obj.cache_dir)
+    cache = Cache(obj.cache_dir)
+    return cache if cache.enabled else None
 
 
 def _character_key(ch: Character) -> tuple:
@@ -257,7 +256,6 @@ class Extractor:
             self.codes_ = got["_codes"]
             _replay(self, got)
             self.from_cache_ = True
-            cache.touch(key)
             return self
         with _Recording(self) as rec:
             if hasattr(self, "_fit_store"):
@@ -271,8 +269,8 @@ class Extractor:
         self.n_vertices_ = character.n_vertices
         self.codes_ = np.asarray(codes, np.float32)
         if cache is not None:
-            cache.put(key, compress=False, _codes=self.codes_, **self._state(), **rec.arrays())
-            cache.trim("extractor-", self.cache_max_bytes, keep=key)
+            cache.put(key, compress=False, max_bytes=self.cache_max_bytes, _codes=self.codes_, **self._state(),
+                      **rec.arrays())
         return self
 
     def _fit_cache(self, feats: "Features", frames: np.ndarray, character: Character):
@@ -388,13 +386,11 @@ class Converter:
         if got is not None:
             self._restore({k: v for k, v in got.items() if not k.startswith("_")})
             _replay(self, got)
-            cache.touch(key)
         else:
             with _Recording(self) as rec:
                 self._fit(zs, zt)
             if cache is not None:
-                cache.put(key, compress=False, **self._state(), **rec.arrays())
-                cache.trim("converter-", self.cache_max_bytes, keep=key)
+                cache.put(key, compress=False, max_bytes=self.cache_max_bytes, **self._state(), **rec.arrays())
         self.dims_ = (zs.shape[1], zt.shape[1])
         return self
 
@@ -494,16 +490,15 @@ class PairMiner:
 
             pairs = Pairs(got["source"], got["target"], got["distance"], from_json_array(got["report"]),
                           got["target_frames"] if "target_frames" in got else None)
-            cache.touch(key)
         else:
             pairs = self._mine(source, target)
             if cache is not None:
                 from .cache import json_array
 
                 made = {} if pairs.target_frames is None else {"target_frames": pairs.target_frames}
-                cache.put(key, compress=False, source=np.asarray(pairs.source), target=np.asarray(pairs.target),
-                          distance=np.asarray(pairs.distance), report=json_array(pairs.report), **made)
-                cache.trim("miner-", self.cache_max_bytes, keep=key)
+                cache.put(key, compress=False, max_bytes=self.cache_max_bytes, source=np.asarray(pairs.source),
+                          target=np.asarray(pairs.target), distance=np.asarray(pairs.distance),
+                          report=json_array(pairs.report), **made)
         made = pairs.target_frames
         if made is not None:
             _frames(self, "mine (made target frames)", made, target.character.n_vertices)

@@ -285,10 +285,7 @@ def analyze_frames(character, frames: np.ndarray, outputs=("emotion",), size: in
         if got is None:
             model = shared_model(model_name)
             got = collect([model(im) for im in _bar(images_(), f"{label} {desc}")])
-            cache.put(f"{output}-{name}-{key}", **got)
-            cache.trim(f"{output}-", OUTPUTS_CACHE_MAX_BYTES, keep=f"{output}-{name}-{key}")
-        else:
-            cache.touch(f"{output}-{name}-{key}")
+            cache.put(f"{output}-{name}-{key}", max_bytes=OUTPUTS_CACHE_MAX_BYTES, **got)
         return got
 
     if "emotion" in outputs:

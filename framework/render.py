@@ -220,15 +220,13 @@ def render_frames(frames: np.ndarray, triangles: np.ndarray, camera: Camera, cac
         key = key or render_key(frames, triangles, camera, look)
         got = cache.get(f"render-{key}")
         if got is not None and got["images"].shape == shape:
-            cache.touch(f"render-{key}")
             return got["images"]
     from tqdm.auto import tqdm
 
     one = (lambda f: render_grey(f, triangles, camera)) if look is None else (lambda f: look.render(f, camera))
     images = np.stack([one(f) for f in tqdm(frames, desc=desc, leave=False, unit="frame", mininterval=1.0)])
     if cache is not None:
-        cache.put(f"render-{key}", images=images)
-        cache.trim("render-", RENDER_CACHE_MAX_BYTES, keep=f"render-{key}")
+        cache.put(f"render-{key}", max_bytes=RENDER_CACHE_MAX_BYTES, images=images)
     return images
 
 

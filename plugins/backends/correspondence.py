@@ -115,7 +115,6 @@ def _stored(parts: tuple, make) -> Registration:
     k = "registration-" + content_key(*parts, _code_version(whole=True))
     got = cache.get(k)
     if got is not None:
-        cache.touch(k)
         m = SurfaceMap(**{f.name: got[f"map_{f.name}"] for f in dataclasses.fields(SurfaceMap)})
         return Registration(got["registered"], float(got["scale"]), got["rotation"], got["translation"], m,
                             float(got["residual"]), from_json_array(got["report"]),
@@ -124,9 +123,9 @@ def _stored(parts: tuple, make) -> Registration:
     reg = make()
     arrays = {f"map_{f.name}": getattr(reg.target_on_source, f.name) for f in dataclasses.fields(SurfaceMap)}
     arrays.update({n: getattr(reg, n) for n in ("source_faces", "target_skin") if getattr(reg, n) is not None})
-    cache.put(k, compress=False, registered=reg.registered, scale=np.float64(reg.scale), rotation=reg.rotation,
-              translation=reg.translation, residual=np.float64(reg.residual), report=json_array(reg.report), **arrays)
-    cache.trim("registration-", CACHE_MAX_BYTES, keep=k)
+    cache.put(k, compress=False, max_bytes=CACHE_MAX_BYTES, registered=reg.registered, scale=np.float64(reg.scale),
+              rotation=reg.rotation, translation=reg.translation, residual=np.float64(reg.residual),
+              report=json_array(reg.report), **arrays)
     return reg
 
 
